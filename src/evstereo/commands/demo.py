@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from evstereo.engine.demo import CPU_MINUTES, GPU_MINUTES, run_demo
+from evstereo.engine.demo import CPU_MINUTES, GPU_MINUTES, PRESET_CONFIGS, run_demo
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"
 
@@ -20,6 +20,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda (default: auto)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
+        "--preset",
+        choices=sorted(PRESET_CONFIGS),
+        default="demo",
+        help="synthetic preset (tiny: a smoke run)",
+    )
+    parser.add_argument(
         "--set",
         dest="overrides",
         action="append",
@@ -30,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    content = run_demo(args.out, args.minutes, args.device, args.data, args.seed, args.overrides)
+    content = run_demo(args.out, args.minutes, args.device, args.data, args.seed, args.overrides, args.preset)
     methods = content["methods"]
     print(f"{'method':<22} {'MAE':>7} {'RMSE':>7} {'1PE':>7} {'2PE':>7} {'density':>8}")
     for name, result in methods.items():

@@ -13,7 +13,7 @@ data:
   train_split: train
   val_split: ""
   test_split: test
-  crop: [96, 128]
+  crop: null  # whole 144x192 frames: crops of them cut objects and learn slower (docs/demo.md)
   vflip_probability: 0.5
   num_workers: 1
   representation:
@@ -22,11 +22,11 @@ data:
     num_events: 30000
     tau_us: 50000.0
 optim:
-  lr: 1.0e-3
+  lr: 6.0e-3
   warmup_epochs: 1.0
 train:
   epochs: 100
-  batch_size: 4
+  batch_size: 2
   device: auto
   log_every_steps: 10
   val_every_epochs: 0

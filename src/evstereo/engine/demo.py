@@ -28,7 +28,7 @@ from evstereo.config import apply_overrides, from_dict
 from evstereo.data import DsecStereo
 from evstereo.engine.config import ExperimentConfig
 from evstereo.engine.distributed import resolve_device
-from evstereo.engine.evaluate import frame_figure
+from evstereo.engine.evaluate import frame_figure, network_input_figure
 from evstereo.engine.inference import FramePrediction, evaluate_model
 from evstereo.engine.loading import load_trained_model
 from evstereo.engine.report import consistency_summary, disparity_summary
@@ -46,23 +46,29 @@ SGBM_TUNING_FRAMES = 24
 NUM_PANELS = 4
 
 
-def demo_config() -> ExperimentConfig:
-    """The packaged ``configs/demo.yaml``."""
+#: The experiment config each synthetic preset is trained with (``tiny`` gives a one-minute smoke run).
+PRESET_CONFIGS = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
+
+
+def demo_config(preset: str = "demo") -> ExperimentConfig:
+    """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``)."""
     import yaml
 
-    text = resources.files("evstereo").joinpath("configs/demo.yaml").read_text()
+    if preset not in PRESET_CONFIGS:
+        raise ValueError(f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}")
+    text = resources.files("evstereo").joinpath(PRESET_CONFIGS[preset]).read_text()
     return from_dict(ExperimentConfig, yaml.safe_load(text))
 
 
-def _ensure_data(root: Path, seed: int) -> tuple[Path, float]:
-    """The demo data set at ``root``, generated if absent; returns it and the seconds spent."""
+def _ensure_data(root: Path, preset: str, seed: int) -> tuple[Path, float]:
+    """The synthetic data set at ``root``, generated if absent; returns it and the seconds spent."""
     if (root / "meta.yaml").is_file():
         meta = read_meta(root)
-        if meta.config.name != "demo":
-            raise ValueError(f"{root} holds the synthetic preset {meta.config.name!r}, not 'demo'")
+        if meta.config.name != preset:
+            raise ValueError(f"{root} holds the synthetic preset {meta.config.name!r}, not {preset!r}")
         return root, 0.0
     start = time.perf_counter()
-    generate("demo", root, seed=seed)
+    generate(preset, root, seed=seed)
     return root, time.perf_counter() - start
 
 
@@ -166,6 +172,7 @@ def run_demo(
     data_dir: str | os.PathLike | None = None,
     seed: int = 0,
     overrides: list[str] | tuple[str, ...] = (),
+    preset: str = "demo",
 ) -> dict:
     """Run the demo into ``out_dir``; returns the content of ``metrics.json``.
 
@@ -176,6 +183,7 @@ def run_demo(
         data_dir: the demo data set (generated there if absent); default ``out_dir/data``.
         seed: seed of the data set and of training.
         overrides: ``key=value`` changes to ``configs/demo.yaml``.
+        preset: the synthetic preset: ``demo``, or ``tiny`` for a smoke run of a minute.
     """
     out = Path(out_dir)
     timings: dict[str, float] = {}
@@ -184,9 +192,11 @@ def run_demo(
     minutes = (
         minutes if minutes is not None else (GPU_MINUTES if torch_device.type == "cuda" else CPU_MINUTES)
     )
-    root, timings["data_generation_s"] = _ensure_data(Path(data_dir) if data_dir else out / "data", seed)
+    config = apply_overrides(demo_config(preset), list(overrides))
+    root, timings["data_generation_s"] = _ensure_data(
+        Path(data_dir) if data_dir else out / "data", preset, seed
+    )
 
-    config = apply_overrides(demo_config(), list(overrides))
     train_cfg = dataclasses.replace(config.train, device=str(torch_device), time_budget_s=60.0 * minutes)
     config = dataclasses.replace(
         config, seed=seed, data=dataclasses.replace(config.data, root=str(root)), train=train_cfg
@@ -225,6 +235,9 @@ def run_demo(
         name = f"panel_{frame.sequence}_{frame.file_index:06d}.png"
         frame_figure(frame, out / "figures" / name, trained_config.model.max_disparity)
         panels.append(f"figures/{name}")
+    network_input = None
+    if frames:
+        network_input = network_input_figure(frames[-1], out / "figures" / "network_input.png")
     curve = _curve_png(out / "figures" / "training_curve.png", read_metrics(run_dir / "metrics.jsonl"))
 
     summaries = {"ev_mgdispnet_small": evaluation.table.overall()}
@@ -253,7 +266,9 @@ def run_demo(
     }
     content["target"] = _target(summaries)
     atomic_write_text(out / "metrics.json", json.dumps(content, indent=2))
-    atomic_write_text(out / "report.md", _report(content, summaries, curve, panels, trained_config))
+    atomic_write_text(
+        out / "report.md", _report(content, summaries, curve, panels, network_input, trained_config)
+    )
     return content
 
 
@@ -279,7 +294,14 @@ def _target(summaries: dict) -> dict:
     }
 
 
-def _report(content: dict, summaries: dict, curve: Path, panels: list[str], config: ExperimentConfig) -> str:
+def _report(
+    content: dict,
+    summaries: dict,
+    curve: Path,
+    panels: list[str],
+    network_input: Path | None,
+    config: ExperimentConfig,
+) -> str:
     t = content["timings"]
     target = content["target"]
     lines = [
@@ -325,16 +347,33 @@ def _report(content: dict, summaries: dict, curve: Path, panels: list[str], conf
             f"Left-right consistency of E_EAA on the test frames: PSNR {consistency['psnr']:.2f} dB, "
             f"SSIM {consistency['ssim']:.4f}.",
         ]
+    if network_input is not None:
+        lines += [
+            "",
+            "## What the network sees",
+            "",
+            "Four channels of the mixed-density event stack, the motion confidence map and the EAA "
+            "module's event frame E_EAA of the left camera (explained in the package's docs/representations.md).",
+            "",
+            f"![network input](figures/{network_input.name})",
+        ]
     lines += [
         "",
         "## Timings",
         "",
-        "| Stage | Seconds |",
+        "| Stage | Time |",
         "|---|---|",
-        *[f"| {name} | {value:.1f} |" for name, value in t.items()],
+        *[_timing_row(name, value) for name, value in t.items()],
         "",
         f"Config: `configs/demo.yaml` (data `{config.data.root}`, crop {config.data.crop}, "
         f"N_e {config.data.representation.num_events}, batch {config.train.batch_size}, lr {config.optim.lr}).",
         "",
     ]
     return "\n".join(lines)
+
+
+def _timing_row(name: str, value: float) -> str:
+    """A row of the timings table; names end in their unit (``_s`` or ``_ms_per_frame``)."""
+    if name.endswith("_ms_per_frame"):
+        return f"| {name.removesuffix('_ms_per_frame').replace('_', ' ')} per frame | {value:.1f} ms |"
+    return f"| {name.removesuffix('_s').replace('_', ' ')} | {value:.1f} s |"

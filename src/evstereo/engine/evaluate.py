@@ -15,7 +15,7 @@ from evstereo.engine.inference import FramePrediction, evaluate_model
 from evstereo.engine.loading import load_trained_model
 from evstereo.engine.report import consistency_summary, disparity_summary, evaluation_markdown
 from evstereo.io_utils import atomic_write_text
-from evstereo.viz import result_panels, save_panels
+from evstereo.viz import Panel, result_panels, save_panels
 
 
 def mes_event_counts(mes: np.ndarray) -> np.ndarray:
@@ -35,6 +35,22 @@ def frame_figure(frame: FramePrediction, path: Path, max_disparity: float) -> Pa
         max_disparity,
     )
     return save_panels(path, panels, columns=3, title=f"{frame.sequence} @ {frame.timestamp_us} us")
+
+
+def network_input_figure(frame: FramePrediction, path: Path) -> Path:
+    """What the network sees of one frame: four MES channels, the motion map and E_EAA (left view)."""
+    mes = frame.left_mes
+    levels = sorted({0, mes.shape[0] // 3, (2 * mes.shape[0]) // 3, mes.shape[0] - 1})
+    panels = [
+        Panel(f"MES channel {level} (newest N_e/{2**level} events)", mes[level], "bwr", -1.0, 1.0, "polarity")
+        for level in levels
+    ]
+    panels.append(Panel("motion confidence map M", frame.left_motion, "gray", 0.0, 1.0, "confidence"))
+    if frame.eaa_left is not None:
+        panels.append(Panel("E_EAA = sum_l W_l * MES_l", frame.eaa_left, "bwr", -1.0, 1.0, "E_EAA"))
+    return save_panels(
+        path, panels, columns=3, title=f"network input, {frame.sequence} @ {frame.timestamp_us} us"
+    )
 
 
 def evaluate_checkpoint(

@@ -1,0 +1,71 @@
+from dataclasses import dataclass, field
+from typing import Literal
+
+import pytest
+
+from evstereo.config import ConfigError, apply_overrides, diff, from_dict, load_yaml, save_yaml, to_dict
+
+
+@dataclass(frozen=True)
+class Inner:
+    rate: float = 0.5
+    size: tuple[int, int] = (3, 4)
+
+
+@dataclass(frozen=True)
+class Outer:
+    name: str = "x"
+    count: int = 1
+    mode: Literal["a", "b"] = "a"
+    limit: float | None = None
+    inner: Inner = field(default_factory=Inner)
+
+
+def test_round_trip_through_yaml(tmp_path):
+    config = Outer(name="y", count=3, inner=Inner(rate=0.25, size=(5, 6)))
+    path = save_yaml(config, tmp_path / "c.yaml")
+    assert load_yaml(Outer, path) == config
+
+
+def test_overrides_parse_values_as_yaml_and_numbers_with_exponents():
+    config = apply_overrides(
+        Outer(), ["count=7", "inner.size=[1, 2]", "inner.rate=3e-3", "limit=null", "mode=b"]
+    )
+    assert config == Outer(count=7, mode="b", inner=Inner(rate=0.003, size=(1, 2)))
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"cuont": 1}, "unknown config key 'cuont'; known keys: count, inner, limit, mode, name"),
+        ({"count": "many"}, "count: expected an integer, got 'many'"),
+        ({"count": True}, "count: expected an integer"),
+        ({"mode": "c"}, r"mode: must be one of \['a', 'b'\]"),
+        ({"inner": {"size": [1, 2, 3]}}, r"inner.size: expected 2 values, got 3"),
+        ({"inner": {"rate": "fast"}}, "inner.rate: expected a number, got 'fast'"),
+    ],
+)
+def test_bad_values_name_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(Outer, data)
+
+
+def test_bad_override_names_the_key():
+    with pytest.raises(ConfigError, match="unknown config key 'inner.speed'"):
+        apply_overrides(Outer(), ["inner.speed=1"])
+    with pytest.raises(ConfigError, match="must look like key=value"):
+        apply_overrides(Outer(), ["count"])
+
+
+def test_diff_lists_every_difference():
+    a = to_dict(Outer())
+    b = to_dict(Outer(count=2, inner=Inner(rate=1.0)))
+    assert diff(a, b) == ["count: 1 != 2", "inner.rate: 0.5 != 1.0"]
+
+
+def test_missing_and_invalid_files(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_yaml(Outer, tmp_path / "absent.yaml")
+    (tmp_path / "bad.yaml").write_text("name: [unclosed")
+    with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
+        load_yaml(Outer, tmp_path / "bad.yaml")
