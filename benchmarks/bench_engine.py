@@ -28,7 +28,7 @@ from evstereo.data import DsecStereo, expand_mes_batch
 from evstereo.engine.demo import demo_config
 from evstereo.engine.inference import autocast, predict_frames, to_device
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model
+from evstereo.models import create_model, random_batch
 from evstereo.synthetic import generate
 
 WARMUP_STEPS = 3
@@ -99,14 +99,7 @@ def gpu_throughput(steps: int) -> list[str]:
     device = torch.device("cuda")
     model = create_model("paper").to(device).train()
     b, h, w = 4, 432, 576
-    batch = {
-        "left_mes": torch.randint(-1, 2, (b, 10, h, w), device=device).float(),
-        "right_mes": torch.randint(-1, 2, (b, 10, h, w), device=device).float(),
-        "left_motion": torch.rand(b, 1, h, w, device=device),
-        "right_motion": torch.rand(b, 1, h, w, device=device),
-        "disparity": torch.rand(b, 1, h, w, device=device) * 150,
-        "valid": torch.ones(b, 1, h, w, dtype=torch.bool, device=device),
-    }
+    batch = random_batch(b, h, w, max_disparity=150.0, device=device)
     loss_config = LossConfig(max_disparity=model.config.max_disparity)
     lines = []
     for amp in ("off", "bf16"):

@@ -41,7 +41,7 @@ import torch.nn.functional as F
 
 from common import machine_description
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model
+from evstereo.models import create_model, random_batch
 from evstereo.models.ops import ms_deform_attn
 
 PAPER_SIZE = (480, 640)
@@ -66,24 +66,6 @@ def peak_rss_bytes() -> int:
             if line.startswith("VmHWM:"):
                 return int(line.split()[1]) * 1024
     raise RuntimeError("no VmHWM in /proc/self/status")
-
-
-def random_batch(b: int, h: int, w: int, channels: int = 10, seed: int = 0) -> dict[str, torch.Tensor]:
-    """Sparse MES (30 % of pixels carry a polarity), motion maps, ground truth."""
-    gen = torch.Generator().manual_seed(seed)
-
-    def mes():
-        sign = torch.randint(0, 2, (b, channels, h, w), generator=gen).float() * 2 - 1
-        return sign * (torch.rand(b, channels, h, w, generator=gen) < 0.3)
-
-    return {
-        "left_mes": mes(),
-        "right_mes": mes(),
-        "left_motion": torch.rand(b, 1, h, w, generator=gen),
-        "right_motion": torch.rand(b, 1, h, w, generator=gen),
-        "disparity": torch.rand(b, 1, h, w, generator=gen) * 40 + 1,
-        "valid": torch.ones(b, 1, h, w, dtype=torch.bool),
-    }
 
 
 def straightforward_ms_deform_attn(value, spatial_shapes, sampling_locations, attention_weights):

@@ -7,6 +7,7 @@ import torch
 
 from evstereo.losses import LossConfig, compute_loss
 from evstereo.models import create_model
+from evstereo.models import random_batch as example_batch
 
 VARIANTS = {
     "full": {},
@@ -16,21 +17,8 @@ VARIANTS = {
 }
 
 
-def random_batch(b=2, h=24, w=40, channels=10, seed=0):
-    gen = torch.Generator().manual_seed(seed)
-
-    def mes():
-        sign = torch.randint(0, 2, (b, channels, h, w), generator=gen).float() * 2 - 1
-        return sign * (torch.rand(b, channels, h, w, generator=gen) < 0.3)
-
-    return {
-        "left_mes": mes(),
-        "right_mes": mes(),
-        "left_motion": torch.rand(b, 1, h, w, generator=gen),
-        "right_motion": torch.rand(b, 1, h, w, generator=gen),
-        "disparity": torch.rand(b, 1, h, w, generator=gen) * 20 + 1,
-        "valid": torch.rand(b, 1, h, w, generator=gen) > 0.1,
-    }
+def random_batch(b=2, h=24, w=40, seed=0):
+    return example_batch(b, h, w, max_disparity=20.0, valid_fraction=0.9, seed=seed)
 
 
 @pytest.mark.parametrize("size", [(24, 48), (37, 53), (13, 29)])
@@ -166,3 +154,13 @@ def test_disparities_stay_float32_under_bfloat16_autocast():
     assert all(p.dtype == torch.float32 for p in out["pyramid"])
     assert torch.isfinite(total)
     total.backward()
+
+
+def test_example_batch_follows_the_input_contract_and_its_seed():
+    batch = example_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
+    assert batch["left_mes"].shape == (2, 6, 16, 24) and batch["left_motion"].shape == (2, 1, 16, 24)
+    assert set(batch["left_mes"].unique().tolist()) == {-1.0, 0.0, 1.0}
+    assert 1 <= batch["disparity"].min() and batch["disparity"].max() < 31
+    assert batch["valid"].dtype == torch.bool and 0.4 < batch["valid"].float().mean() < 0.6
+    again = example_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
+    assert all(torch.equal(batch[k], again[k]) for k in batch)

@@ -1,1 +1,12 @@
 """Subcommands of the ``evstereo`` command, one module each (see :mod:`evstereo.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_override_option(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--set KEY=VALUE`` (repeatable), collected into ``args.overrides``."""
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help
+    )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.commands import add_override_option
 from evstereo.engine.demo import CPU_MINUTES, GPU_MINUTES, PRESET_CONFIGS, run_demo
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"
@@ -25,14 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="demo",
         help="synthetic preset (tiny: a smoke run)",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override configs/demo.yaml, e.g. --set train.batch_size=8",
-    )
+    add_override_option(parser, "override configs/demo.yaml, e.g. --set train.batch_size=8")
 
 
 def run(args: argparse.Namespace) -> int:

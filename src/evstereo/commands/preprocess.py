@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.commands import add_override_option
 from evstereo.data.cache import preprocess
 from evstereo.data.config import load_data_config
 from evstereo.data.splits import SPLIT_NAMES
@@ -19,14 +20,7 @@ HELP = "cache the event representations (MES, motion maps) of a data config's sp
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", metavar="CONFIG", help="YAML with a data: section, or a data config itself")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a data config value, e.g. --set cache_dir=/tmp/cache (repeatable)",
-    )
+    add_override_option(parser, "override a data config value, e.g. --set cache_dir=/tmp/cache (repeatable)")
     parser.add_argument(
         "--splits",
         nargs="+",

@@ -6,6 +6,7 @@ import argparse
 import time
 
 from evstereo.cli import CommandError
+from evstereo.commands import add_override_option
 from evstereo.config import ConfigError, apply_overrides
 from evstereo.synthetic import PRESET_NAMES, generate, get_preset, read_meta
 
@@ -21,13 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
     parser.add_argument("--preview", action="store_true", help="also write preview/<seq>.png per sequence")
     parser.add_argument("--force", action="store_true", help="replace an existing synthetic data set in DIR")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a preset parameter, e.g. --set dataset.num_train_sequences=4 (repeatable)",
+    add_override_option(
+        parser, "override a preset parameter, e.g. --set dataset.num_train_sequences=4 (repeatable)"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from evstereo.cli import CommandError
+from evstereo.commands import add_override_option
 from evstereo.engine.config import load_experiment
 from evstereo.engine.trainer import TrainingDiverged, train
 
@@ -18,14 +19,7 @@ HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP thro
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", nargs="?", help="experiment config YAML (see configs/)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set optim.lr=1e-3 --set model.use_mga=false",
-    )
+    add_override_option(parser, "override a config value, e.g. --set optim.lr=1e-3 --set model.use_mga=false")
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<config name>)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
 

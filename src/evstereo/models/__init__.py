@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from evstereo.models.config import PRESETS, ModelConfig, build_config
 from evstereo.models.evmgdispnet import EVMGDispNet
+from evstereo.models.example_input import random_batch
 
 
 def create_model(preset_or_config: str | ModelConfig = "paper", **overrides) -> EVMGDispNet:
@@ -24,4 +25,4 @@ def create_model(preset_or_config: str | ModelConfig = "paper", **overrides) -> 
     return EVMGDispNet(build_config(preset_or_config, **overrides))
 
 
-__all__ = ["PRESETS", "EVMGDispNet", "ModelConfig", "create_model"]
+__all__ = ["PRESETS", "EVMGDispNet", "ModelConfig", "create_model", "random_batch"]
