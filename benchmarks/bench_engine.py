@@ -3,7 +3,7 @@
 CPU: the `small` model on the synthetic `demo` preset exactly as `configs/demo.yaml` trains it
 (DataLoader workers, int8 MES codes expanded on the device), against the same optimiser steps on
 one batch held in memory (the compute alone: the ratio is what loading costs), and evaluation of
-whole 144x192 frames. GPU (when there is one): the `paper` model on 432x576 crops, batch 4,
+whole 192x144 frames. GPU (when there is one): the `paper` model on 432x576 crops, batch 4,
 float32 and bfloat16 autocast, on random inputs (the GPU's speed, not the disk's).
 
     python benchmarks/bench_engine.py [--data DIR] [--steps 30] [--workers 1]
@@ -81,17 +81,20 @@ def train_throughput(config, steps: int, workers: int) -> dict:
 
 
 def eval_throughput(config, frames: int) -> dict:
-    """Frames per second of ``predict_frames`` on whole test frames (loading included), after 2 warm-up frames."""
+    """Frames per second of ``predict_frames`` on ``frames`` whole test frames (loading included), after 2 warm-up frames."""
     test_set = DsecStereo.from_config(config.data, config.data.test_split, augment=False)
     model = create_model(config.model).eval()
-    indices = list(range(min(frames + 2, len(test_set))))
-    start = None
-    count = 0
-    for count, _ in enumerate(predict_frames(model, test_set, torch.device("cpu"), indices=indices), 1):
-        if count == 2:
-            start = time.perf_counter()
-    seconds = time.perf_counter() - start
-    return {"frames_per_s": (count - 2) / seconds, "size": f"{test_set.width}x{test_set.height}"}
+    cpu = torch.device("cpu")
+    for _ in predict_frames(model, test_set, cpu, indices=list(range(min(2, len(test_set))))):
+        pass
+    indices = list(range(min(frames, len(test_set))))
+    start = time.perf_counter()
+    for _ in predict_frames(model, test_set, cpu, indices=indices):
+        pass
+    return {
+        "frames_per_s": len(indices) / (time.perf_counter() - start),
+        "size": f"{test_set.width}x{test_set.height}",
+    }
 
 
 def gpu_throughput(steps: int) -> list[str]:

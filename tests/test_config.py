@@ -43,6 +43,7 @@ def test_overrides_parse_values_as_yaml_and_numbers_with_exponents():
         ({"mode": "c"}, r"mode: must be one of \['a', 'b'\]"),
         ({"inner": {"size": [1, 2, 3]}}, r"inner.size: expected 2 values, got 3"),
         ({"inner": {"rate": "fast"}}, "inner.rate: expected a number, got 'fast'"),
+        ({"inner": {"rate": "nan"}}, "inner.rate: expected a number, got 'nan'"),
     ],
 )
 def test_bad_values_name_the_key(data, message):

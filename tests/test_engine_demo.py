@@ -3,10 +3,12 @@
 import json
 
 import cv2
+import pytest
 
 from evstereo.cli import main
 
 
+@pytest.mark.slow
 def test_demo_on_the_tiny_preset_writes_report_metrics_pictures_and_a_usable_checkpoint(
     tiny_tree, tmp_path, capsys
 ):

@@ -6,8 +6,7 @@ import pytest
 import torch
 
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model
-from evstereo.models import random_batch as example_batch
+from evstereo.models import create_model, random_batch
 
 VARIANTS = {
     "full": {},
@@ -17,15 +16,15 @@ VARIANTS = {
 }
 
 
-def random_batch(b=2, h=24, w=40, seed=0):
-    return example_batch(b, h, w, max_disparity=20.0, valid_fraction=0.9, seed=seed)
+def small_batch(b=2, h=24, w=40, seed=0):
+    return random_batch(b, h, w, max_disparity=20.0, valid_fraction=0.9, seed=seed)
 
 
 @pytest.mark.parametrize("size", [(24, 48), (37, 53), (13, 29)])
 def test_outputs_have_the_input_size_whatever_it_is(size):
     h, w = size
     model = create_model("small")
-    batch = random_batch(2, h, w)
+    batch = small_batch(2, h, w)
     model.train()
     out = model(batch)
     for key in ("disparity", "eaa_left", "eaa_right"):
@@ -46,7 +45,7 @@ def test_outputs_have_the_input_size_whatever_it_is(size):
 def test_eval_mode_is_deterministic(inference):
     torch.manual_seed(0)
     model = create_model("small", inference=inference, mga_dropout=0.5).eval()
-    batch = random_batch(1, 24, 48)
+    batch = small_batch(1, 24, 48)
     with torch.no_grad():
         first, second = model(batch), model(batch)
     for key in first:
@@ -60,7 +59,7 @@ def test_winner_take_all_is_used_only_at_inference():
     soft = create_model("small").eval()
     wta = create_model("small", inference="wta").eval()
     wta.load_state_dict(soft.state_dict())
-    batch = random_batch(1, 24, 48)
+    batch = small_batch(1, 24, 48)
     with torch.no_grad():
         assert not torch.equal(soft(batch)["disparity"], wta(batch)["disparity"])
     soft.train()
@@ -83,7 +82,7 @@ def perturb_parameters(model, scale=0.05, seed=0):
 def test_every_parameter_receives_a_finite_gradient(variant):
     torch.manual_seed(0)
     model = create_model("small", **VARIANTS[variant]).train()
-    batch = random_batch()
+    batch = small_batch()
     loss_config = LossConfig(census_weight=0.1, max_disparity=48)
 
     total, _ = compute_loss(model(batch), batch, loss_config)
@@ -124,7 +123,7 @@ def test_variants_build_from_the_same_modules():
 def test_the_census_loss_sends_a_gradient_into_the_eaa_weights():
     torch.manual_seed(0)
     model = create_model("small").train()
-    batch = random_batch()
+    batch = small_batch()
     outputs = model(batch)
     only_census = LossConfig(census_weight=1.0, pyramid_weights=(0.0, 0.0, 0.0, 0.0, 0.0), max_disparity=48)
     total, parts = compute_loss(outputs, batch, only_census)
@@ -139,14 +138,14 @@ def test_the_census_loss_sends_a_gradient_into_the_eaa_weights():
 
 def test_the_model_never_needs_the_ground_truth():
     model = create_model("small").train()
-    batch = random_batch()
+    batch = small_batch()
     del batch["disparity"], batch["valid"]
     assert model(batch)["disparity"].shape == (2, 1, 24, 40)
 
 
 def test_disparities_stay_float32_under_bfloat16_autocast():
     model = create_model("small").train()
-    batch = random_batch(1, 24, 48)
+    batch = small_batch(1, 24, 48)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = model(batch)
         total, _ = compute_loss(out, batch, LossConfig(max_disparity=48))
@@ -156,11 +155,11 @@ def test_disparities_stay_float32_under_bfloat16_autocast():
     total.backward()
 
 
-def test_example_batch_follows_the_input_contract_and_its_seed():
-    batch = example_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
+def test_random_batch_follows_the_input_contract_and_its_seed():
+    batch = random_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
     assert batch["left_mes"].shape == (2, 6, 16, 24) and batch["left_motion"].shape == (2, 1, 16, 24)
     assert set(batch["left_mes"].unique().tolist()) == {-1.0, 0.0, 1.0}
     assert 1 <= batch["disparity"].min() and batch["disparity"].max() < 31
     assert batch["valid"].dtype == torch.bool and 0.4 < batch["valid"].float().mean() < 0.6
-    again = example_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
+    again = random_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
     assert all(torch.equal(batch[k], again[k]) for k in batch)

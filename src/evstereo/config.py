@@ -14,6 +14,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import types
 import typing
@@ -124,11 +125,13 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
         return value
     if hint is float:
         if isinstance(value, str):
-            # YAML 1.1 reads "1e-3" (no dot) as a string: accept what float() accepts.
+            # YAML 1.1 reads "1e-3" (no dot) as a string: accept a finite number written so.
             try:
-                return float(value)
+                number = float(value)
             except ValueError:
-                pass
+                number = math.nan
+            if math.isfinite(number):
+                return number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -28,7 +28,7 @@ def machine_description() -> str:
         f"cores: {os.cpu_count()}",
         f"Python {platform.python_version()}",
         f"NumPy {numpy.__version__}",
-        f"torch {torch.__version__} ({torch.get_num_threads()} threads)",
+        f"torch {torch.__version__} ({torch.get_num_threads()} thread{'s' if torch.get_num_threads() != 1 else ''})",
     ]
     parts.append(f"GPU: {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no GPU")
     return ", ".join(parts)

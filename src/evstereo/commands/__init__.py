@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 
-def add_override_option(parser: argparse.ArgumentParser, help: str) -> None:
+def add_override_option(parser: argparse.ArgumentParser, description: str) -> None:
     """``--set KEY=VALUE`` (repeatable), collected into ``args.overrides``."""
     parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=description
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from evstereo.commands import add_override_option
-from evstereo.engine.demo import CPU_MINUTES, GPU_MINUTES, PRESET_CONFIGS, run_demo
+from evstereo.engine.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"
 
@@ -14,7 +14,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--minutes",
         type=float,
-        help=f"training budget in minutes (default {CPU_MINUTES:g} on CPU, {GPU_MINUTES:g} on a GPU)",
+        help=(
+            f"training budget in minutes (default {DEFAULT_MINUTES['demo']['cpu']:g} on CPU, "
+            f"{DEFAULT_MINUTES['demo']['cuda']:g} on a GPU; {DEFAULT_MINUTES['tiny']['cpu']:g} for --preset tiny)"
+        ),
     )
     parser.add_argument("--out", default="evstereo_demo", help="output folder (default: evstereo_demo)")
     parser.add_argument("--data", help="the demo data set (generated there if absent; default: OUT/data)")
@@ -26,7 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="demo",
         help="synthetic preset (tiny: a smoke run)",
     )
-    add_override_option(parser, "override configs/demo.yaml, e.g. --set train.batch_size=8")
+    add_override_option(
+        parser,
+        "override the preset's config (configs/demo.yaml), e.g. --set optim.lr=3e-3 "
+        "(seed, data root, device and budget come from the options above)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

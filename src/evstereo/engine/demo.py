@@ -40,13 +40,13 @@ from evstereo.metrics import MetricsTable, image_errors
 from evstereo.synthetic import generate, read_meta
 from evstereo.system_info import machine_description
 
-CPU_MINUTES = 10.0
-GPU_MINUTES = 20.0
+#: The default training budget in minutes of each synthetic preset, on CPU and on a GPU.
+DEFAULT_MINUTES = {"demo": {"cpu": 10.0, "cuda": 20.0}, "tiny": {"cpu": 1.0, "cuda": 1.0}}
 SGBM_TUNING_FRAMES = 24
 NUM_PANELS = 4
 
 
-#: The experiment config each synthetic preset is trained with (``tiny`` gives a one-minute smoke run).
+#: The experiment config each synthetic preset is trained with (``tiny``: a smoke run of a minute).
 PRESET_CONFIGS = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
 
 
@@ -82,12 +82,14 @@ def _count_images(dataset: DsecStereo, index: int) -> tuple[np.ndarray, np.ndarr
 
 
 def _ground_truth(dataset: DsecStereo, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth disparity (H, W) float32 of sample ``index`` and its validity mask (H, W) (> 0)."""
     number, frame = dataset.locate(index)
     disparity = dataset.sequences[number].disparity(frame)
     return disparity, disparity > 0
 
 
 def _spread_indices(count: int, wanted: int) -> list[int]:
+    """At most ``wanted`` indices of ``range(count)``, evenly spread, first and last included."""
     return sorted({int(i) for i in np.linspace(0, count - 1, min(count, wanted))})
 
 
@@ -178,21 +180,20 @@ def run_demo(
 
     Args:
         out_dir: where the report, metrics, pictures, the run and (by default) the data go.
-        minutes: training budget; default 10 on CPU, 20 on a GPU.
+        minutes: training budget; default :data:`DEFAULT_MINUTES` (``demo``: 10 on CPU, 20 on a GPU).
         device: ``auto``, ``cpu`` or ``cuda``.
         data_dir: the demo data set (generated there if absent); default ``out_dir/data``.
         seed: seed of the data set and of training.
-        overrides: ``key=value`` changes to ``configs/demo.yaml``.
+        overrides: ``key=value`` changes to the preset's config (``configs/demo.yaml``); the seed,
+            ``data.root``, ``train.device`` and the time budget come from the other arguments.
         preset: the synthetic preset: ``demo``, or ``tiny`` for a smoke run of a minute.
     """
     out = Path(out_dir)
     timings: dict[str, float] = {}
     started = time.perf_counter()
     torch_device = resolve_device(device)
-    minutes = (
-        minutes if minutes is not None else (GPU_MINUTES if torch_device.type == "cuda" else CPU_MINUTES)
-    )
     config = apply_overrides(demo_config(preset), list(overrides))
+    minutes = minutes if minutes is not None else DEFAULT_MINUTES[preset][torch_device.type]
     root, timings["data_generation_s"] = _ensure_data(
         Path(data_dir) if data_dir else out / "data", preset, seed
     )
@@ -214,12 +215,13 @@ def run_demo(
     test_set = DsecStereo.from_config(trained_config.data, trained_config.data.test_split, augment=False)
     panel_indices = set(_spread_indices(len(test_set), NUM_PANELS))
     frames: list[FramePrediction] = []
-    seen = [0]
+    seen = 0
 
     def keep_for_panels(frame: FramePrediction) -> None:
-        if seen[0] in panel_indices:
+        nonlocal seen
+        if seen in panel_indices:
             frames.append(frame)
-        seen[0] += 1
+        seen += 1
 
     start = time.perf_counter()
     evaluation = evaluate_model(model, test_set, torch_device, on_frame=keep_for_panels)
@@ -240,12 +242,16 @@ def run_demo(
         network_input = network_input_figure(frames[-1], out / "figures" / "network_input.png")
     curve = _curve_png(out / "figures" / "training_curve.png", read_metrics(run_dir / "metrics.jsonl"))
 
-    summaries = {"ev_mgdispnet_small": evaluation.table.overall()}
+    model_method = f"ev_mgdispnet_{trained_config.model.preset}"
+    summaries = {model_method: evaluation.table.overall()}
     summaries.update({name: table.overall() for name, table in baseline_tables.items()})
     timings["total_s"] = time.perf_counter() - started
     content = {
         "evstereo_version": evstereo.__version__,
         "machine": f"{machine_description()}; trained on {torch_device}",
+        "preset": preset,
+        "config": PRESET_CONFIGS[preset],
+        "model_method": model_method,
         "data": str(root),
         "test_split": trained_config.data.test_split,
         "test_frames": len(test_set),
@@ -264,7 +270,7 @@ def run_demo(
         "baselines": baseline_info,
         "timings": timings,
     }
-    content["target"] = _target(summaries)
+    content["target"] = _target(summaries, model_method)
     atomic_write_text(out / "metrics.json", json.dumps(content, indent=2))
     atomic_write_text(
         out / "report.md", _report(content, summaries, curve, panels, network_input, trained_config)
@@ -272,9 +278,9 @@ def run_demo(
     return content
 
 
-def _target(summaries: dict) -> dict:
+def _target(summaries: dict, model_method: str) -> dict:
     """The demo's bar: model MAE <= SGBM / 2 and <= median / 4, at >= 90 % density."""
-    model = summaries["ev_mgdispnet_small"]["pooled"]
+    model = summaries[model_method]["pooled"]
     sgbm = summaries["sgbm"]["pooled"]
     filled = summaries["sgbm_filled"]["pooled"]
     median = summaries["median"]["pooled"]
@@ -307,9 +313,9 @@ def _report(
     lines = [
         "# evstereo demo",
         "",
-        f"EV-MGDispNet (`small` preset) trained for {t['training_s'] / 60:.1f} min "
+        f"EV-MGDispNet (`{config.model.preset}` preset) trained for {t['training_s'] / 60:.1f} min "
         f"({content['training']['steps']} steps, stopped: {content['training']['stopped']}) on the synthetic "
-        f"`demo` set, evaluated on its {content['test_frames']} held-out test frames "
+        f"`{content['preset']}` set, evaluated on its {content['test_frames']} held-out test frames "
         f"(sequences never seen in training). Machine: {content['machine']}.",
         "",
         "## Disparity errors on the test sequences",
@@ -319,7 +325,7 @@ def _report(
         "",
         "| Method | MAE | RMSE | 1PE | 2PE | Density |",
         "|---|---|---|---|---|---|",
-        _row("EV-MGDispNet small (ours)", summaries["ev_mgdispnet_small"]),
+        _row(f"EV-MGDispNet {config.model.preset} (ours)", summaries[content["model_method"]]),
         _row("StereoSGBM on event counts (its own pixels)", summaries["sgbm"]),
         _row("StereoSGBM, holes filled", summaries["sgbm_filled"]),
         _row(f"Constant median ({content['baselines']['median_disparity_px']:.2f} px)", summaries["median"]),
@@ -365,7 +371,8 @@ def _report(
         "|---|---|",
         *[_timing_row(name, value) for name, value in t.items()],
         "",
-        f"Config: `configs/demo.yaml` (data `{config.data.root}`, crop {config.data.crop}, "
+        f"Config: `{content['config']}` (data `{config.data.root}`, "
+        f"{'whole frames' if config.data.crop is None else f'crops {config.data.crop}'}, "
         f"N_e {config.data.representation.num_events}, batch {config.train.batch_size}, lr {config.optim.lr}).",
         "",
     ]

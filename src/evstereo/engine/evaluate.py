@@ -18,7 +18,7 @@ from evstereo.io_utils import atomic_write_text
 from evstereo.viz import Panel, result_panels, save_panels
 
 
-def mes_event_counts(mes: np.ndarray) -> np.ndarray:
+def newest_polarity_image(mes: np.ndarray) -> np.ndarray:
     """(2, H, W) OFF / ON indicator of the newest event per pixel, from MES channel 0 (L, H, W)."""
     return np.stack([(mes[0] < 0), (mes[0] > 0)]).astype(np.float32)
 
@@ -26,7 +26,7 @@ def mes_event_counts(mes: np.ndarray) -> np.ndarray:
 def frame_figure(frame: FramePrediction, path: Path, max_disparity: float) -> Path:
     """Write the paper Fig. 4 panels of one frame to ``path``."""
     panels = result_panels(
-        mes_event_counts(frame.left_mes),
+        newest_polarity_image(frame.left_mes),
         frame.eaa_left,
         frame.left_motion,
         frame.disparity,
@@ -38,7 +38,11 @@ def frame_figure(frame: FramePrediction, path: Path, max_disparity: float) -> Pa
 
 
 def network_input_figure(frame: FramePrediction, path: Path) -> Path:
-    """What the network sees of one frame: four MES channels, the motion map and E_EAA (left view)."""
+    """What the network sees of one frame (left view), written to ``path``.
+
+    Up to four MES channels of ``frame.left_mes`` (L, H, W) (the first, the last and two between),
+    the motion map ``frame.left_motion`` (H, W) and, when the model has one, E_EAA (H, W).
+    """
     mes = frame.left_mes
     levels = sorted({0, mes.shape[0] // 3, (2 * mes.shape[0]) // 3, mes.shape[0] - 1})
     panels = [
