@@ -13,7 +13,7 @@ data:
   train_split: train
   val_split: ""
   test_split: test
-  crop: null  # whole 144x192 frames: crops of them cut objects and learn slower (docs/demo.md)
+  crop: null  # whole 192x144 frames: crops of them cut objects and learn slower (docs/demo.md)
   vflip_probability: 0.5
   num_workers: 1
   representation:
