@@ -2,7 +2,8 @@
 
 The tree is built in a hidden sibling folder (``.<name>.partial-`` and a random suffix from
 ``tempfile.mkdtemp``) and renamed to its final name only when every sequence and ``meta.yaml`` are
-written, so an interrupted run never leaves a tree that looks complete (the partial folder is removed on any error, including Ctrl-C).
+written, so an interrupted run never leaves a tree that looks complete (the partial folder is
+removed on any error, including Ctrl-C).
 
 Randomness: sequence ``i`` of split ``s`` draws from ``SeedSequence(seed, spawn_key=(s, i))``, so a
 sequence depends only on the seed, its split and its index, never on the number of workers.
