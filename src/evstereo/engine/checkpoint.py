@@ -1,19 +1,27 @@
-"""Checkpoints: written atomically, loadable on CPU, checked against the config that loads them.
+"""Checkpoints: written atomically, loaded safely onto the CPU, checked against the config that loads them.
 
 A checkpoint is a dict::
 
-    {"format": 1, "evstereo_version": "...", "config": <experiment config dict>,
+    {"format": 2, "evstereo_version": "...", "config": <experiment config dict>,
      "model": <state dict without "module." prefixes>, "optimizer": ..., "scheduler": ...,
      "epoch": int, "step": int, "batch_in_epoch": int, "rng": {...}, "metrics": {...}}
 
 ``epoch`` is the epoch in progress and ``batch_in_epoch`` how many of its batches are done, so a
 resumed run continues with the next batch.
+
+Loading never runs code from the file: :func:`safe_load` reads with ``torch.load(weights_only=True)``,
+which builds only tensors, numbers, strings, ``None`` and plain containers, and refuses anything
+else (a pickled object whose ``__reduce__`` would call a function) with a message naming the file.
+Every entry is stored in that form: the RNG states of Python, NumPy and torch as tensors and numbers
+(format 2; format 1 stored NumPy arrays and is refused).
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
+import re
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +31,8 @@ import evstereo
 from evstereo.config import diff
 from evstereo.io_utils import atomic_output
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
+_UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL (\S+)")
 
 
 class CheckpointError(ValueError):
@@ -42,9 +51,22 @@ def unwrap(model: torch.nn.Module) -> torch.nn.Module:
 
 
 def rng_states() -> dict:
+    """The RNG states of Python, NumPy (global), torch and CUDA, as tensors and numbers only."""
+    version, internal, gauss_next = random.getstate()
+    kind, keys, position, has_gauss, cached_gaussian = np.random.get_state()  # noqa: NPY002 - the global state other code may draw from
     states = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),  # noqa: NPY002 - the global state other code may draw from
+        "python": {
+            "version": int(version),
+            "state": torch.tensor(internal, dtype=torch.int64),
+            "gauss_next": gauss_next,
+        },
+        "numpy": {
+            "kind": str(kind),
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "position": int(position),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached_gaussian),
+        },
         "torch": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -52,12 +74,27 @@ def rng_states() -> dict:
     return states
 
 
-def restore_rng_states(states: dict) -> None:
-    random.setstate(states["python"])
-    np.random.set_state(states["numpy"])  # noqa: NPY002
-    torch.set_rng_state(states["torch"])
-    if "cuda" in states and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(states["cuda"])
+def restore_rng_states(states: dict, path: str | os.PathLike = "checkpoint") -> None:
+    """Set the RNG states saved by :func:`rng_states`; raises :class:`CheckpointError` naming ``path``."""
+    try:
+        python, numpy_state = states["python"], states["numpy"]
+        random.setstate((python["version"], tuple(python["state"].tolist()), python["gauss_next"]))
+        np.random.set_state(  # noqa: NPY002
+            (
+                numpy_state["kind"],
+                numpy_state["keys"].numpy().astype(np.uint32),
+                numpy_state["position"],
+                numpy_state["has_gauss"],
+                numpy_state["cached_gaussian"],
+            )
+        )
+        torch.set_rng_state(states["torch"])
+        if "cuda" in states and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(states["cuda"])
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        raise CheckpointError(
+            f"{path}: the saved RNG states are damaged ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
 def save_checkpoint(
@@ -87,20 +124,40 @@ def save_checkpoint(
         "metrics": dict(metrics or {}),
     }
     path = Path(path)
-    with atomic_output(path) as tmp:
-        torch.save(state, tmp)
+    # Through a Python file, a full disk raises OSError(ENOSPC), which atomic_output reports with the
+    # path; torch's own file writer would raise an opaque RuntimeError instead.
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        torch.save(state, f)
     return path
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """Read a checkpoint onto the CPU; raises :class:`CheckpointError` naming the file."""
+def safe_load(path: str | os.PathLike):
+    """What ``torch.load`` reads from ``path`` onto the CPU, building only tensors, numbers, strings,
+    ``None`` and plain containers: nothing in the file can run code while it loads.
+
+    Raises:
+        CheckpointError: naming the file: missing, unreadable, or holding other Python objects.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = _UNSUPPORTED_GLOBAL.search(str(exc))
+        what = f"the Python object {found.group(1)!r}" if found else "Python objects"
+        raise CheckpointError(
+            f"{path}: refused: it holds {what}, and evstereo loads only tensors, numbers, strings and "
+            "plain containers from a checkpoint (so that loading one cannot run code)"
+        ) from None
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """Read an evstereo checkpoint with :func:`safe_load`; raises :class:`CheckpointError` naming the file."""
+    path = Path(path)
+    state = safe_load(path)
     if not isinstance(state, dict) or "model" not in state or "config" not in state:
         raise CheckpointError(f"{path}: not an evstereo checkpoint (no 'model' / 'config' entries)")
     if state.get("format") != CHECKPOINT_FORMAT:
@@ -110,9 +167,13 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     return state
 
 
-def check_config(state: dict, config: dict, path: str | os.PathLike) -> None:
-    """Raise :class:`CheckpointError` listing every setting where the checkpoint's config differs."""
-    differences = diff(state["config"], config)
+def check_config(state: dict, config: dict, path: str | os.PathLike, ignore: tuple[str, ...] = ()) -> None:
+    """Raise :class:`CheckpointError` listing every setting where the checkpoint's config differs.
+
+    Args:
+        ignore: dotted keys allowed to differ (``"data.root"`` when the data moved).
+    """
+    differences = [d for d in diff(state["config"], config) if d.split(":", 1)[0] not in ignore]
     if differences:
         raise CheckpointError(
             f"{path}: checkpoint was written with another configuration "
@@ -122,10 +183,23 @@ def check_config(state: dict, config: dict, path: str | os.PathLike) -> None:
 
 def load_model_weights(model: torch.nn.Module, state: dict, path: str | os.PathLike) -> None:
     """Load ``state["model"]`` strictly; a mismatch names the missing and unexpected keys."""
+    if not isinstance(state["model"], dict) or not all(torch.is_tensor(v) for v in state["model"].values()):
+        raise CheckpointError(f"{path}: its 'model' entry is not a state dict of tensors")
     weights = {k.removeprefix("module."): v for k, v in state["model"].items()}
+    version = state.get("evstereo_version", "unknown")
+    expected = unwrap(model).state_dict()
+    wrong_shape = [
+        f"{k} {tuple(v.shape)} != {tuple(expected[k].shape)}"
+        for k, v in weights.items()
+        if k in expected and v.shape != expected[k].shape
+    ]
+    if wrong_shape:
+        raise CheckpointError(
+            f"{path}: weights do not fit this model (checkpoint from evstereo {version}); "
+            f"shapes (checkpoint != model): {wrong_shape[:3]}"
+        )
     result = unwrap(model).load_state_dict(weights, strict=False)
     if result.missing_keys or result.unexpected_keys:
-        version = state.get("evstereo_version", "unknown")
         raise CheckpointError(
             f"{path}: weights do not fit this model (checkpoint from evstereo {version}, this is "
             f"{evstereo.__version__}); missing: {result.missing_keys[:5]}, unexpected: {result.unexpected_keys[:5]}"
