@@ -1,0 +1,149 @@
+"""Exclusive locks on folders (``fcntl.flock``), and private staging folders for output built elsewhere.
+
+A lock is held through an open file descriptor: the kernel releases it when the process ends, however
+it ends (exit, exception, SIGKILL), so a lock is never stale after a crash. A lock file holds the PID
+of its holder, which a refused process names. Locks are advisory: they keep evstereo processes
+apart, not other programs.
+
+A staging folder (``PARENT/.NAME.partial-XXXXXXXX``) is where a command builds its output before
+moving it into place. Its creator holds a lock on the folder itself while it works, so a later run
+can tell an abandoned staging folder (its creator was killed) from one in use, and remove it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+#: The lock file of a folder that a command owns while it runs (a training run folder).
+LOCK_FILE = ".lock"
+PARTIAL_INFIX = ".partial-"
+
+
+class FolderInUseError(OSError):
+    """Another process holds the lock; the message names the folder and that process's PID."""
+
+
+class FolderLock:
+    """An exclusive lock on ``folder`` through ``folder/.lock``, held until :meth:`release`.
+
+    Args:
+        folder: the folder to lock (created if absent, with its parents).
+        what: how to call the folder's user in the refusal, e.g. ``"evstereo train"``.
+    """
+
+    def __init__(self, folder: str | os.PathLike, what: str = "another evstereo process"):
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_FILE
+        self.what = what
+        self._fd: int | None = None
+
+    def acquire(self) -> FolderLock:
+        """Take the lock now or raise :class:`FolderInUseError` (never waits)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise FolderInUseError(
+                f"{self.folder} is in use by {self.what} (PID {holder}); wait for it to end, "
+                "or choose another folder"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.ftruncate(self._fd, 0)
+            os.close(self._fd)  # closing the descriptor releases the lock
+            self._fd = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _lock_directory(path: Path) -> int | None:
+    """A descriptor of ``path`` holding an exclusive lock on it, or None when another holds one."""
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+class StagingFolder:
+    """A private, locked folder to build ``target``'s new content in.
+
+    ``path`` is ``location / f".{target.name}.partial-XXXXXXXX"`` (``location``: the folder that holds
+    ``target`` unless told); it is created at once, locked until :meth:`close`, and :meth:`discard`
+    removes it. Staging folders of ``target`` that killed runs left in ``location`` are removed first.
+    """
+
+    def __init__(self, target: str | os.PathLike, location: str | os.PathLike | None = None):
+        self.target = Path(target).absolute()
+        self.location = self.target.parent if location is None else Path(location).absolute()
+        self.location.mkdir(parents=True, exist_ok=True)
+        remove_abandoned_staging(self.target, self.location)
+        # Made under another name and locked before it takes the name that cleaners look for.
+        creating = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.creating-", dir=self.location))
+        self._fd = _lock_directory(creating)
+        self.path = self.location / (self.prefix(self.target) + creating.name.rsplit("-", 1)[1])
+        os.rename(creating, self.path)
+
+    @staticmethod
+    def prefix(target: Path) -> str:
+        return f".{target.name}{PARTIAL_INFIX}"
+
+    def close(self) -> None:
+        """Release the lock (after the content moved away, or before :meth:`discard`)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def discard(self) -> None:
+        """Remove the staging folder and whatever it holds."""
+        self.close()
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def remove_abandoned_staging(
+    target: str | os.PathLike, location: str | os.PathLike | None = None
+) -> list[Path]:
+    """Remove the staging folders of ``target`` in ``location`` (default: beside ``target``) whose
+    creator is gone (nobody holds their lock); returns them."""
+    target = Path(target).absolute()
+    location = target.parent if location is None else Path(location)
+    removed = []
+    if not location.is_dir():
+        return removed
+    for candidate in location.glob(f"{StagingFolder.prefix(target)}*"):
+        if not candidate.is_dir() or candidate.is_symlink():
+            continue
+        try:
+            fd = _lock_directory(candidate)
+        except OSError:  # removed meanwhile, or not readable
+            continue
+        if fd is None:
+            continue  # its creator is still at work
+        try:
+            shutil.rmtree(candidate, ignore_errors=True)
+            removed.append(candidate)
+        finally:
+            os.close(fd)
+    return removed
