@@ -1,5 +1,9 @@
 """``evstereo train CONFIG [--set key=value ...] [--out RUN_DIR]`` and ``evstereo train --resume RUN_DIR``.
 
+``--data-root NEW`` replaces ``data.root``; with ``--resume`` it continues a run whose data moved
+(nothing else may change). A run folder is locked while a run trains in it: a second run there is
+refused with the PID of the first.
+
 Under ``torchrun --nproc_per_node N -m evstereo train ...`` every process runs this command and the
 run is data-parallel (DDP); the batch size in the config is the total over all processes.
 """
@@ -22,6 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_override_option(parser, "override a config value, e.g. --set optim.lr=1e-3 --set model.use_mga=false")
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<config name>)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
+    parser.add_argument(
+        "--data-root",
+        type=Path,
+        metavar="ROOT",
+        help="the data set's root (data.root); with --resume: continue a run whose data moved",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         run_dir = args.out or Path("runs") / config.name
     try:
-        result = train(config, run_dir, resume=args.resume is not None)
+        result = train(config, run_dir, resume=args.resume is not None, data_root=args.data_root)
     except TrainingDiverged as exc:
         raise CommandError(str(exc)) from exc
     print(

@@ -6,6 +6,9 @@ RUN_DIR/tensorboard/           TensorBoard event files (when the tensorboard pac
 RUN_DIR/checkpoints/last.pt    the newest checkpoint (every epoch, and every N steps if asked)
 RUN_DIR/checkpoints/best.pt    the checkpoint with the lowest validation MAE
 RUN_DIR/checkpoints/epoch_NNN.pt   per-epoch checkpoints, with train.keep_epoch_checkpoints
+RUN_DIR/.lock                  held (fcntl.flock) by the process training in the folder; holds its PID
+
+Non-finite numbers are written to metrics.jsonl as ``null``: every line is standard JSON.
 """
 
 from __future__ import annotations
@@ -15,6 +18,9 @@ import math
 import os
 import warnings
 from pathlib import Path
+
+from evstereo.io_utils import json_text, remove_leftover_temporaries
+from evstereo.locking import FolderLock
 
 
 class RunDirectory:
@@ -29,14 +35,25 @@ class RunDirectory:
         self.best = self.checkpoints / "best.pt"
         self._writer = writer
         self._tensorboard = None
+        self.lock = FolderLock(self.root, "another evstereo train")
 
     def epoch_checkpoint(self, epoch: int) -> Path:
         return self.checkpoints / f"epoch_{epoch:03d}.pt"
 
+    def holds_run(self) -> bool:
+        """Whether a run started here (its config, metrics or a checkpoint exist)."""
+        return self.config.exists() or self.metrics.exists() or self.last.exists()
+
     def open(self) -> None:
+        """Create the folders, remove what a killed run left half-written, start TensorBoard.
+
+        Call it while holding :attr:`lock`.
+        """
         if not self._writer:
             return
         self.checkpoints.mkdir(parents=True, exist_ok=True)
+        remove_leftover_temporaries(self.checkpoints, ["*.pt"])
+        remove_leftover_temporaries(self.root, (self.config.name, self.metrics.name))
         try:
             from torch.utils.tensorboard import SummaryWriter
         except ImportError:
@@ -50,7 +67,7 @@ class RunDirectory:
         """Append one record to metrics.jsonl (flushed at once) and its numbers to TensorBoard."""
         if not self._writer:
             return
-        line = json.dumps({k: _jsonable(v) for k, v in record.items()})
+        line = json_text(record)
         with open(self.metrics, "a") as f:
             f.write(line + "\n")
         if self._tensorboard is not None:
@@ -76,11 +93,3 @@ def read_metrics(path: str | os.PathLike) -> list[dict]:
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _jsonable(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if hasattr(value, "item"):
-        return value.item()
-    return value

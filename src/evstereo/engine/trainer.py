@@ -10,8 +10,8 @@ uninterrupted one and ends with the same weights.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +35,7 @@ from evstereo.engine.distributed import DistInfo, any_true, barrier, init_distri
 from evstereo.engine.inference import autocast, evaluate_model, to_device
 from evstereo.engine.run_dir import RunDirectory, read_metrics
 from evstereo.engine.schedule import warmup_cosine_factor
-from evstereo.io_utils import atomic_write_text
+from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.losses import compute_loss
 from evstereo.models import create_model
 
@@ -48,6 +48,10 @@ BUDGET_SAFETY = 0.95
 
 class TrainingDiverged(RuntimeError):
     """The loss became NaN or infinite; the run stopped and kept its last good checkpoint."""
+
+
+class ValidationFailed(ValueError):
+    """Validation could not run (damaged validation data, say); the training state was saved first."""
 
 
 @dataclass
@@ -87,45 +91,85 @@ def resolve(config: ExperimentConfig) -> ExperimentConfig:
     return dataclasses.replace(config, model=model, loss=loss)
 
 
-def prepare_run(config: ExperimentConfig | None, run_dir: str | Path, resume: bool) -> ExperimentConfig:
-    """The config to train with: ``config`` for a new run, the saved one for ``resume``.
+def _with_data_root(config: ExperimentConfig, data_root: str | os.PathLike | None) -> ExperimentConfig:
+    if data_root is None:
+        return config
+    return dataclasses.replace(config, data=dataclasses.replace(config.data, root=os.fspath(data_root)))
+
+
+def _check_run_folder(paths: RunDirectory, resume: bool) -> None:
+    """Raise :class:`ConfigError` when ``paths`` does not fit a new run (or, for ``resume``, a resumed one)."""
+    root = paths.root
+    if resume:
+        if not paths.config.is_file():
+            raise ConfigError(f"{root}: no run to resume (no config.yaml)")
+        return
+    if paths.last.exists():
+        raise ConfigError(
+            f"{root} already holds a run: resume it with `evstereo train --resume {root}` or choose another --out"
+        )
+    if paths.holds_run():
+        raise ConfigError(
+            f"{root} already holds a run that stopped before its first checkpoint: continue it with "
+            f"`evstereo train --resume {root}` (from step 0), or remove it with `rm -r {root}`"
+        )
+
+
+def prepare_run(
+    config: ExperimentConfig | None,
+    run_dir: str | Path,
+    resume: bool,
+    data_root: str | os.PathLike | None = None,
+) -> ExperimentConfig:
+    """The config to train with: ``config`` for a new run, the saved one for ``resume``; writes nothing.
+
+    Args:
+        data_root: the data set's root, replacing ``data.root`` (of the saved config on resume:
+            the data moved, nothing else changes).
 
     Raises:
         ConfigError: a new run into a directory that already holds one, a resume of a directory
             without a run, or a resume whose given config differs from the saved one.
     """
     paths = RunDirectory(run_dir, writer=False)
+    _check_run_folder(paths, resume)
     if resume:
-        if not paths.config.is_file() or not paths.last.is_file():
-            raise ConfigError(f"{paths.root}: no run to resume (needs config.yaml and checkpoints/last.pt)")
-        saved = load_yaml(ExperimentConfig, paths.config)
+        saved = _with_data_root(load_yaml(ExperimentConfig, paths.config), data_root)
         if config is not None:
-            differences = diff(to_dict(saved), to_dict(resolve(config)))
+            differences = diff(to_dict(saved), to_dict(resolve(_with_data_root(config, data_root))))
             if differences:
                 raise ConfigError(f"{paths.config}: resume with a different config: {'; '.join(differences)}")
         return saved
     if config is None:
         raise ConfigError("a new run needs a config")
-    if paths.last.exists() or paths.metrics.exists():
-        raise ConfigError(
-            f"{paths.root} already holds a run: resume it with --resume or choose another --out"
-        )
-    return resolve(config)
+    return resolve(_with_data_root(config, data_root))
 
 
-def train(config: ExperimentConfig | None, run_dir: str | Path, resume: bool = False) -> TrainResult:
+def train(
+    config: ExperimentConfig | None,
+    run_dir: str | Path,
+    resume: bool = False,
+    data_root: str | os.PathLike | None = None,
+) -> TrainResult:
     """Train as ``config`` says, writing the run to ``run_dir`` (see :mod:`evstereo.engine.run_dir`).
 
+    The main process holds the run folder's lock from before it writes anything until it returns; a
+    second run into the same folder is refused (:class:`~evstereo.locking.FolderInUseError`). With
+    ``resume``, a run that stopped before its first checkpoint starts again from step 0.
     Under ``torchrun`` every process calls this; the process group is set up here.
     """
-    config = prepare_run(config, run_dir, resume)
+    config = prepare_run(config, run_dir, resume, data_root)
     info = init_distributed(config.train.device)
     paths = RunDirectory(run_dir, writer=info.is_main)
     trainer = _Trainer(config, paths, info)
     try:
+        if info.is_main:
+            paths.lock.acquire()
+            _check_run_folder(paths, resume)  # again: another run may have started meanwhile
         return trainer.run(resume)
     finally:
         paths.close()
+        paths.lock.release()
 
 
 class _Trainer:
@@ -182,6 +226,7 @@ class _Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and train_cfg.amp == "fp16")
         self.epoch = self.step = self.batch_in_epoch = 0
         self.best_val_mae = math.inf
+        self.validation_pending: int | None = None
 
     # -- state ------------------------------------------------------------------------------------
     def _checkpoint(self, path: Path, metrics: dict | None = None) -> None:
@@ -200,14 +245,17 @@ class _Trainer:
         barrier(self.info)
 
     def _restore(self) -> None:
-        state = load_checkpoint(self.paths.last)
-        check_config(state, to_dict(self.config), self.paths.last)
-        load_model_weights(self.model, state, self.paths.last)
+        """Continue from last.pt; only ``data.root`` may differ from the config it was written with."""
+        last = self.paths.last
+        state = load_checkpoint(last)
+        check_config(state, to_dict(self.config), last, ignore=("data.root",))
+        load_model_weights(self.model, state, last)
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
-        restore_rng_states(state["rng"])
+        restore_rng_states(state["rng"], last)
         self.epoch, self.step, self.batch_in_epoch = state["epoch"], state["step"], state["batch_in_epoch"]
         self.best_val_mae = state["metrics"].get("best_val_mae", math.inf)
+        self.validation_pending = state["metrics"].get("validation_pending")
         if self.info.is_main:
             kept = [r for r in read_metrics(self.paths.metrics) if r.get("step", 0) <= self.step]
             atomic_write_text(self.paths.metrics, "".join(_json_line(r) for r in kept))
@@ -228,13 +276,17 @@ class _Trainer:
         )
 
     def run(self, resume: bool) -> TrainResult:
+        has_checkpoint = resume and self.paths.last.is_file()
         if self.info.is_main:
             self.paths.open()
-            if not resume:
-                save_yaml(self.config, self.paths.config)
-        if resume:
+            save_yaml(self.config, self.paths.config)  # on resume too: data.root may have moved
+            if resume and not has_checkpoint:  # stopped before its first checkpoint: from step 0
+                atomic_write_text(self.paths.metrics, "")
+        if has_checkpoint:
             self._restore()
         barrier(self.info)
+        if self.validation_pending is not None:
+            self._finish_pending_validation(self.validation_pending)
         train_cfg = self.config.train
         start = time.perf_counter()
         stopped = "finished"
@@ -338,14 +390,39 @@ class _Trainer:
         self.batch_in_epoch = 0
         every = self.config.train.val_every_epochs
         due = every > 0 and (self.epoch % every == 0 or self.step >= self.total_steps)
-        metrics = self._save_with_validation(completed, validate=due)
+        self._save_epoch(completed, due)
+
+    def _save_epoch(self, completed: int, validate: bool) -> None:
+        metrics = self._save_with_validation(completed, validate=validate)
         if self.config.train.keep_epoch_checkpoints:
             self._checkpoint(self.paths.epoch_checkpoint(completed), metrics)
 
+    def _finish_pending_validation(self, epoch: int) -> None:
+        """Run the validation that failed after last.pt was saved (at an epoch's end or the run's)."""
+        self.validation_pending = None
+        if self.epoch == epoch + 1 and self.batch_in_epoch == 0:
+            self._save_epoch(epoch, validate=True)
+        else:
+            self._save_with_validation(epoch)
+
     def _save_with_validation(self, epoch: int, validate: bool = True) -> dict:
-        """Validate (when there is a validation split), then save last.pt and, if it improved, best.pt."""
-        metrics = self.validate(epoch) if validate and self.val_set is not None else {}
-        improved = bool(metrics) and metrics["mae"] <= self.best_val_mae
+        """Save last.pt, validate (when there is a validation split), save last.pt again with the
+        metrics and, if they improved, best.pt.
+
+        The first save keeps the training work when validation fails (damaged validation data):
+        ``evstereo train --resume`` then runs the validation again and continues.
+        """
+        metrics = {}
+        if validate and self.val_set is not None:
+            self._checkpoint(self.paths.last, {"validation_pending": epoch})
+            try:
+                metrics = self.validate(epoch)
+            except (OSError, ValueError) as exc:
+                raise ValidationFailed(
+                    f"validation after epoch {epoch} failed: {exc}; the training state is saved in "
+                    f"{self.paths.last}: fix the cause and continue with `evstereo train --resume {self.paths.root}`"
+                ) from exc
+        improved = bool(metrics) and math.isfinite(metrics["mae"]) and metrics["mae"] <= self.best_val_mae
         if improved:
             self.best_val_mae = metrics["mae"]
         self._checkpoint(self.paths.last, metrics)
@@ -370,4 +447,4 @@ class _Trainer:
 
 
 def _json_line(record: dict) -> str:
-    return json.dumps(record) + "\n"
+    return json_text(record) + "\n"
