@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import time
@@ -35,7 +34,7 @@ from evstereo.engine.report import consistency_summary, disparity_summary
 from evstereo.engine.run_dir import read_metrics
 from evstereo.engine.trainer import train
 from evstereo.events import event_count_images
-from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.io_utils import atomic_output, atomic_write_text, json_text
 from evstereo.metrics import MetricsTable, image_errors
 from evstereo.synthetic import generate, read_meta
 from evstereo.system_info import machine_description
@@ -271,7 +270,7 @@ def run_demo(
         "timings": timings,
     }
     content["target"] = _target(summaries, model_method)
-    atomic_write_text(out / "metrics.json", json.dumps(content, indent=2))
+    atomic_write_text(out / "metrics.json", json_text(content, indent=2))
     atomic_write_text(
         out / "report.md", _report(content, summaries, curve, panels, network_input, trained_config)
     )

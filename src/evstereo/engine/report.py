@@ -126,11 +126,22 @@ def sequence_table_markdown(summary: dict, kind: str = "pooled") -> str:
 def evaluation_markdown(result: EvaluationResult, summary: dict, consistency: dict, title: str) -> str:
     """The whole evaluation report: Tables 1, 3, 4 (pooled), per-image means, per sequence."""
     groups = groups_present(result.table)
+    non_finite = summary[ALL]["pooled"].get("non_finite", 0)
+    warning = (
+        [
+            f"**{non_finite} predicted pixels were NaN or infinite**: each counts as an error above every "
+            "nPE threshold, and MAE and RMSE are infinite.",
+            "",
+        ]
+        if non_finite
+        else []
+    )
     parts = [
         f"# {title}",
         "",
         "Disparity errors pooled over all valid pixels (MAE, RMSE in px; 1PE, 2PE in % of pixels).",
         "",
+        *warning,
         "## Table 1 layout",
         "",
         table1_markdown(summary, groups),

@@ -9,6 +9,10 @@ are then summarized two ways, both reported and labelled:
 
 nPE is the percentage of valid pixels whose absolute error is greater than n pixels. An empty set
 (no valid pixel) has ``num_pixels = 0`` and every metric ``nan``.
+
+A prediction that is NaN or infinite at an evaluated pixel is an error, never a pass: it counts
+above every nPE threshold and makes MAE and RMSE infinite; ``non_finite`` says how many there were.
+(JSON writers of the package turn the infinities into ``null``.)
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ class ImageErrors:
     over_1px: int
     over_2px: int
     num_ground_truth: int
+    non_finite: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -45,7 +50,8 @@ class ImageErrors:
 
 @dataclass(frozen=True)
 class DisparityErrors:
-    """MAE and RMSE in pixels, 1PE and 2PE in percent, over ``num_pixels`` pixels of ``num_images``."""
+    """MAE and RMSE in pixels, 1PE and 2PE in percent, over ``num_pixels`` pixels of ``num_images``;
+    ``non_finite`` of those pixels had a NaN or infinite prediction (then MAE and RMSE are infinite)."""
 
     mae: float
     rmse: float
@@ -54,6 +60,7 @@ class DisparityErrors:
     num_pixels: int
     num_images: int
     density: float
+    non_finite: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -64,6 +71,7 @@ class DisparityErrors:
             "num_pixels": self.num_pixels,
             "num_images": self.num_images,
             "density": self.density,
+            "non_finite": self.non_finite,
         }
 
     def __getitem__(self, name: str) -> float:
@@ -86,21 +94,28 @@ def image_errors(
         predicted: optional bool mask of pixels where the method gave an estimate (sparse methods
             such as SGBM); errors are then taken over ``valid & predicted`` and the density is
             ``|valid & predicted| / |valid|``.
+
+    A NaN or infinite prediction at an evaluated pixel counts in ``non_finite`` and as over 1 and
+    2 px; ``sum_abs`` and ``sum_sq`` hold the finite errors only.
     """
     prediction = prediction.detach().reshape(target.shape).double()
     target = target.detach().double()
     valid = valid.detach().bool().reshape(target.shape)
     evaluated = valid if predicted is None else valid & predicted.bool().reshape(target.shape)
     error = (prediction - target).abs()[evaluated]
+    finite = torch.isfinite(error)
+    non_finite = int((~finite).sum())
+    error = error[finite]
     return ImageErrors(
         sequence=sequence,
         timestamp_us=int(timestamp_us),
-        num_pixels=int(error.numel()),
+        num_pixels=int(finite.numel()),
         sum_abs=float(error.sum()),
         sum_sq=float((error * error).sum()),
-        over_1px=int((error > 1).sum()),
-        over_2px=int((error > 2).sum()),
+        over_1px=int((error > 1).sum()) + non_finite,
+        over_2px=int((error > 2).sum()) + non_finite,
         num_ground_truth=int(valid.sum()),
+        non_finite=non_finite,
     )
 
 
@@ -109,14 +124,16 @@ def _pooled(images: list[ImageErrors]) -> DisparityErrors:
     density = _density(images)
     if n == 0:
         return DisparityErrors(math.nan, math.nan, math.nan, math.nan, 0, len(images), density)
+    non_finite = sum(i.non_finite for i in images)
     return DisparityErrors(
-        mae=sum(i.sum_abs for i in images) / n,
-        rmse=math.sqrt(sum(i.sum_sq for i in images) / n),
+        mae=math.inf if non_finite else sum(i.sum_abs for i in images) / n,
+        rmse=math.inf if non_finite else math.sqrt(sum(i.sum_sq for i in images) / n),
         pe1=100.0 * sum(i.over_1px for i in images) / n,
         pe2=100.0 * sum(i.over_2px for i in images) / n,
         num_pixels=n,
         num_images=len(images),
         density=density,
+        non_finite=non_finite,
     )
 
 
@@ -143,6 +160,7 @@ def _per_image_mean(images: list[ImageErrors]) -> DisparityErrors:
         num_pixels=sum(s.num_pixels for s in singles),
         num_images=len(singles),
         density=_density(images),
+        non_finite=sum(s.non_finite for s in singles),
     )
 
 
