@@ -14,7 +14,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint written by evstereo train (or the demo)")
     parser.add_argument("left", help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz")
     parser.add_argument("right", help="right events, same kind as LEFT")
-    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument(
+        "--out", required=True, help="output folder (must be empty or absent, unless --force)"
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty --out, replacing what an earlier evstereo predict wrote there",
+    )
     when = parser.add_mutually_exclusive_group()
     when.add_argument("--timestamps", type=int, nargs="+", metavar="US", help="predict at these times (µs)")
     when.add_argument("--timestamps-file", type=Path, help="a text file with one timestamp (µs) per line")
@@ -42,14 +49,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _whole_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        value = float(text)  # "1.7e9" is fine, "1.5" or "inf" is not
+        if not value.is_integer():
+            raise ValueError(f"{text!r} is not a whole number of microseconds") from None
+        return int(value)
+
+
+def read_timestamps_file(path: Path) -> list[int]:
+    """The integer microseconds of a text file with one timestamp per line (at least one)."""
+    try:
+        timestamps = [_whole_number(v) for v in path.read_text().split()]
+    except ValueError as exc:
+        raise ValueError(f"{path}: expected one integer timestamp (µs) per line ({exc})") from exc
+    if not timestamps:
+        raise ValueError(f"{path}: lists no timestamps")
+    return timestamps
+
+
 def run(args: argparse.Namespace) -> int:
     timestamps = args.timestamps
     if args.timestamps_file is not None:
-        lines = args.timestamps_file.read_text().split()
-        try:
-            timestamps = [int(float(v)) for v in lines]
-        except ValueError as exc:
-            raise ValueError(f"{args.timestamps_file}: expected one timestamp (µs) per line ({exc})") from exc
+        timestamps = read_timestamps_file(args.timestamps_file)
     representation = {
         key: value
         for key, value in (
@@ -73,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         inference=args.inference,
         sensor_size=tuple(args.sensor_size) if args.sensor_size else None,
         max_frames=args.max_frames,
+        force=args.force,
     )
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")

@@ -14,8 +14,9 @@ from evstereo.events import Events
 class InMemoryEventSource:
     """The event-source interface over events already in memory (a ``.raw`` or ``.npz`` file)."""
 
-    def __init__(self, events: Events):
+    def __init__(self, events: Events, source: str = "the event source"):
         self.events = events
+        self.source = source
         self.height, self.width = events.height, events.width
 
     def __len__(self) -> int:
@@ -23,7 +24,7 @@ class InMemoryEventSource:
 
     def time_range(self) -> tuple[int, int]:
         if not len(self.events):
-            raise ValueError("the event source holds no events")
+            raise ValueError(f"{self.source}: holds no events")
         return int(self.events.t[0]), int(self.events.t[-1])
 
     def read_window(self, t0_us: int, t1_us: int) -> Events:
@@ -34,7 +35,12 @@ class InMemoryEventSource:
 
 
 def common_time_range(left, right) -> tuple[int, int]:
-    """(first, last) µs that both sources recorded; raises ValueError when they do not overlap."""
+    """(first, last) µs that both sources recorded; raises ValueError when one is empty or they do not overlap."""
+    for source in (left, right):
+        if len(source) == 0:
+            raise ValueError(
+                f"{getattr(source, 'path', None) or getattr(source, 'source', 'an event source')}: holds no events"
+            )
     (l0, l1), (r0, r1) = left.time_range(), right.time_range()
     first, last = max(l0, r0), min(l1, r1)
     if first > last:
