@@ -40,6 +40,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def error_message(exc: BaseException) -> str:
+    """One line for the user: ``PATH: reason`` for an OSError that names its file, else the message."""
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``evstereo`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
@@ -49,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args._run(args) or 0)
-    except (CommandError, FileNotFoundError, ValueError, OSError) as exc:
-        print(f"evstereo {args.command}: error: {exc}", file=sys.stderr)
+    except (CommandError, ValueError, OSError) as exc:
+        print(f"evstereo {args.command}: error: {error_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"evstereo {args.command}: interrupted", file=sys.stderr)

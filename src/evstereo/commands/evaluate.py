@@ -13,7 +13,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint written by evstereo train (best.pt, last.pt)")
     parser.add_argument("--data", required=True, help="DSEC-layout root (real DSEC or synthetic)")
     parser.add_argument("--split", default="ablation_val", help="split name (default: ablation_val)")
-    parser.add_argument("--out", help="write metrics.json, report.md and figures/ here")
+    parser.add_argument(
+        "--out",
+        help="write metrics.json, report.md and figures/ here (an empty or new folder, unless --force)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty --out, replacing what evaluate wrote there",
+    )
     parser.add_argument(
         "--figures", type=int, default=0, help="write Fig. 4-style panels of the first N frames"
     )
@@ -41,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         args.workers,
         args.inference,
         overrides,
+        force=args.force,
     )
     print(content["markdown"])
     if args.out:

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 
 from evstereo.data import DsecStereo
 from evstereo.data.splits import OFFICIAL_TEST_SEQUENCES
 from evstereo.disparity_io import write_disparity_png
+from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import predict_frames
 from evstereo.engine.loading import load_trained_model
-from evstereo.io_utils import atomic_output
+from evstereo.io_utils import atomic_output, check_output_path
 
 DSEC_SHAPE = (480, 640)
 
@@ -75,11 +75,19 @@ def make_submission(
     num_workers: int = 0,
     inference: str | None = None,
 ) -> Submission:
-    """Predict every test frame, validate the PNGs and write ``out_zip`` atomically."""
+    """Predict every test frame, validate the PNGs and write ``out_zip`` atomically.
+
+    The arguments and the zip's folder are checked before any work; a NaN or infinite prediction
+    is an error (:class:`SubmissionError`), never a PNG of zeros.
+    """
     out_zip = Path(out_zip)
     if out_zip.suffix != ".zip":
         raise SubmissionError(f"{out_zip}: the submission must be a .zip file")
-    model, config, _ = load_trained_model(checkpoint, torch.device(device), inference)
+    if num_workers < 0:
+        raise SubmissionError(f"workers must be >= 0, got {num_workers}")
+    torch_device = resolve_device(device)
+    check_output_path(out_zip, "file")
+    model, config, _ = load_trained_model(checkpoint, torch_device, inference)
     data_config = dataclasses.replace(config.data, root=os.fspath(dsec_root), sequences=())
     dataset = DsecStereo.from_config(data_config, "test", augment=False)
     expected = expected_files(dataset)
@@ -93,7 +101,13 @@ def make_submission(
         shape = (dataset.height, dataset.width)
     with tempfile.TemporaryDirectory(prefix="evstereo-submit-") as tmp:
         folder = Path(tmp)
-        for frame in predict_frames(model, dataset, torch.device(device), num_workers=num_workers):
+        for frame in predict_frames(model, dataset, torch_device, num_workers=num_workers):
+            bad = int(np.count_nonzero(~np.isfinite(frame.disparity)))
+            if bad:
+                raise SubmissionError(
+                    f"{checkpoint}: the model's disparity is NaN or infinite at {bad} pixels of "
+                    f"{frame.sequence}/{frame.file_index:06d}; no submission written"
+                )
             disparity = np.maximum(frame.disparity, 0.0)
             write_disparity_png(folder / frame.sequence / f"{frame.file_index:06d}.png", disparity)
         validate_submission(folder, expected, shape)
