@@ -13,6 +13,11 @@ The ``ms_to_idx`` invariant: ``ms_to_idx[ms]`` is the index of the first event w
 ``t = [10, 990, 1000, 1500, 3200]`` it is ``[0, 2, 4, 4]`` (no event in ms 2, so entry 2 equals
 entry 3). Every event after ``1000 * (K - 1)`` belongs to the last bucket.
 
+A reader relies on that invariant, so it checks it cheaply when it opens a file: ``ms_to_idx`` must
+be non-decreasing and within ``[0, N]``, and the invariant must hold at :data:`INDEX_SAMPLES`
+buckets spread over the file (a few chunk reads). A file that fails is refused with an
+:class:`EventFileError` naming it; :func:`check_ms_to_idx` checks every bucket.
+
 The datasets are compressed with Blosc + ZSTD, so ``hdf5plugin`` must be imported before reading.
 """
 
@@ -35,6 +40,8 @@ except ImportError:  # pragma: no cover - exercised in a subprocess test
 DSEC_HEIGHT = 480
 DSEC_WIDTH = 640
 REQUIRED_KEYS = ("events/x", "events/y", "events/t", "events/p", "ms_to_idx", "t_offset")
+#: Buckets of ``ms_to_idx`` compared with the timestamps when a file is opened.
+INDEX_SAMPLES = 16
 _HDF5PLUGIN_HINT = (
     "the file is compressed with Blosc/ZSTD: install hdf5plugin (pip install hdf5plugin) "
     "and import it before reading"
@@ -147,11 +154,52 @@ class DsecEventReader:
         if len(set(lengths.values())) != 1:
             f.close()
             raise EventFileError(f"{self.path}: event datasets have unequal lengths {lengths}")
-        self._ms_to_idx = self._read(f, "ms_to_idx", slice(None)).astype(np.int64)
+        try:
+            ms_to_idx = self._read(f, "ms_to_idx", slice(None))
+            self._check_index(f, ms_to_idx, lengths["t"])
+        except EventFileError:
+            f.close()
+            raise
+        self._ms_to_idx = ms_to_idx.astype(np.int64)
         self._t_offset = int(f["t_offset"][()])
         self._num_events = lengths["t"]
         self._file, self._pid = f, os.getpid()
         return f
+
+    def _check_index(self, f: h5py.File, ms_to_idx: np.ndarray, num_events: int) -> None:
+        """Refuse an ``ms_to_idx`` that is not monotone, out of bounds, or inconsistent with ``t``."""
+        if ms_to_idx.ndim != 1 or ms_to_idx.dtype.kind not in "iu":
+            raise EventFileError(
+                f"{self.path}: ms_to_idx must be a 1-D integer array, got {ms_to_idx.dtype} {ms_to_idx.shape}"
+            )
+        if len(ms_to_idx) == 0:
+            return
+        index = ms_to_idx.astype(np.float64)  # no wrap-around of huge uint64 values
+        outside = np.flatnonzero((index < 0) | (index > num_events))
+        if len(outside):
+            ms = int(outside[0])
+            raise EventFileError(
+                f"{self.path}: ms_to_idx[{ms}] = {int(ms_to_idx[ms])} lies outside the {num_events} events"
+            )
+        backwards = np.flatnonzero(np.diff(index) < 0)
+        if len(backwards):
+            ms = int(backwards[0]) + 1
+            raise EventFileError(
+                f"{self.path}: ms_to_idx decreases at ms {ms} ({int(ms_to_idx[ms - 1])} then {int(ms_to_idx[ms])}); "
+                "the index is corrupt (rebuild it with evstereo.events.compute_ms_to_idx)"
+            )
+        samples = np.unique(np.linspace(0, len(ms_to_idx) - 1, INDEX_SAMPLES).astype(np.int64))
+        for ms in samples.tolist():
+            start, bound = int(ms_to_idx[ms]), 1000 * ms
+            pair = self._read(f, "events/t", slice(max(start - 1, 0), start + 1)).astype(np.int64)
+            before = int(pair[0]) if start > 0 else None
+            after = int(pair[-1]) if start < num_events else None
+            if (after is not None and after < bound) or (before is not None and before >= bound):
+                raise EventFileError(
+                    f"{self.path}: ms_to_idx[{ms}] = {start} does not point at the first event of millisecond "
+                    f"{ms} (t[{start - 1}] = {before}, t[{start}] = {after}, relative us); the index or the "
+                    "timestamps are corrupt (evstereo.events.check_ms_to_idx finds the first bad bucket)"
+                )
 
     def _read(self, f: h5py.File, key: str, index) -> np.ndarray:
         try:
@@ -209,6 +257,23 @@ class DsecEventReader:
         first = int(self._read(f, "events/t", slice(0, 1))[0])
         last = int(self._read(f, "events/t", slice(self._num_events - 1, self._num_events))[0])
         return first + self._t_offset, last + self._t_offset
+
+    def check_sorted(self, chunk_size: int = 1 << 22) -> None:
+        """Read every timestamp, ``chunk_size`` at a time, and raise :class:`EventFileError` at the
+        first one that goes back in time (a reader assumes sorted timestamps and does not check them all)."""
+        f = self._open()
+        previous = None
+        for start in range(0, self._num_events, chunk_size):
+            t = self._read(f, "events/t", slice(start, start + chunk_size)).astype(np.int64)
+            joined = t if previous is None else np.concatenate([[previous], t])
+            back = np.flatnonzero(np.diff(joined) < 0)
+            if len(back):
+                i = start + int(back[0]) + (0 if previous is None else -1) + 1
+                raise EventFileError(
+                    f"{self.path}: timestamps are not sorted: t[{i}] = {int(joined[back[0] + 1])} < "
+                    f"t[{i - 1}] = {int(joined[back[0]])} (relative us); the file's time span cannot be trusted"
+                )
+            previous = int(t[-1])
 
     # -- slicing -------------------------------------------------------------------------------
     def index_at(self, t_us: int) -> int:

@@ -98,11 +98,17 @@ def read_events(
 
 
 def summarize_event_file(path: str | os.PathLike) -> EventFileSummary:
-    """Count, time span, resolution and ON fraction of an event file (DSEC files: without reading all)."""
+    """Count, time span, resolution and ON fraction of an event file.
+
+    Raises:
+        EventFileError / EventsError: naming the file, for a damaged file or timestamps out of order
+            (DSEC files are read in chunks to check that; ``.raw`` files are sorted with a warning).
+    """
     path = Path(path)
     kind = _kind(path)
     if kind.startswith("DSEC"):
         with DsecEventReader(path) as reader:
+            reader.check_sorted()
             first, last = reader.time_range()
             return EventFileSummary(
                 str(path), kind, len(reader), first, last, reader.height, reader.width, None

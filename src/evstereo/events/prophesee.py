@@ -107,6 +107,8 @@ def read_evt2(
             message gives the byte offset.
     """
     path = Path(path)
+    if path.stat().st_size == 0:
+        raise RawFormatError(f"{path}: empty file (0 bytes): no EVT 2.0 header, no events")
     header = read_raw_header(path)
     _check_format(path, header)
     height = height or header.height or GEN3_VGA[0]
