@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 
+from evstereo.cli import CommandError
 from evstereo.commands import add_override_option
 from evstereo.engine.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
 
@@ -37,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
+        raise CommandError(f"--minutes must be a positive number of minutes, got {args.minutes:g}")
     content = run_demo(args.out, args.minutes, args.device, args.data, args.seed, args.overrides, args.preset)
     methods = content["methods"]
     print(f"{'method':<22} {'MAE':>7} {'RMSE':>7} {'1PE':>7} {'2PE':>7} {'density':>8}")

@@ -3,7 +3,8 @@
 CONFIG is a YAML file: an experiment config with a ``data:`` section, or a file whose top level is
 a data config (``root``, ``cache_dir``, ``representation``, ...). Overrides are relative to the
 data config: ``--set cache_dir=/scratch/cache --set representation.tau_us=20000``. Rerunning
-writes only what is missing; an interrupted run leaves no partial file.
+writes only what is missing and rewrites damaged files (it reads every cached frame back); an
+interrupted run leaves no partial file.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="splits to cache (default: the config's train_split, val_split and test_split)",
     )
     parser.add_argument(
-        "--workers", type=int, metavar="N", help="processes (default: the config's num_workers)"
+        "--workers", type=int, metavar="N", help="processes (default: the config's num_workers; 0: this one)"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -19,7 +19,9 @@ two float32 stacks of 10 channels and two maps, 3.1 MB per 480x640 frame, and eq
 on-the-fly result bit for bit. Crop, flip and padding are applied after reading, so one cache serves training and evaluation.
 
 Every file is written atomically (temporary file + rename), so an interrupted run leaves only
-complete files and a rerun writes just the missing ones. The data set only reads.
+complete files and a rerun writes just the missing ones. A rerun also reads back every frame
+already cached (its arrays, their CRC-32 checksums, shapes and timestamp) and rewrites the damaged
+ones, so "already cached" means "verified". The data set only reads.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from evstereo.data.errors import CacheError
 from evstereo.data.representation import FrameRepresentation
 from evstereo.data.sequence import DsecSequence
 from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.parent_watch import exit_when_parent_dies
 
 CACHE_FORMAT_VERSION = 1
 MANIFEST_NAME = "representation.yaml"
@@ -198,6 +201,7 @@ class PreprocessReport:
     frames: int = 0
     written: int = 0
     already_cached: int = 0
+    repaired: int = 0
     frames_without_events: int = 0
     skipped: dict[str, str] = field(default_factory=dict)
     seconds: float = 0.0
@@ -209,7 +213,7 @@ class PreprocessReport:
             f"sequences: {self.sequences}, frames: {self.frames} ({self.frames_without_events} listed "
             "frames had no events before them)",
             f"written: {self.written} frames in {self.seconds:.1f} s ({rate:.2f} frames/s), "
-            f"already cached: {self.already_cached}",
+            f"already cached: {self.already_cached} (verified), damaged and rewritten: {self.repaired}",
         ]
         lines += [f"skipped bad sequence {name}: {reason}" for name, reason in self.skipped.items()]
         return lines
@@ -222,7 +226,8 @@ def preprocess(
     progress: bool = True,
 ) -> PreprocessReport:
     """Write the cached representations of every frame of ``splits`` (default: the config's
-    train, val and test splits) to ``config.cache_dir``; frames already cached are kept.
+    train, val and test splits) to ``config.cache_dir``; frames already cached are verified (read
+    back whole) and rewritten when damaged.
 
     Args:
         config: the data config; ``cache_dir`` must be set.
@@ -232,6 +237,8 @@ def preprocess(
     """
     if not config.cache_dir:
         raise CacheError("data.cache_dir is not set: say where the cache goes")
+    if workers is not None and (isinstance(workers, bool) or workers < 0):
+        raise CacheError(f"workers must be >= 0 (0: in this process), got {workers}")
     started = time.perf_counter()
     cache = RepresentationCache(config.cache_dir, config.representation)
     report = PreprocessReport(cache.directory)
@@ -247,24 +254,25 @@ def preprocess(
         cached = cache.prepare_sequence(sequence)
         report.frames += len(sequence)
         report.frames_without_events += sequence.frames_without_events
-        for index in range(len(sequence)):
-            if int(sequence.file_indices[index]) in cached:
-                report.already_cached += 1
-            else:
-                tasks.append((key, index))
+        tasks += [(key, index, int(sequence.file_indices[index]) in cached) for index in range(len(sequence))]
     report.sequences = len(sequences)
     workers = config.num_workers if workers is None else workers
+    outcomes = {"written": 0, "cached": 0, "repaired": 0}
     with tqdm(total=len(tasks), desc="preprocess", unit="frame", disable=not progress) as bar:
         if workers <= 1 or len(tasks) <= 1:
             _init_worker(sequences, cache)
             for task in tasks:
-                _write_frame(task)
+                outcomes[_ensure_frame(task)] += 1
                 bar.update()
         else:
-            with multiprocessing.get_context().Pool(workers, _init_worker, (sequences, cache)) as pool:
-                for _ in pool.imap_unordered(_write_frame, tasks, chunksize=4):
+            context = multiprocessing.get_context()
+            with context.Pool(workers, _init_pool_worker, (os.getpid(), sequences, cache)) as pool:
+                for outcome in pool.imap_unordered(_ensure_frame, tasks, chunksize=4):
+                    outcomes[outcome] += 1
                     bar.update()
-    report.written = len(tasks)
+    report.written = outcomes["written"] + outcomes["repaired"]
+    report.already_cached = outcomes["cached"]
+    report.repaired = outcomes["repaired"]
     report.seconds = time.perf_counter() - started
     return report
 
@@ -277,8 +285,21 @@ def _init_worker(sequences: dict, cache: RepresentationCache) -> None:
     _worker_state["cache"] = cache
 
 
-def _write_frame(task: tuple[tuple[str, str], int]) -> None:
-    key, index = task
+def _init_pool_worker(parent_pid: int, sequences: dict, cache: RepresentationCache) -> None:
+    exit_when_parent_dies(parent_pid)
+    _init_worker(sequences, cache)
+
+
+def _ensure_frame(task: tuple[tuple[str, str], int, bool]) -> str:
+    """Write frame ``index`` of a sequence, or verify its cached file and rewrite it when damaged."""
+    key, index, cached = task
     sequence = _worker_state["sequences"][key]
     cache = _worker_state["cache"]
+    if cached:
+        try:
+            cache.read(sequence, index)
+            return "cached"
+        except CacheError:
+            pass
     cache.write(sequence, index, sequence.representation(index, cache.config))
+    return "repaired" if cached else "written"
