@@ -1,9 +1,11 @@
 """Generate a whole data set: sequences in parallel processes, written atomically, with ``meta.yaml``.
 
-The tree is built in a hidden sibling folder (``.<name>.partial-`` and a random suffix from
-``tempfile.mkdtemp``) and renamed to its final name only when every sequence and ``meta.yaml`` are
-written, so an interrupted run never leaves a tree that looks complete (the partial folder is
-removed on any error, including Ctrl-C).
+The tree is built in a hidden sibling folder (``.<name>.partial-`` and a random suffix, a
+:class:`~evstereo.locking.StagingFolder`) and renamed to its final name only when every sequence
+and ``meta.yaml`` are written, so an interrupted run never leaves a tree that looks complete (the
+partial folder is removed on any error, including Ctrl-C, and by the next run after a SIGKILL;
+worker processes end with their parent). ``force`` replaces only a folder that holds nothing but
+what a generation wrote (:mod:`evstereo.synthetic.ownership`).
 
 Randomness: sequence ``i`` of split ``s`` draws from ``SeedSequence(seed, spawn_key=(s, i))``, so a
 sequence depends only on the seed, its split and its index, never on the number of workers.
@@ -28,7 +30,10 @@ from tqdm import tqdm
 import evstereo
 from evstereo.config import from_dict, to_dict
 from evstereo.io_utils import atomic_write_text
+from evstereo.locking import StagingFolder
+from evstereo.parent_watch import exit_when_parent_dies
 from evstereo.synthetic.config import SynthConfig, SynthConfigError
+from evstereo.synthetic.ownership import foreign_entries
 from evstereo.synthetic.presets import get_preset
 from evstereo.synthetic.preview import write_preview
 from evstereo.synthetic.rig import CAMERAS, StereoRig
@@ -180,6 +185,11 @@ def _available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _start_worker(parent_pid: int) -> None:
+    _worker_init()
+    exit_when_parent_dies(parent_pid)
+
+
 def _check_output_dir(out_dir: Path, force: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise FileExistsError(f"output path {out_dir} exists and is not a folder")
@@ -188,19 +198,29 @@ def _check_output_dir(out_dir: Path, force: bool) -> None:
             raise FileExistsError(
                 f"output folder {out_dir} is not empty; use --force (force=True) to replace it"
             )
-        if not _is_synthetic_tree(out_dir):
+        meta = _synthetic_meta(out_dir)
+        if meta is None:
             raise FileExistsError(
                 f"refusing to replace {out_dir}: it is not empty and not a synthetic data set "
                 f"(no {META_FILE} written by evstereo)"
             )
+        foreign = foreign_entries(out_dir, meta, META_FILE, PREVIEW_DIR)
+        if foreign:
+            names = ", ".join(str(p.relative_to(out_dir)) for p in foreign[:3])
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise FileExistsError(
+                f"refusing to replace {out_dir}: it holds {names}{more}, which no generation wrote "
+                f"(see its {META_FILE}); move them away or choose another --out"
+            )
 
 
-def _is_synthetic_tree(path: Path) -> bool:
+def _synthetic_meta(path: Path) -> dict | None:
+    """The content of ``path/meta.yaml`` when it describes a synthetic data set, else None."""
     try:
         meta = yaml.safe_load((path / META_FILE).read_text())
     except (OSError, yaml.YAMLError):
-        return False
-    return isinstance(meta, dict) and meta.get("format") == META_FORMAT
+        return None
+    return meta if isinstance(meta, dict) and meta.get("format") == META_FORMAT else None
 
 
 def _install(partial: Path, out_dir: Path) -> None:
@@ -254,7 +274,8 @@ def generate(
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     jobs = sequence_jobs(config)
     num_workers = min(workers or _available_cpus(), len(jobs))
-    partial = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    staging = StagingFolder(out_dir)  # also removes the partial folders of killed runs
+    partial = staging.path
     try:
         # mkdtemp makes the folder private (0700); the finished tree gets the permissions of a mkdir.
         partial.chmod(0o777 & ~_current_umask())
@@ -275,8 +296,9 @@ def generate(
         _check_output_dir(out_dir, force)
         _install(partial, out_dir)
     except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
+        staging.discard()
         raise
+    staging.close()
     return out_dir
 
 
@@ -288,7 +310,9 @@ def _run_jobs(config, jobs, seed, root: Path, preview, num_workers, bar) -> list
             bar.update()
         return summaries
     context = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(num_workers, mp_context=context, initializer=_worker_init)
+    executor = ProcessPoolExecutor(
+        num_workers, mp_context=context, initializer=_start_worker, initargs=(os.getpid(),)
+    )
     try:
         futures = {
             executor.submit(_generate_sequence, config, job, seed, str(root), preview): i
@@ -299,6 +323,11 @@ def _run_jobs(config, jobs, seed, root: Path, preview, num_workers, bar) -> list
             summaries[futures[future]] = future.result()
             bar.update()
         return summaries
+    except BaseException:
+        # The partial tree is discarded: stop the workers now instead of letting them finish it.
+        for process in list((getattr(executor, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
 
