@@ -33,6 +33,7 @@ from evstereo.io_utils import atomic_output
 
 CHECKPOINT_FORMAT = 2
 _UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL (\S+)")
+_UNPICKLER_ERROR = re.compile(r"WeightsUnpickler error:\s*(.+?)(?:\n\s*\n|$)", re.DOTALL)
 
 
 class CheckpointError(ValueError):
@@ -145,10 +146,13 @@ def safe_load(path: str | os.PathLike):
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         found = _UNSUPPORTED_GLOBAL.search(str(exc))
-        what = f"the Python object {found.group(1)!r}" if found else "Python objects"
+        if found is None:  # random bytes, a truncated pickle
+            reason = _UNPICKLER_ERROR.search(str(exc))
+            detail = reason.group(1).strip() if reason else type(exc).__name__
+            raise CheckpointError(f"{path}: not a readable checkpoint ({detail})") from None
         raise CheckpointError(
-            f"{path}: refused: it holds {what}, and evstereo loads only tensors, numbers, strings and "
-            "plain containers from a checkpoint (so that loading one cannot run code)"
+            f"{path}: refused: it holds the Python object {found.group(1)!r}, and evstereo loads only tensors, "
+            "numbers, strings and plain containers from a checkpoint (so that loading one cannot run code)"
         ) from None
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
