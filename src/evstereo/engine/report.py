@@ -45,24 +45,29 @@ def _as_dict(summary: dict) -> dict:
 
 
 def consistency_summary(scores: list[ConsistencyScore]) -> dict:
-    """Mean PSNR / SSIM of E_EAA per city group and All (frames with a finite PSNR only)."""
+    """Mean PSNR / SSIM of E_EAA per city group and All over the frames where both are finite.
+
+    ``frames`` counts those frames and ``non_finite_frames`` the others (a NaN E_EAA, or an
+    infinite PSNR); a group without a finite frame has PSNR and SSIM ``nan`` (``null`` in JSON).
+    """
     groups: dict[str, list[ConsistencyScore]] = {}
     for score in scores:
-        if math.isfinite(score.psnr) and math.isfinite(score.ssim):
-            groups.setdefault(city_of(score.sequence), []).append(score)
-            groups.setdefault(ALL, []).append(score)
+        groups.setdefault(city_of(score.sequence), []).append(score)
+        groups.setdefault(ALL, []).append(score)
 
     def mean(values: list[float]) -> float:
-        return sum(values) / len(values)
+        return sum(values) / len(values) if values else math.nan
 
-    return {
-        name: {
-            "psnr": mean([s.psnr for s in group]),
-            "ssim": mean([s.ssim for s in group]),
-            "frames": len(group),
+    summary = {}
+    for name, group in groups.items():
+        finite = [s for s in group if math.isfinite(s.psnr) and math.isfinite(s.ssim)]
+        summary[name] = {
+            "psnr": mean([s.psnr for s in finite]),
+            "ssim": mean([s.ssim for s in finite]),
+            "frames": len(finite),
+            "non_finite_frames": len(group) - len(finite),
         }
-        for name, group in groups.items()
-    }
+    return summary
 
 
 def table1_markdown(
