@@ -35,6 +35,7 @@ from evstereo.engine.inference import evaluate_model
 from evstereo.engine.loading import load_trained_model
 from evstereo.engine.report import consistency_summary
 from evstereo.engine.trainer import TrainingDiverged, train
+from evstereo.io_utils import json_text
 from evstereo.synthetic import generate, read_meta
 
 ROWS = {
@@ -58,12 +59,8 @@ def train_to_completion(config, run_dir: Path) -> tuple[int, float]:
     segment killed before it finished are not known and not counted).
     """
     seconds_file = run_dir / "train_seconds.json"
-    if (run_dir / "checkpoints" / "last.pt").is_file():
-        result = train(config, run_dir, resume=True)
-    elif run_dir.exists() and any(run_dir.iterdir()):
-        raise SystemExit(f"{run_dir}: a run that stopped before its first checkpoint: remove the directory")
-    else:
-        result = train(config, run_dir)
+    # a run that stopped (even before its first checkpoint) continues; a new one starts
+    result = train(config, run_dir, resume=(run_dir / "config.yaml").is_file())
     seconds = (json.loads(seconds_file.read_text()) if seconds_file.is_file() else 0.0) + result.train_seconds
     seconds_file.write_text(json.dumps(seconds))
     return result.steps, seconds
@@ -149,9 +146,9 @@ def main() -> None:
         for name in args.rows:
             result = run_row(name, ROWS[name], seed, args.steps, args.data, args.out)
             results.append(result)
-            print(json.dumps(result), flush=True)
+            print(json_text(result), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ablation.json").write_text(json.dumps(results, indent=2))
+    (args.out / "ablation.json").write_text(json_text(results, indent=2))
     text = tables(results)
     (args.out / "ablation.md").write_text(text + "\n")
     print(text)
