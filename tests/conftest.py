@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from evstereo.events import Events
 
@@ -41,3 +42,43 @@ def random_events(n: int, height: int, width: int, seed: int = 0, duration_us: i
     return Events.from_arrays(
         rng.integers(0, width, n), rng.integers(0, height, n), t, rng.integers(0, 2, n), height, width
     )
+
+
+@pytest.fixture(scope="session")
+def untrained_checkpoint(tiny_tree, tmp_path_factory) -> Path:
+    """A real checkpoint of the ``tiny`` config (fresh weights, no training): fast to make."""
+    from evstereo.config import to_dict
+    from evstereo.engine.checkpoint import save_checkpoint
+    from evstereo.engine.config import load_experiment
+    from evstereo.engine.trainer import resolve
+    from evstereo.models import create_model
+
+    config = resolve(load_experiment(REPO_ROOT / "configs" / "tiny.yaml", [f"data.root={tiny_tree}"]))
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("untrained") / "untrained.pt"
+    return save_checkpoint(path, config=to_dict(config), model=create_model(config.model))
+
+
+def folder_state(folder: Path) -> dict:
+    """Every path under ``folder``: files with their size and modification time, folders by name
+    (to tell that nothing was created, changed or removed there)."""
+    if not folder.exists():
+        return {}
+    return {
+        p: "folder" if p.is_dir() else (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*")
+    }
+
+
+def swap_neighbours_in_one_millisecond(path: Path) -> int:
+    """Swap two neighbouring timestamps of one millisecond in a DSEC ``events.h5``; ``ms_to_idx`` and the
+    first and last timestamps stay right. Returns the index of the second one (the first out of order)."""
+    import h5py
+
+    with h5py.File(path, "r+") as f:
+        t = f["events/t"][:]
+        i = next(
+            i for i in range(len(t) // 2, len(t) - 1) if t[i] < t[i + 1] and t[i] // 1000 == t[i + 1] // 1000
+        )
+        t[[i, i + 1]] = t[[i + 1, i]]
+        f["events/t"][...] = t
+    return i + 1

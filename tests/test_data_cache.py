@@ -156,10 +156,31 @@ def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path):
     frame = (
         RepresentationCache(config.cache_dir, REPRESENTATION).directory / "train" / TRAIN[0] / "000002.npz"
     )
-    frame.write_bytes(frame.read_bytes()[:1000])
+    intact = frame.read_bytes()
+    frame.write_bytes(intact[:1000])
     data = DsecStereo.from_config(config, "train")
     with pytest.raises(CacheError, match="000002.npz: unreadable cache file"):
         data[0]
+    # Rerunning preprocess, as the message says, reads every cached frame back and repairs this one.
+    report = preprocess(config, ["train"], workers=1, progress=False)
+    assert (report.repaired, report.written, report.already_cached) == (1, 1, report.frames - 1)
+    assert frame.read_bytes() == intact
+    DsecStereo.from_config(config, "train")[0]
+
+
+def test_preprocess_repairs_a_flipped_byte_in_parallel_workers(tmp_path):
+    root = build_tree(tmp_path / "dsec")
+    config = config_for(root, tmp_path / "cache", sequences=(TRAIN[0],))
+    preprocess(config, ["train"], workers=1, progress=False)
+    frame = (
+        RepresentationCache(config.cache_dir, REPRESENTATION).directory / "train" / TRAIN[0] / "000004.npz"
+    )
+    intact = bytearray(frame.read_bytes())
+    damaged = bytearray(intact)
+    damaged[len(damaged) // 2] ^= 0xFF  # inside an array: only its CRC-32 tells
+    frame.write_bytes(bytes(damaged))
+    report = preprocess(config, ["train"], workers=2, progress=False)
+    assert report.repaired == 1 and frame.read_bytes() == bytes(intact)
 
 
 def write_yaml(path, document) -> str:

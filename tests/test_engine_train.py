@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from conftest import REPO_ROOT
-from evstereo.cli import main
+from evstereo.cli import error_message, main
 from evstereo.engine import trainer as trainer_module
 from evstereo.engine.checkpoint import load_checkpoint
 from evstereo.engine.run_dir import read_metrics
@@ -128,19 +128,18 @@ def test_a_failing_checkpoint_write_keeps_the_previous_checkpoint(tiny_tree, tmp
     assert main(train_args(tiny_tree, run)) == 0
     last = run / "checkpoints" / "last.pt"
     before = last.read_bytes()
-    real_save = torch.save
+    from evstereo.engine import checkpoint as checkpoint_module
 
-    def full_disk(obj, f, *args, **kwargs):
-        with open(f, "wb") as handle:
-            handle.write(b"partial checkpoint")
-        raise OSError(errno.ENOSPC, "No space left on device")
+    def open_on_a_full_disk(path, mode="r", *args, **kwargs):
+        # the real torch writer, writing to a device that is always full: a real ENOSPC
+        return open("/dev/full" if "w" in mode else path, mode, *args, **kwargs)
 
-    monkeypatch.setattr(torch, "save", full_disk)
-    from evstereo.engine.checkpoint import save_checkpoint
-
-    with pytest.raises(OSError, match="No space left"):
-        save_checkpoint(last, config={}, model=torch.nn.Linear(1, 1))
-    monkeypatch.setattr(torch, "save", real_save)
+    monkeypatch.setattr(checkpoint_module, "open", open_on_a_full_disk, raising=False)
+    with pytest.raises(OSError, match="no space left on device") as caught:
+        checkpoint_module.save_checkpoint(last, config={}, model=torch.nn.Linear(100, 100))
+    monkeypatch.undo()
+    assert caught.value.errno == errno.ENOSPC and caught.value.filename == str(last)
+    assert error_message(caught.value).startswith(f"{last}: no space left on device")
     assert last.read_bytes() == before
     assert load_checkpoint(last)["step"] > 0
     assert sorted(p.name for p in last.parent.iterdir()) == ["best.pt", "last.pt"]  # no temporary left

@@ -96,3 +96,16 @@ def test_consistency_scores_map_eaa_to_8bit():
     scores = consistency_scores(left, right, torch.ones(8, 8, dtype=torch.bool))
     assert scores["psnr"] == pytest.approx(10 * math.log10(255**2 / (1 / 64)))
     assert 0.99 < scores["ssim"] <= 1.0
+
+
+def test_non_finite_predictions_count_as_errors():
+    prediction = torch.tensor([[1.0, float("nan")], [float("inf"), 2.5]])
+    target = torch.tensor([[1.0, 2.0], [3.0, 2.0]])
+    errors = image_errors(prediction, target, torch.ones(2, 2, dtype=torch.bool))
+    assert errors.non_finite == 2 and errors.num_pixels == 4
+    pooled = summarize([errors])["pooled"]
+    # errors 0 and 0.5 on the finite pixels, unbounded on the other two: half the pixels are wrong
+    assert pooled.pe1 == pooled.pe2 == 50.0
+    assert pooled.mae == math.inf and pooled.rmse == math.inf and pooled.non_finite == 2
+    finite = summarize([image_errors(target, target, torch.ones(2, 2, dtype=torch.bool))])["pooled"]
+    assert finite.mae == 0.0 and finite.non_finite == 0
