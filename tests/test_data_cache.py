@@ -149,13 +149,18 @@ def test_a_sequence_whose_files_changed_is_not_read_from_the_cache(tmp_path):
         assert DsecStereo.from_config(config, "train").cached_frames == len(TRAIN) * 7
 
 
-def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path):
+def cached_sequence(tmp_path, frame_name: str) -> tuple[DataConfig, object]:
+    """The config of a cached one-sequence tree and the path of one of its cached frames."""
     root = build_tree(tmp_path / "dsec")
     config = config_for(root, tmp_path / "cache", sequences=(TRAIN[0],))
     preprocess(config, ["train"], workers=1, progress=False)
-    frame = (
-        RepresentationCache(config.cache_dir, REPRESENTATION).directory / "train" / TRAIN[0] / "000002.npz"
-    )
+    return config, RepresentationCache(config.cache_dir, REPRESENTATION).directory / "train" / TRAIN[
+        0
+    ] / frame_name
+
+
+def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path):
+    config, frame = cached_sequence(tmp_path, "000002.npz")
     intact = frame.read_bytes()
     frame.write_bytes(intact[:1000])
     data = DsecStereo.from_config(config, "train")
@@ -169,12 +174,7 @@ def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path):
 
 
 def test_preprocess_repairs_a_flipped_byte_in_parallel_workers(tmp_path):
-    root = build_tree(tmp_path / "dsec")
-    config = config_for(root, tmp_path / "cache", sequences=(TRAIN[0],))
-    preprocess(config, ["train"], workers=1, progress=False)
-    frame = (
-        RepresentationCache(config.cache_dir, REPRESENTATION).directory / "train" / TRAIN[0] / "000004.npz"
-    )
+    config, frame = cached_sequence(tmp_path, "000004.npz")
     intact = bytearray(frame.read_bytes())
     damaged = bytearray(intact)
     damaged[len(damaged) // 2] ^= 0xFF  # inside an array: only its CRC-32 tells
