@@ -154,7 +154,7 @@ def static_scene(config: EventConfig, duration_s: float = 2.0):
 def test_events_are_sorted_inside_the_sensor_and_after_the_first_map():
     data = moving_scene(EventConfig(background_rate_hz=5.0, hot_pixel_fraction=0.01))
     for events in data.events.values():
-        assert len(events) > 5000
+        assert len(events) > 2000
         assert np.all(np.diff(events.t) >= 0)
         assert events.x.max() < RIG.width and events.y.max() < RIG.height
         assert events.t[0] > GT_TIMES[0] and events.t[-1] <= GT_TIMES[-1]

@@ -23,7 +23,8 @@ from evstereo.synthetic import (
     render_view,
     sample_scene,
 )
-from evstereo.synthetic.scene import inside_star_polygon, random_outline
+from evstereo.synthetic.families.planes import random_outline
+from evstereo.synthetic.primitives import inside_star_polygon
 
 
 @pytest.mark.parametrize("pattern", PATTERNS)

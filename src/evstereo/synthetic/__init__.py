@@ -19,6 +19,7 @@ from evstereo.synthetic.config import (
     SynthConfigError,
 )
 from evstereo.synthetic.event_simulator import EventSimulator
+from evstereo.synthetic.families.planes import sample_scene
 from evstereo.synthetic.generator import (
     META_FILE,
     SequenceJob,
@@ -32,9 +33,10 @@ from evstereo.synthetic.generator import (
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.presets import PRESET_NAMES, get_preset
 from evstereo.synthetic.preview import write_preview
+from evstereo.synthetic.primitives import PlanarSurface
 from evstereo.synthetic.renderer import View, max_displacement, render_view
 from evstereo.synthetic.rig import StereoRig, cam_to_cam_yaml
-from evstereo.synthetic.scene import PlanarSurface, Scene, SceneError, sample_scene
+from evstereo.synthetic.scene import Scene, SceneError
 from evstereo.synthetic.sequence import SequenceData, ground_truth_disparity, simulate_sequence
 from evstereo.synthetic.textures import PATTERNS, make_texture
 from evstereo.synthetic.writer import write_sequence

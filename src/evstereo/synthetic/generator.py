@@ -29,10 +29,10 @@ import evstereo
 from evstereo.config import from_dict, to_dict
 from evstereo.io_utils import atomic_write_text
 from evstereo.synthetic.config import SynthConfig, SynthConfigError
+from evstereo.synthetic.families.planes import sample_scene
 from evstereo.synthetic.presets import get_preset
 from evstereo.synthetic.preview import write_preview
 from evstereo.synthetic.rig import CAMERAS, StereoRig
-from evstereo.synthetic.scene import sample_scene
 from evstereo.synthetic.sequence import SequenceData, simulate_sequence
 from evstereo.synthetic.writer import FILE_INDEX_STEP, write_sequence
 

@@ -1,9 +1,15 @@
-"""Ray casting of planar scenes: per-pixel depth, visible surface and intensity for one camera.
+"""Ray casting of scenes: per-pixel depth, visible primitive and intensity for one camera at one time.
 
-The ray through pixel centre ``(x, y)`` has direction ``r = ((x - cx) / f, (y - cy) / f, 1)`` in camera
-coordinates, so the ray parameter ``lam`` at which it meets a plane is the depth ``Z`` of the point.
-For a plane with normal ``n`` through ``o`` (camera coordinates) ``lam = (n . o) / (n . r)``; the nearest
-positive ``lam`` over all surfaces wins (z-buffer). Textures are sampled bilinearly at the hit point.
+The ray through pixel centre ``(x, y)`` has direction ``r = ((x - cx) / f, (y - cy) / f, 1)`` in
+camera coordinates, so its parameter at a hit is the depth ``Z`` of the point. Every primitive is
+intersected exactly in its own frame (:mod:`evstereo.synthetic.raycast`) inside the image region its
+bounding sphere can cover, and the nearest positive hit wins (z-buffer over all primitives): that
+is the depth, the ground truth and the visible-point map.
+
+Intensity: the opaque primitives are shaded at the hit through the pixel centre (mip-mapped texture
+times the Lambertian shading), then the coverage primitives (thin rods, lattices) are blended on,
+farthest first, by the fraction of each pixel's footprint they cover, where they lie in front of
+the opaque surface. Last the scene's global gain multiplies the whole image.
 """
 
 from __future__ import annotations
@@ -12,10 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evstereo.synthetic import raycast
+from evstereo.synthetic.primitives import NUM_SHAPE_PARAMS, PlanarSurface
 from evstereo.synthetic.rig import StereoRig
-from evstereo.synthetic.scene import PlanarSurface, Scene
+from evstereo.synthetic.scene import Scene
 
-NEAR_M = 1e-6
+NEAR_M = raycast.NEAR_M
+MAX_MIP_LEVELS = 12
+OUTLINE_LOOKUP_BINS = 128
+# Coverage primitives limit the sub-frame step by the motion of these local points.
+_COVERAGE_MARGIN_PX = 2.0
 
 
 @dataclass(frozen=True)
@@ -25,7 +37,7 @@ class View:
     Attributes:
         intensity: float32 (H, W) linear intensity, or None for a depth-only render; 0 where no surface.
         depth: float64 (H, W) depth Z in metres along the optical axis; inf where no surface.
-        surface: int16 (H, W) index of the visible surface in ``scene.surfaces``; -1 where none.
+        surface: int32 (H, W) index of the visible primitive in ``scene.surfaces``; -1 where none.
         rotation, centre: the camera's pose (world from camera, float64 (3, 3) and (3,)).
         t_s: the time, seconds since the sequence start.
     """
@@ -38,126 +50,281 @@ class View:
     t_s: float
 
 
+@dataclass(frozen=True)
+class PackedScene:
+    """A scene's primitives as arrays for the kernels (built once per scene).
+
+    Attributes:
+        kinds: int64 (P,); shapes: float64 (P, S); opaque: bool (P,); shading: float64 (P,).
+        radius: float64 (P,) bounding radius about the local origin (inf: unbounded plane).
+        outline_*: the star polygons of the planes: start and count per primitive, vertices and their
+            diamond angles (:func:`evstereo.synthetic.raycast.diamond_angle`, increasing), and the
+            lookup table of :func:`evstereo.synthetic.raycast._inside_star` per primitive.
+        position, rotation: float64 (P, 5, 3) path parameters (offset, velocity, amplitude,
+            angular frequency, phase); base: float64 (P, 3, 3).
+        atlas: float32 (N,) every texture's mip levels; levels: int64 (P,); tex_offset, tex_height,
+            tex_width: int64 (P, L); tex_map: float64 (P, 3) ``(1 / texel_m, origin column, origin row)``.
+        coverage_points: float64 (P, 5, 3) local points whose motion bounds the sub-frame step of a
+            coverage primitive (unused rows repeat the first).
+    """
+
+    kinds: np.ndarray
+    shapes: np.ndarray
+    opaque: np.ndarray
+    shading: np.ndarray
+    radius: np.ndarray
+    outline_start: np.ndarray
+    outline_count: np.ndarray
+    outline_xy: np.ndarray
+    outline_angle: np.ndarray
+    outline_lookup: np.ndarray
+    position: np.ndarray
+    rotation: np.ndarray
+    base: np.ndarray
+    atlas: np.ndarray
+    levels: np.ndarray
+    tex_offset: np.ndarray
+    tex_height: np.ndarray
+    tex_width: np.ndarray
+    tex_map: np.ndarray
+    coverage_points: np.ndarray
+
+    def poses(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """World-from-local rotations (P, 3, 3) and origins (P, 3) of every primitive at ``t_s``."""
+        centres = _path_at(self.position, t_s)
+        return batch_rotation(_path_at(self.rotation, t_s)) @ self.base, centres
+
+
+def _path_at(params: np.ndarray, t_s: float) -> np.ndarray:
+    offset, velocity, amplitude, omega, phase = (params[:, i] for i in range(5))
+    return offset + velocity * t_s + amplitude * np.sin(omega * t_s + phase)
+
+
+def batch_rotation(vectors: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula for rotation vectors (P, 3): rotations (P, 3, 3)."""
+    angles = np.linalg.norm(vectors, axis=1)
+    safe = np.where(angles < 1e-12, 1.0, angles)
+    k = vectors / safe[:, None]
+    hat = np.zeros((len(vectors), 3, 3))
+    hat[:, 0, 1], hat[:, 0, 2] = -k[:, 2], k[:, 1]
+    hat[:, 1, 0], hat[:, 1, 2] = k[:, 2], -k[:, 0]
+    hat[:, 2, 0], hat[:, 2, 1] = -k[:, 1], k[:, 0]
+    sine = np.where(angles < 1e-12, 0.0, np.sin(angles))[:, None, None]
+    cosine = np.where(angles < 1e-12, 0.0, 1.0 - np.cos(angles))[:, None, None]
+    return np.eye(3) + sine * hat + cosine * (hat @ hat)
+
+
+def mip_levels(texture: np.ndarray) -> list[np.ndarray]:
+    """The texture and its 2x area-averaged reductions down to 2 texels on the short side."""
+    levels = [np.ascontiguousarray(texture, np.float32)]
+    while min(levels[-1].shape) >= 4 and len(levels) < MAX_MIP_LEVELS:
+        level = levels[-1]
+        padded = np.pad(level, ((0, level.shape[0] % 2), (0, level.shape[1] % 2)), mode="edge")
+        levels.append(
+            0.25 * (padded[0::2, 0::2] + padded[1::2, 0::2] + padded[0::2, 1::2] + padded[1::2, 1::2])
+        )
+    return levels
+
+
+def _path_params(path) -> np.ndarray:
+    return np.stack([path.offset, path.velocity, path.amplitude, path.angular_frequency, path.phase])
+
+
+def _coverage_points(primitive) -> np.ndarray:
+    points = np.zeros((5, 3))
+    shape = primitive.shape_params()
+    if not primitive.coverage:
+        return points
+    if primitive.kind == raycast.CYLINDER:
+        half = shape[1]
+        points[:3] = [[0, 0, -half], [0, 0, half], [0, 0, 0]]
+        points[3:] = points[0]
+    else:
+        a, b = shape[0], shape[1]
+        points[:] = [[-a, -b, 0], [a, -b, 0], [-a, b, 0], [a, b, 0], [0, 0, 0]]
+    return points
+
+
+def pack_scene(scene: Scene) -> PackedScene:
+    """The arrays :func:`render_view` and :func:`max_displacement` work on."""
+    surfaces = scene.surfaces
+    count = len(surfaces)
+    outline_start = np.zeros(count, np.int64)
+    outline_count = np.zeros(count, np.int64)
+    outline_lookup = np.zeros((count, OUTLINE_LOOKUP_BINS), np.int64)
+    outlines, angles = [np.zeros((0, 2))], [np.zeros(0)]
+    total = 0
+    for k, surface in enumerate(surfaces):
+        if isinstance(surface, PlanarSurface) and surface.outline is not None:
+            vertices = np.asarray(surface.outline, np.float64)
+            diamond = np.array([raycast.diamond_angle(float(x), float(y)) for x, y in vertices])
+            order = np.argsort(diamond, kind="stable")
+            outline_start[k], outline_count[k] = total, len(vertices)
+            outlines.append(vertices[order])
+            angles.append(diamond[order])
+            bin_starts = 4.0 * np.arange(OUTLINE_LOOKUP_BINS) / OUTLINE_LOOKUP_BINS
+            outline_lookup[k] = np.searchsorted(diamond[order], bin_starts, side="left")
+            total += len(vertices)
+    pyramids = [mip_levels(surface.texture) for surface in surfaces]
+    depth = max((len(p) for p in pyramids), default=1)
+    tex_offset = np.zeros((count, depth), np.int64)
+    tex_height = np.ones((count, depth), np.int64)
+    tex_width = np.ones((count, depth), np.int64)
+    pieces, offset = [], 0
+    for k, pyramid in enumerate(pyramids):
+        for level, image in enumerate(pyramid):
+            tex_offset[k, level] = offset
+            tex_height[k, level], tex_width[k, level] = image.shape
+            pieces.append(image.ravel())
+            offset += image.size
+    motions = [surface.motion for surface in surfaces]
+    return PackedScene(
+        kinds=np.array([s.kind for s in surfaces], np.int64),
+        shapes=np.array([s.shape_params() for s in surfaces], np.float64).reshape(count, NUM_SHAPE_PARAMS),
+        opaque=np.array([not s.coverage for s in surfaces], np.bool_),
+        shading=np.array([float(s.shading) for s in surfaces], np.float64),
+        radius=np.array([s.bounding_radius() for s in surfaces], np.float64),
+        outline_start=outline_start,
+        outline_count=outline_count,
+        outline_xy=np.ascontiguousarray(np.concatenate(outlines)),
+        outline_angle=np.ascontiguousarray(np.concatenate(angles)),
+        outline_lookup=outline_lookup,
+        position=np.array([_path_params(m.position) for m in motions]).reshape(count, 5, 3),
+        rotation=np.array([_path_params(m.rotation) for m in motions]).reshape(count, 5, 3),
+        base=np.array([m.base for m in motions], np.float64).reshape(count, 3, 3),
+        atlas=np.concatenate(pieces) if pieces else np.zeros(1, np.float32),
+        levels=np.array([len(p) for p in pyramids], np.int64),
+        tex_offset=tex_offset,
+        tex_height=tex_height,
+        tex_width=tex_width,
+        tex_map=np.array(
+            [[1.0 / s.texel_m, s.texture_origin[0], s.texture_origin[1]] for s in surfaces], np.float64
+        ).reshape(count, 3),
+        coverage_points=np.array([_coverage_points(s) for s in surfaces]).reshape(count, 5, 3),
+    )
+
+
 def camera_pose(scene: Scene, rig: StereoRig, camera: str, t_s: float) -> tuple[np.ndarray, np.ndarray]:
     """World-from-camera rotation (3, 3) and centre (3,) of ``camera`` (``"left"``/``"right"``) at ``t_s``."""
     rotation, centre = scene.rig_motion.pose(t_s)
     return rotation, centre + rotation @ rig.camera_offset(camera)
 
 
+def _frames(packed: PackedScene, t_s: float, rotation: np.ndarray, centre: np.ndarray):
+    """Per primitive: (P, 4, 3) camera-to-local rotation and camera centre in local coordinates;
+    and the primitives' origins in camera coordinates (P, 3)."""
+    world_from_local, origins = packed.poses(t_s)
+    local_from_world = np.transpose(world_from_local, (0, 2, 1))
+    frames = np.empty((len(origins), 4, 3))
+    frames[:, :3] = local_from_world @ rotation
+    frames[:, 3] = np.einsum("pij,pj->pi", local_from_world, centre - origins)
+    return frames, (origins - centre) @ rotation
+
+
+def _regions(rig: StereoRig, origins_camera: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """(P, 4) ``(y0, y1, x0, x1)``: the image region each bounding sphere can project into."""
+    regions = np.zeros((len(radius), 4), np.int64)
+    regions[:, 1], regions[:, 3] = rig.height, rig.width
+    x, y, z = origins_camera.T
+    bounded = np.isfinite(radius)
+    behind = bounded & (z + radius <= NEAR_M)
+    regions[behind] = 0
+    ahead = bounded & (z - radius > NEAR_M)
+    if ahead.any():
+        r, zc = radius[ahead], z[ahead]
+        near, far = zc - r, zc + r
+        limits = []
+        for centre_coord, principal, size in ((x[ahead], rig.cx, rig.width), (y[ahead], rig.cy, rig.height)):
+            low = np.minimum((centre_coord - r) / near, (centre_coord - r) / far)
+            high = np.maximum((centre_coord + r) / near, (centre_coord + r) / far)
+            lo = np.clip(np.floor(rig.focal_px * low + principal), 0, size).astype(np.int64)
+            hi = np.clip(np.ceil(rig.focal_px * high + principal) + 1, 0, size).astype(np.int64)
+            limits.append((lo, hi))
+        (x0, x1), (y0, y1) = limits
+        regions[ahead] = np.stack([y0, y1, x0, x1], axis=1)
+    return regions
+
+
 def render_view(scene: Scene, rig: StereoRig, camera: str, t_s: float, with_intensity: bool = True) -> View:
     """Render ``camera`` at time ``t_s`` (intensity only when ``with_intensity``)."""
+    packed = scene.packed
     rotation, centre = camera_pose(scene, rig, camera, t_s)
-    xn, yn = rig.normalized_coordinates()
+    frames, origins_camera = _frames(packed, t_s, rotation, centre)
+    regions = _regions(rig, origins_camera, packed.radius)
+    xn, yn = (a.ravel() for a in rig.normalized_coordinates())
     shape = (rig.height, rig.width)
     depth = np.full(shape, np.inf)
-    surface_index = np.full(shape, -1, np.int16)
-    plane_s = np.zeros(shape)
-    plane_t = np.zeros(shape)
-    for k, surface in enumerate(scene.surfaces):
-        region = _image_region(surface, rig, rotation, centre, t_s)
-        if region is None:
-            continue
-        rows, cols = region
-        origin = rotation.T @ (surface.path.at(t_s) - centre)
-        normal = rotation.T @ surface.normal
-        axis_u = rotation.T @ surface.axis_u
-        axis_v = rotation.T @ surface.axis_v
-        x, y = xn[:, cols], yn[rows, :]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = (normal @ origin) / (normal[0] * x + normal[1] * y + normal[2])
-        hit = (lam > NEAR_M) & (lam < depth[rows, cols])
-        if not hit.any():
-            continue
-        s = lam * (axis_u[0] * x + axis_u[1] * y + axis_u[2]) - axis_u @ origin
-        t = lam * (axis_v[0] * x + axis_v[1] * y + axis_v[2]) - axis_v @ origin
-        if surface.outline is not None:
-            hit[hit] = surface.contains(s[hit], t[hit])
-        depth[rows, cols][hit] = lam[hit]
-        surface_index[rows, cols][hit] = k
-        plane_s[rows, cols][hit] = s[hit]
-        plane_t[rows, cols][hit] = t[hit]
+    index = np.full(shape, -1, np.int32)
+    depth_opaque = np.full(shape, np.inf)
+    index_opaque = np.full(shape, -1, np.int32)
+    raycast.cast_rays(
+        packed.kinds, packed.shapes, frames, regions, packed.opaque, packed.outline_start,
+        packed.outline_count, packed.outline_xy, packed.outline_angle, packed.outline_lookup, xn, yn, depth, index,
+        depth_opaque, index_opaque,
+    )  # fmt: skip
     intensity = None
     if with_intensity:
-        intensity = np.zeros(shape, np.float32)
-        for k, surface in enumerate(scene.surfaces):
-            mask = surface_index == k
-            if mask.any():
-                cols_texel = plane_s[mask] / surface.texel_m + surface.texture_origin[0]
-                rows_texel = plane_t[mask] / surface.texel_m + surface.texture_origin[1]
-                intensity[mask] = sample_bilinear(surface.texture, cols_texel, rows_texel)
-    return View(intensity, depth, surface_index, rotation, centre, float(t_s))
-
-
-def _image_region(surface: PlanarSurface, rig: StereoRig, rotation, centre, t_s):
-    """(row slice, column slice) of the image that can see ``surface``; None when nothing can.
-
-    An object's image is the polygon of its projected vertices when they are all in front of the camera;
-    otherwise (and for the unbounded background) the whole image is searched.
-    """
-    full = (slice(0, rig.height), slice(0, rig.width))
-    if surface.outline is None:
-        return full
-    corners = (
-        surface.path.at(t_s)
-        + surface.outline[:, :1] * surface.axis_u
-        + surface.outline[:, 1:] * surface.axis_v
-    )
-    points = (corners - centre) @ rotation
-    if np.any(points[:, 2] <= NEAR_M):
-        return full
-    x, y = rig.project(points)
-    x0, x1 = max(0, int(np.floor(x.min()))), min(rig.width, int(np.ceil(x.max())) + 1)
-    y0, y1 = max(0, int(np.floor(y.min()))), min(rig.height, int(np.ceil(y.max())) + 1)
-    if x0 >= x1 or y0 >= y1:
-        return None
-    return slice(y0, y1), slice(x0, x1)
-
-
-def sample_bilinear(texture: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of ``texture`` (h, w) at float texel coordinates (N,), clamped at the border.
-
-    Texel ``(c, r)`` is the centre of column c and row r. Returns float32 (N,).
-    """
-    h, w = texture.shape
-    cols = np.clip(cols, 0, w - 1)
-    rows = np.clip(rows, 0, h - 1)
-    c0 = np.minimum(cols.astype(np.int64), w - 2)
-    r0 = np.minimum(rows.astype(np.int64), h - 2)
-    fc = (cols - c0).astype(np.float32)
-    fr = (rows - r0).astype(np.float32)
-    flat = texture.ravel()
-    i = r0 * w + c0
-    top = flat[i] * (1 - fc) + flat[i + 1] * fc
-    bottom = flat[i + w] * (1 - fc) + flat[i + w + 1] * fc
-    return top * (1 - fr) + bottom * fr
+        intensity = np.zeros(shape, np.float64)
+        light = rotation.T @ scene.lighting.direction
+        textures = (packed.atlas, packed.levels, packed.tex_offset, packed.tex_height, packed.tex_width)
+        raycast.shade_opaque(
+            index_opaque, depth_opaque, packed.kinds, packed.shapes, frames, regions, packed.shading, light,
+            *textures, packed.tex_map, xn, yn, rig.focal_px, intensity,
+        )  # fmt: skip
+        coverage = np.flatnonzero(~packed.opaque)
+        if coverage.size:
+            order = coverage[np.argsort(-origins_camera[coverage, 2], kind="stable")]
+            raycast.composite_coverage(
+                order, packed.kinds, packed.shapes, frames, regions, packed.shading, light, *textures,
+                packed.tex_map, xn, yn, rig.focal_px, rig.cx, rig.cy, depth_opaque, intensity,
+            )  # fmt: skip
+        intensity = (intensity * np.exp(scene.lighting.log_gain_at(t_s))).astype(np.float32)
+    return View(intensity, depth, index, rotation, centre, float(t_s))
 
 
 def max_displacement(scene: Scene, rig: StereoRig, view: View, camera: str, t1_s: float) -> float:
     """Largest image motion (pixels) from ``view``'s time to ``t1_s`` of the surface points ``view`` sees.
 
-    Each visible point moves with its surface and is projected into the camera's pose at ``t1_s``:
-    with ``M = R1^T R0`` and ``b_k = R1^T (c0 + shift_k - c1)`` the point seen along ray ``r`` at depth
-    ``Z`` lands at ``Z M r + b_k`` in the new camera frame. Returns inf when a point would pass behind
-    the camera, 0 when nothing is visible.
+    Each visible point moves rigidly with its primitive and is projected into the camera's pose at
+    ``t1_s``: a point seen along ray ``r`` at depth ``Z`` lands at ``Z M_k r + b_k`` in the new camera
+    frame, with ``M_k = R1^T T_k R0``, ``b_k = R1^T (C_k(t1) + T_k (c0 - C_k(t0)) - c1)`` and
+    ``T_k = R_k(t1) R_k(t0)^T``. Coverage primitives (thin rods, lattices), which may cover no pixel
+    centre, add the motion of their end points and corners while they are in view. Returns inf
+    when a point would pass behind the camera, 0 when nothing moves or nothing is visible.
     """
-    visible = view.surface >= 0
-    if not visible.any():
-        return 0.0
+    packed = scene.packed
     rotation1, centre1 = camera_pose(scene, rig, camera, t1_s)
-    mixing = rotation1.T @ view.rotation
-    offsets = np.array(
-        [
-            rotation1.T @ (view.centre + surface.path.at(t1_s) - surface.path.at(view.t_s) - centre1)
-            for surface in scene.surfaces
-        ]
-    )
-    xn, yn = rig.normalized_coordinates()
-    depth = np.where(visible, view.depth, 0.0)
-    index = np.maximum(view.surface, 0)
-    moved = [depth * (m[0] * xn + m[1] * yn + m[2]) + offsets[:, i][index] for i, m in enumerate(mixing)]
-    z = np.where(visible, moved[2], 1.0)
-    if np.any(z <= NEAR_M):
-        return float("inf")
-    dx = rig.focal_px * (moved[0] / z - xn)
-    dy = rig.focal_px * (moved[1] / z - yn)
-    return float(np.sqrt(np.max(np.where(visible, dx * dx + dy * dy, 0.0))))
+    r0, c0 = packed.poses(view.t_s)
+    r1, c1 = packed.poses(t1_s)
+    turn = r1 @ np.transpose(r0, (0, 2, 1))
+    mixing = rotation1.T @ turn @ view.rotation
+    offsets = (c1 + np.einsum("pij,pj->pi", turn, view.centre - c0) - centre1) @ rotation1
+    xn, yn = (a.ravel() for a in rig.normalized_coordinates())
+    shift = raycast.max_image_shift(view.surface, view.depth, mixing, offsets, xn, yn, rig.focal_px)
+    coverage = np.flatnonzero(~packed.opaque)
+    if coverage.size and np.isfinite(shift):
+        points = packed.coverage_points[coverage]
+        before = np.einsum("pij,pkj->pki", r0[coverage], points) + c0[coverage, None]
+        after = np.einsum("pij,pkj->pki", r1[coverage], points) + c1[coverage, None]
+        shift = max(
+            shift, _visible_point_shift(rig, view.rotation, view.centre, rotation1, centre1, before, after)
+        )
+    return float(shift)
+
+
+def _visible_point_shift(rig, rotation0, centre0, rotation1, centre1, before, after) -> float:
+    """Largest image motion of world points (..., 3) from pose 0 to pose 1, among those in view."""
+    p0 = (before - centre0) @ rotation0
+    p1 = (after - centre1) @ rotation1
+    in_front = (p0[..., 2] > NEAR_M) & (p1[..., 2] > NEAR_M)
+    if not in_front.any():
+        return 0.0
+    x0, y0 = rig.project(p0[in_front])
+    x1, y1 = rig.project(p1[in_front])
+    margin = _COVERAGE_MARGIN_PX
+    seen = np.zeros(len(x0), bool)
+    for x, y in ((x0, y0), (x1, y1)):
+        seen |= (x > -margin) & (x < rig.width - 1 + margin) & (y > -margin) & (y < rig.height - 1 + margin)
+    if not seen.any():
+        return 0.0
+    return float(np.hypot(x1 - x0, y1 - y0)[seen].max())

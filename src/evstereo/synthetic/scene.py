@@ -1,30 +1,21 @@
-"""Scenes with known depth: textured planes (a background and objects with random outlines).
+"""A scene: primitives (the first ones are backdrops), the rig's trajectory, and the light.
 
-A surface is a plane through a moving origin ``C(t)`` spanned by unit axes ``u, v`` (world frame,
-fixed orientation). A point ``C(t) + s u + t v`` has plane coordinates ``(s, t)`` in metres; its
-texture value is read at texel ``texture_origin + (s, t) / texel_m`` (column, row). Objects are bounded
-by a star-shaped polygon around the origin; the background is unbounded.
-
-:func:`sample_scene` draws a scene for a rig and a duration such that every visible point keeps its
-disparity inside ``scene.disparity_range_px`` and the background fills both views at all times.
+The light is a direction (a Lambertian term for the primitives that are shaded) and a global gain
+that may change with time: flicker (a slow sinusoid of the log gain) and exposure steps (a jump of
+the log gain over a short raised-cosine ramp). The gain multiplies every rendered intensity, so in
+log intensity it adds the same amount everywhere: both cameras see it, it carries no depth.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from evstereo.synthetic.config import MotionConfig, SceneConfig
-from evstereo.synthetic.motion import RigTrajectory, SmoothPath
-from evstereo.synthetic.rig import CAMERAS, StereoRig
-from evstereo.synthetic.textures import make_texture
-
-PLACEMENT_TRIES = 200
-# Time step of the checks that a placement keeps its disparities in range over the sequence.
-CHECK_STEP_S = 0.01
-TEXTURE_MARGIN_TEXELS = 8
+from evstereo.synthetic.motion import RigTrajectory
+from evstereo.synthetic.primitives import Primitive
 
 
 class SceneError(ValueError):
@@ -32,258 +23,82 @@ class SceneError(ValueError):
 
 
 @dataclass(frozen=True)
-class PlanarSurface:
-    """A textured plane, optionally bounded by a star-shaped polygon.
+class ExposureStep:
+    """The log gain rises by ``log_change`` between ``time_s`` and ``time_s + ramp_s`` (raised cosine)."""
+
+    time_s: float
+    log_change: float
+    ramp_s: float
+
+    def value(self, t_s: float) -> float:
+        u = (t_s - self.time_s) / self.ramp_s
+        if u <= 0:
+            return 0.0
+        if u >= 1:
+            return self.log_change
+        return self.log_change * 0.5 * (1.0 - math.cos(math.pi * u))
+
+    @property
+    def max_rate(self) -> float:
+        """The largest ``|d value / dt|`` (per second)."""
+        return abs(self.log_change) * math.pi / (2 * self.ramp_s)
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Light direction and global gain over time.
 
     Attributes:
-        path: the plane origin ``C(t)`` in the world (m).
-        axis_u, axis_v: float64 (3,) orthonormal in-plane directions; the normal is ``u x v``.
-        outline: float64 (K, 2) polygon vertices ``(s, t)`` in metres, counter-clockwise by angle
-            about the origin, which lies inside; None for an unbounded plane.
-        texture: float32 (h, w) linear intensity (1 = white).
-        texel_m: side of one texel in metres.
-        texture_origin: float64 (2,) texel coordinates (column, row) of the plane origin.
+        direction: float64 (3,) unit vector towards the light, world frame.
+        log_gain: constant log gain (a dim scene has a negative one).
+        flicker_log_amplitude, flicker_hz, flicker_phase: ``A sin(2 pi f t + phase)`` added to the log gain.
+        steps: exposure steps.
     """
 
-    path: SmoothPath
-    axis_u: np.ndarray
-    axis_v: np.ndarray
-    outline: np.ndarray | None
-    texture: np.ndarray
-    texel_m: float
-    texture_origin: np.ndarray
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.3, -0.8, -0.5]) / math.sqrt(0.98))
+    log_gain: float = 0.0
+    flicker_log_amplitude: float = 0.0
+    flicker_hz: float = 0.0
+    flicker_phase: float = 0.0
+    steps: tuple[ExposureStep, ...] = ()
 
-    @functools.cached_property
-    def normal(self) -> np.ndarray:
-        """float64 (3,) unit normal ``u x v``."""
-        return np.cross(self.axis_u, self.axis_v)
+    def log_gain_at(self, t_s: float) -> float:
+        """The log gain at ``t_s``."""
+        value = self.log_gain + sum(step.value(t_s) for step in self.steps)
+        if self.flicker_log_amplitude:
+            value += self.flicker_log_amplitude * math.sin(
+                2 * math.pi * self.flicker_hz * t_s + self.flicker_phase
+            )
+        return value
 
-    def contains(self, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Whether plane points ``(s, t)`` (arrays of one shape, metres) lie inside the outline."""
-        if self.outline is None:
-            return np.ones(np.shape(s), bool)
-        return inside_star_polygon(self.outline, s, t)
+    def max_log_rate(self, t0_s: float, t1_s: float) -> float:
+        """An upper bound of ``|d log gain / dt|`` (per second) over ``[t0_s, t1_s]``."""
+        rate = abs(self.flicker_log_amplitude) * 2 * math.pi * self.flicker_hz
+        for step in self.steps:
+            if t1_s >= step.time_s and t0_s <= step.time_s + step.ramp_s:
+                rate += step.max_rate
+        return rate
 
 
 @dataclass(frozen=True)
 class Scene:
-    """Surfaces (the background first) and the rig's trajectory, planned for ``duration_s`` seconds."""
+    """Primitives (backdrops first), the rig's trajectory and the light, planned for ``duration_s`` seconds.
 
-    surfaces: tuple[PlanarSurface, ...]
+    Attributes:
+        surfaces: the primitives (:mod:`evstereo.synthetic.primitives`).
+        rig_motion: pose of the left camera over time.
+        duration_s: how long the scene was planned (and checked) for.
+        lighting: light direction and global gain.
+    """
+
+    surfaces: tuple[Primitive, ...]
     rig_motion: RigTrajectory
     duration_s: float
+    lighting: Lighting = field(default_factory=Lighting)
 
+    @functools.cached_property
+    def packed(self):
+        """The scene as the ray caster's arrays (:class:`evstereo.synthetic.renderer.PackedScene`), built once."""
+        from evstereo.synthetic.renderer import pack_scene
 
-def inside_star_polygon(vertices: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Point-in-polygon test for a polygon that is star-shaped about the origin.
-
-    Args:
-        vertices: (K, 2) sorted by increasing angle ``atan2(t, s)`` in (-pi, pi].
-        s, t: coordinates of the points, arrays of one shape.
-
-    Returns:
-        bool array of that shape: inside or on the boundary.
-    """
-    angles = np.arctan2(vertices[:, 1], vertices[:, 0])
-    after = np.searchsorted(angles, np.arctan2(t, s)) % len(vertices)
-    before = (after - 1) % len(vertices)
-    a, b = vertices[before], vertices[after]
-    cross = (b[..., 0] - a[..., 0]) * (t - a[..., 1]) - (b[..., 1] - a[..., 1]) * (s - a[..., 0])
-    return cross >= 0
-
-
-def random_outline(rng: np.random.Generator, radius_m: float, polygon: bool) -> np.ndarray:
-    """A random star-shaped outline of about ``radius_m``: float64 (K, 2), sorted by angle.
-
-    ``polygon=True``: 3 to 8 straight edges (vertices at jittered, evenly spaced angles and radii in
-    [0.6, 1] * radius); otherwise a smooth blob (64 vertices, radius modulated by 2nd to 4th harmonics).
-    """
-    if polygon:
-        count = int(rng.integers(3, 9))
-        spacing = 2 * np.pi / count
-        angles = rng.uniform(0, 2 * np.pi) + spacing * (np.arange(count) + rng.uniform(-0.2, 0.2, count))
-        radii = radius_m * rng.uniform(0.6, 1.0, count)
-    else:
-        count = 64
-        angles = np.linspace(0, 2 * np.pi, count, endpoint=False)
-        radii = np.full(count, radius_m * 0.8)
-        for harmonic in (2, 3, 4):
-            radii += radius_m * rng.uniform(0, 0.12) * np.cos(harmonic * angles + rng.uniform(0, 2 * np.pi))
-    angles = np.angle(np.exp(1j * angles))
-    order = np.argsort(angles)
-    return np.stack([radii[order] * np.cos(angles[order]), radii[order] * np.sin(angles[order])], axis=1)
-
-
-def _plane_axes(rng: np.random.Generator, rig_rotation: np.ndarray, slant_rad: float):
-    """In-plane axes of a plane facing the camera, its normal tilted ``slant_rad`` from the optical axis."""
-    azimuth = rng.uniform(0, 2 * np.pi)
-    normal = np.array(
-        [np.sin(slant_rad) * np.cos(azimuth), np.sin(slant_rad) * np.sin(azimuth), -np.cos(slant_rad)]
-    )
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(helper, normal)
-    u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
-    spin = rng.uniform(0, 2 * np.pi)
-    u, v = np.cos(spin) * u + np.sin(spin) * v, -np.sin(spin) * u + np.cos(spin) * v
-    return rig_rotation @ u, rig_rotation @ v
-
-
-def _check_times(duration_s: float) -> np.ndarray:
-    return np.linspace(0.0, duration_s, int(np.ceil(duration_s / CHECK_STEP_S)) + 1)
-
-
-def _camera_poses(rig: StereoRig, motion: RigTrajectory, times: np.ndarray):
-    """``(R, c)`` of both cameras at every time: lists of float64 (3, 3) and (3,)."""
-    poses = []
-    for t in times:
-        rotation, centre = motion.pose(float(t))
-        for camera in CAMERAS:
-            poses.append((rotation, centre + rotation @ rig.camera_offset(camera)))
-    return poses
-
-
-def _corner_rays(rig: StereoRig) -> np.ndarray:
-    """Rays (camera frame, z = 1) through the outer corners of the image, one pixel beyond it: (4, 3)."""
-    xs = (np.array([-1.0, rig.width]) - rig.cx) / rig.focal_px
-    ys = (np.array([-1.0, rig.height]) - rig.cy) / rig.focal_px
-    return np.array([[x, y, 1.0] for x in xs for y in ys])
-
-
-def _place_background(rng, rig, scene_cfg, motion, duration_s):
-    """Draw the background plane: (centre, u, v, lowest and highest plane coordinates seen (m), depth),
-    or None when it leaves the disparity range or does not fill both views at some time."""
-    t_mid = duration_s / 2
-    rotation_mid, centre_mid = motion.pose(t_mid)
-    disparity = rng.uniform(*scene_cfg.background_disparity_px)
-    depth = rig.focal_baseline / disparity
-    centre = centre_mid + rotation_mid @ np.array([0.0, 0.0, depth])
-    slant = np.deg2rad(rng.uniform(0, scene_cfg.background_max_slant_deg))
-    u, v = _plane_axes(rng, rotation_mid, slant)
-    normal = np.cross(u, v)
-    d_min, d_max = scene_cfg.disparity_range_px
-    rays = _corner_rays(rig)
-    plane_points = []
-    for rotation, camera_centre in _camera_poses(rig, motion, _check_times(duration_s)):
-        directions = rays @ rotation.T
-        lam = (normal @ (centre - camera_centre)) / (directions @ normal)
-        disparities = rig.focal_baseline / lam
-        if np.any(lam <= 0) or np.any(disparities < d_min) or np.any(disparities > d_max):
-            return None
-        offsets = camera_centre + lam[:, None] * directions - centre
-        plane_points.append(np.stack([offsets @ u, offsets @ v], axis=1))
-    plane_points = np.concatenate(plane_points)
-    return centre, u, v, plane_points.min(axis=0), plane_points.max(axis=0), depth
-
-
-def _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s):
-    """Draw one object; returns (path, u, v, outline, depth) or None when it leaves the disparity range."""
-    t_mid = duration_s / 2
-    rotation_mid, centre_mid = motion.pose(t_mid)
-    disparity = rng.uniform(*scene_cfg.object_disparity_px)
-    depth = rig.focal_baseline / disparity
-    pixel = np.array([rng.uniform(0, rig.width - 1), rng.uniform(0, rig.height - 1)])
-    ray = np.array([(pixel[0] - rig.cx) / rig.focal_px, (pixel[1] - rig.cy) / rig.focal_px, 1.0])
-    centre = centre_mid + rotation_mid @ (depth * ray)
-    radius_m = rng.uniform(*scene_cfg.object_radius_fraction) * rig.height * depth / rig.focal_px
-    outline = random_outline(rng, radius_m, polygon=rng.random() < scene_cfg.polygon_fraction)
-    slanted = rng.random() < scene_cfg.slanted_object_fraction
-    slant = np.deg2rad(rng.uniform(0, scene_cfg.object_max_slant_deg)) if slanted else 0.0
-    u, v = _plane_axes(rng, rotation_mid, slant)
-    if rng.random() < motion_cfg.moving_object_fraction:
-        speed_m_s = rng.uniform(*motion_cfg.object_speed_px_s) * depth / rig.focal_px
-        max_speed = speed_m_s * np.array([1.0, 1.0, 0.0])
-        path = SmoothPath.random(rng, max_speed, motion_cfg.motion_period_s, centre, t_mid)
-    else:
-        path = SmoothPath.fixed(centre)
-    d_min, d_max = scene_cfg.disparity_range_px
-    corners = outline[:, :1] * u + outline[:, 1:] * v
-    for t in _check_times(duration_s):
-        rotation, rig_centre = motion.pose(float(t))
-        depths = ((path.at(float(t)) + corners - rig_centre) @ rotation)[:, 2]
-        if np.any(depths <= 0):
-            return None
-        disparities = rig.focal_baseline / depths
-        if np.any(disparities < d_min) or np.any(disparities > d_max):
-            return None
-    return path, u, v, outline, depth
-
-
-def _surface_texture(rng, scene_cfg, height, width, weak):
-    """Linear intensity texture of one surface: float32 (height, width)."""
-    scale = float(np.exp(rng.uniform(*np.log(scene_cfg.texture_scale_px))))
-    pattern = make_texture(rng, height, width, scale, scene_cfg.weak_region_fraction)
-    contrast = rng.uniform(*(scene_cfg.weak_log_contrast if weak else scene_cfg.log_contrast))
-    mean = rng.uniform(*scene_cfg.mean_log_intensity)
-    return np.exp(mean + contrast * (pattern - 0.5)).astype(np.float32)
-
-
-def sample_scene(
-    rng: np.random.Generator,
-    rig: StereoRig,
-    scene_cfg: SceneConfig,
-    motion_cfg: MotionConfig,
-    duration_s: float,
-) -> Scene:
-    """Draw a random scene and rig trajectory.
-
-    One texel is one pixel at the depth where a surface is placed, so texture features have the same
-    size in the image at every depth. Objects move parallel to the image plane at an image speed drawn
-    independently of their depth.
-
-    Raises:
-        SceneError: when no placement keeps the disparities in range after many tries.
-    """
-    motion = RigTrajectory(
-        SmoothPath.random(rng, motion_cfg.ego_speed_mps, motion_cfg.motion_period_s),
-        SmoothPath.random(rng, np.deg2rad(motion_cfg.ego_angular_speed_dps), motion_cfg.motion_period_s),
-    )
-    background = _try(lambda: _place_background(rng, rig, scene_cfg, motion, duration_s), "the background")
-    centre, u, v, low, high, depth = background
-    texel_m = depth / rig.focal_px
-    low = low - TEXTURE_MARGIN_TEXELS * texel_m
-    high = high + TEXTURE_MARGIN_TEXELS * texel_m
-    size = np.ceil((high - low) / texel_m).astype(int) + 1
-    weak = rng.random() < scene_cfg.weak_texture_fraction
-    surfaces = [
-        PlanarSurface(
-            path=SmoothPath.fixed(centre),
-            axis_u=u,
-            axis_v=v,
-            outline=None,
-            texture=_surface_texture(rng, scene_cfg, int(size[1]), int(size[0]), weak),
-            texel_m=texel_m,
-            texture_origin=-low / texel_m,
-        )
-    ]
-    num_objects = int(rng.integers(scene_cfg.num_objects[0], scene_cfg.num_objects[1] + 1))
-    for index in range(num_objects):
-        path, u, v, outline, depth = _try(
-            lambda: _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s), f"object {index}"
-        )
-        texel_m = depth / rig.focal_px
-        half = int(np.ceil(np.abs(outline).max() / texel_m)) + TEXTURE_MARGIN_TEXELS
-        weak = rng.random() < scene_cfg.weak_texture_fraction
-        surfaces.append(
-            PlanarSurface(
-                path=path,
-                axis_u=u,
-                axis_v=v,
-                outline=outline,
-                texture=_surface_texture(rng, scene_cfg, 2 * half + 1, 2 * half + 1, weak),
-                texel_m=texel_m,
-                texture_origin=np.array([half, half], np.float64),
-            )
-        )
-    return Scene(tuple(surfaces), motion, float(duration_s))
-
-
-def _try(place, what: str):
-    for _ in range(PLACEMENT_TRIES):
-        placed = place()
-        if placed is not None:
-            return placed
-    raise SceneError(
-        f"could not place {what} with its disparities inside scene.disparity_range_px in "
-        f"{PLACEMENT_TRIES} tries: widen the range or slow down the motion (motion.ego_speed_mps)"
-    )
+        return pack_scene(self)

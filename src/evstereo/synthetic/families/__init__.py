@@ -1,0 +1,1 @@
+"""Scene families: each draws a random scene (primitives, rig trajectory, light) for one sequence."""
