@@ -33,7 +33,16 @@ from evstereo.synthetic.generator import (
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.presets import PRESET_NAMES, get_preset
 from evstereo.synthetic.preview import write_preview
-from evstereo.synthetic.primitives import PlanarSurface
+from evstereo.synthetic.primitives import (
+    Box,
+    Cylinder,
+    Ellipsoid,
+    HeightField,
+    Lattice,
+    PlanarSurface,
+    PrimitiveError,
+    RigidMotion,
+)
 from evstereo.synthetic.renderer import View, max_displacement, render_view
 from evstereo.synthetic.rig import StereoRig, cam_to_cam_yaml
 from evstereo.synthetic.scene import Scene, SceneError
@@ -45,11 +54,18 @@ __all__ = [
     "META_FILE",
     "PATTERNS",
     "PRESET_NAMES",
+    "Box",
+    "Cylinder",
     "DatasetConfig",
+    "Ellipsoid",
     "EventConfig",
     "EventSimulator",
+    "HeightField",
+    "Lattice",
     "MotionConfig",
     "PlanarSurface",
+    "PrimitiveError",
+    "RigidMotion",
     "RigConfig",
     "RigTrajectory",
     "Scene",
