@@ -1,113 +1,126 @@
-"""Throughput of the synthetic generator: events/s and ground-truth maps/s, on one core.
+"""Cost of the synthetic generator per scene family, against the ``planes`` family and today's code.
 
-For each preset it simulates whole sequences in this process (rendering, events of both cameras,
-ground truth), then writes them in the DSEC layout, and separately times the ground-truth render alone.
-The machine is printed first; figures from a loaded machine are lower, so the load average is printed
-too. The real-time factor (simulated seconds per second of compute) is the number that compares
-across presets.
+For each family it simulates whole sequences of the preset in this process (scene drawing,
+rendering, events of both cameras, ground truth), then writes them in the DSEC layout. The figure
+that compares across families is the cost per pixel-second of sequence (compute seconds divided by
+``width * height * simulated seconds``), as a ratio to the ``planes`` family of the same run and,
+with ``--reference DIR``, to a checkout of another version of the package run in a subprocess on
+the same sequences (its preset's default world), e.g. the code before the scene families::
 
-    python benchmarks/bench_synthetic.py                      # demo (2 sequences) and dsec (1 sequence)
-    python benchmarks/bench_synthetic.py --preset dsec --sequences 2 --frames 11
+    mkdir -p /tmp/before && git archive main src | tar -x -C /tmp/before
+    python benchmarks/bench_synthetic.py --reference /tmp/before            # demo, 2 sequences per family
+    python benchmarks/bench_synthetic.py --families driving --sequences 1 --frames 11
+
+The machine and its load are printed first: figures from a loaded machine are higher, ratios
+measured in one run are what to compare. Reference and families are interleaved, one sequence
+each in turn, so that a change of load hits them alike.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import platform
+import subprocess
+import sys
 import tempfile
 import time
 
-import numpy as np
+from common import machine_description
+from evstereo.synthetic import FAMILIES, family_rig, get_preset, sequence_jobs, simulate_job, write_sequence
+from evstereo.synthetic.generator import GT_INTERVAL_US
 
-from evstereo.synthetic import (
-    StereoRig,
-    get_preset,
-    ground_truth_disparity,
-    sample_scene,
-    simulate_job,
-    write_sequence,
-)
-from evstereo.synthetic.generator import GT_INTERVAL_US, sequence_jobs
-
-DEFAULT_SEQUENCES = {"demo": 2, "dsec": 1}
-DEFAULT_FRAMES = {"demo": 21, "dsec": 6}
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    return f"{cpu}; {os.cpu_count()} CPUs; Python {platform.python_version()}, NumPy {np.__version__}; load {load}"
+_REFERENCE_SCRIPT = """
+import json, sys, time
+from evstereo.synthetic import get_preset, simulate_job
+from evstereo.synthetic.generator import sequence_jobs
+preset, index, frames = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+config = get_preset(preset)
+config.dataset.frames_per_sequence = frames
+config.dataset.num_train_sequences, config.dataset.num_test_sequences = index + 1, 0
+warm = get_preset("tiny")
+warm.dataset.frames_per_sequence = 2
+simulate_job(warm, sequence_jobs(warm)[0], seed=0)
+job = sequence_jobs(config)[index]
+start = time.perf_counter()
+data = simulate_job(config, job, seed=0)
+print(json.dumps({"seconds": time.perf_counter() - start, "subframes": int(data.num_subframes)}))
+"""
 
 
-def bench_preset(name: str, num_sequences: int, num_frames: int) -> dict:
-    config = get_preset(name)
-    config.dataset.frames_per_sequence = num_frames
-    config.dataset.num_train_sequences = num_sequences
-    config.dataset.num_test_sequences = 0
-    rig = StereoRig.from_config(config.rig)
-    jobs = sequence_jobs(config)
-    warm_up = get_preset("tiny")
-    warm_up.dataset.frames_per_sequence = 2
-    simulate_job(warm_up, sequence_jobs(warm_up)[0], seed=0)  # numba compilation or cache load
-    events = maps = subframes = 0
-    simulate_s = write_s = 0.0
-    with tempfile.TemporaryDirectory() as tmp:
-        for job in jobs:
-            start = time.perf_counter()
-            data = simulate_job(config, job, seed=0)
-            simulate_s += time.perf_counter() - start
-            start = time.perf_counter()
-            write_sequence(os.path.join(tmp, job.name), data, rig)
-            write_s += time.perf_counter() - start
-            events += sum(len(e) for e in data.events.values())
-            maps += len(data.gt_timestamps_us)
-            subframes += data.num_subframes
-    duration_s = (num_frames - 1) * GT_INTERVAL_US / 1e6
-    scene = sample_scene(np.random.default_rng(0), rig, config.scene, config.motion, duration_s)
+def family_config(preset: str, family: str, sequences: int, frames: int):
+    config = get_preset(preset)
+    config.families = type(config.families).only(family)
+    config.dataset.frames_per_sequence = frames
+    config.dataset.num_train_sequences, config.dataset.num_test_sequences = sequences, 0
+    return config
+
+
+def run_family_sequence(preset: str, family: str, index: int, frames: int, folder: str) -> dict:
+    """Simulate and write sequence ``index`` of ``family``; seconds of each part."""
+    config = family_config(preset, family, index + 1, frames)
+    job = sequence_jobs(config)[index]
     start = time.perf_counter()
-    times = np.linspace(0, duration_s, num_frames)
-    for t in times:
-        ground_truth_disparity(scene, rig, float(t))
-    gt_only_s = time.perf_counter() - start
-    total_s = simulate_s + write_s
+    data = simulate_job(config, job, seed=0)
+    simulate_s = time.perf_counter() - start
+    start = time.perf_counter()
+    write_sequence(os.path.join(folder, job.name), data, family_rig(config, family))
     return {
-        "preset": name,
-        "size": f"{rig.width}x{rig.height}",
-        "sequences": num_sequences,
-        "simulated_s": num_sequences * duration_s,
-        "events": events,
-        "maps": maps,
-        "subframes_per_s": subframes / (num_sequences * duration_s),
-        "events_per_s": events / total_s,
-        "maps_per_s": maps / total_s,
-        "gt_render_maps_per_s": len(times) / gt_only_s,
-        "write_fraction": write_s / total_s,
-        "real_time_factor": num_sequences * duration_s / total_s,
+        "seconds": simulate_s,
+        "write_seconds": time.perf_counter() - start,
+        "subframes": int(data.num_subframes),
+        "events": int(sum(len(e) for e in data.events.values())),
     }
+
+
+def run_reference_sequence(reference: str, preset: str, index: int, frames: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.path.join(reference, "src"))
+    output = subprocess.run(
+        [sys.executable, "-c", _REFERENCE_SCRIPT, preset, str(index), str(frames)],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return json.loads(output.strip().splitlines()[-1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", choices=("demo", "dsec"), action="append", help="default: demo and dsec")
-    parser.add_argument("--sequences", type=int, help="sequences per preset (default: demo 2, dsec 1)")
-    parser.add_argument(
-        "--frames", type=int, help="ground-truth maps per sequence (default: demo 21, dsec 6)"
-    )
+    parser.add_argument("--preset", default="demo", choices=("demo", "dsec", "tiny"))
+    parser.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES))
+    parser.add_argument("--sequences", type=int, default=2, help="sequences per family (default 2)")
+    parser.add_argument("--frames", type=int, default=21, help="ground-truth maps per sequence (default 21: 2 s)")
+    parser.add_argument("--reference", help="a source checkout (holding src/evstereo) to compare against")
     args = parser.parse_args()
-    print(f"machine: {machine()}")
-    for name in args.preset or ("demo", "dsec"):
-        r = bench_preset(name, args.sequences or DEFAULT_SEQUENCES[name], args.frames or DEFAULT_FRAMES[name])
+    print(f"machine: {machine_description()}; load {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    config = get_preset(args.preset)
+    duration_s = (args.frames - 1) * GT_INTERVAL_US / 1e6
+    pixel_seconds = config.rig.width * config.rig.height * duration_s
+    warm = get_preset("tiny")
+    warm.dataset.frames_per_sequence = 2
+    for family in FAMILIES:  # numba compilation or cache load
+        warm.families = type(warm.families).only(family)
+        simulate_job(warm, sequence_jobs(warm)[0], seed=0)
+    results: dict[str, list[dict]] = {name: [] for name in args.families}
+    if args.reference:
+        results["reference"] = []
+    with tempfile.TemporaryDirectory() as folder:
+        for index in range(args.sequences):
+            if args.reference:
+                results["reference"].append(run_reference_sequence(args.reference, args.preset, index, args.frames))
+            for family in args.families:
+                results[family].append(run_family_sequence(args.preset, family, index, args.frames, folder))
+    cost = {name: sum(r["seconds"] for r in runs) / (len(runs) * pixel_seconds) for name, runs in results.items()}
+    print(f"{args.preset} {config.rig.width}x{config.rig.height}, {args.sequences} x {duration_s:.1f} s per row")
+    print(f"{'':>10} {'s/seq':>7} {'sub-frames/s':>13} {'us/(px s)':>10} {'vs planes':>10} {'vs reference':>13}")
+    for name, runs in results.items():
+        seconds = sum(r["seconds"] for r in runs) / len(runs)
+        subframes = sum(r["subframes"] for r in runs) / (len(runs) * duration_s)
+        versus_planes = f"{cost[name] / cost['planes']:.2f}" if "planes" in cost else "-"
+        versus_reference = f"{cost[name] / cost['reference']:.2f}" if "reference" in cost else "-"
         print(
-            f"{r['preset']:>5} {r['size']}: {r['sequences']} seq x {r['simulated_s'] / r['sequences']:.1f} s, "
-            f"{r['subframes_per_s']:.0f} sub-frames/s of sequence | {r['events_per_s'] / 1e6:.3f} Mev/s "
-            f"(both cameras), {r['maps_per_s']:.2f} maps/s end to end, {r['real_time_factor']:.3f}x real time, "
-            f"writing {100 * r['write_fraction']:.0f} % | ground truth alone {r['gt_render_maps_per_s']:.1f} maps/s"
+            f"{name:>10} {seconds:7.1f} {subframes:13.0f} {1e6 * cost[name]:10.2f} {versus_planes:>10} {versus_reference:>13}"
         )
 
 

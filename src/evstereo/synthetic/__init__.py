@@ -5,20 +5,31 @@ Quick start::
     from evstereo.synthetic import generate
     root = generate("demo", "data/synthetic_demo", seed=0, preview=True)
 
-or ``evstereo synth --preset demo --out data/synthetic_demo --preview``. The model and every
-parameter are described in ``docs/synthetic.md``.
+or ``evstereo synth --preset demo --out data/synthetic_demo --preview``. Four scene families
+(``planes``, ``flying``, ``driving``, ``indoor``) mixed by weight, primitives ray-cast exactly,
+natural textures, a realistic event sensor: the world and every parameter are described in
+``docs/synthetic.md``.
 """
 
 from evstereo.synthetic.config import (
+    FAMILIES,
+    SENSOR_PRESETS,
+    AppearanceConfig,
     DatasetConfig,
+    DrivingConfig,
     EventConfig,
+    FamilyWeights,
+    FlyingConfig,
+    IndoorConfig,
     MotionConfig,
+    PlanesConfig,
     RigConfig,
-    SceneConfig,
     SynthConfig,
     SynthConfigError,
+    sensor_preset,
 )
 from evstereo.synthetic.event_simulator import EventSimulator
+from evstereo.synthetic.families import family_rig, sample_family
 from evstereo.synthetic.families.planes import sample_scene
 from evstereo.synthetic.generator import (
     META_FILE,
@@ -45,31 +56,40 @@ from evstereo.synthetic.primitives import (
 )
 from evstereo.synthetic.renderer import View, max_displacement, render_view
 from evstereo.synthetic.rig import StereoRig, cam_to_cam_yaml
-from evstereo.synthetic.scene import Scene, SceneError
+from evstereo.synthetic.scene import ExposureStep, Lighting, Scene, SceneError
 from evstereo.synthetic.sequence import SequenceData, ground_truth_disparity, simulate_sequence
-from evstereo.synthetic.textures import PATTERNS, make_texture
+from evstereo.synthetic.textures import PATTERNS, TextureBank, make_texture
 from evstereo.synthetic.writer import write_sequence
 
 __all__ = [
+    "FAMILIES",
     "META_FILE",
     "PATTERNS",
     "PRESET_NAMES",
+    "SENSOR_PRESETS",
+    "AppearanceConfig",
     "Box",
     "Cylinder",
     "DatasetConfig",
+    "DrivingConfig",
     "Ellipsoid",
     "EventConfig",
     "EventSimulator",
+    "ExposureStep",
+    "FamilyWeights",
+    "FlyingConfig",
     "HeightField",
+    "IndoorConfig",
     "Lattice",
+    "Lighting",
     "MotionConfig",
     "PlanarSurface",
+    "PlanesConfig",
     "PrimitiveError",
-    "RigidMotion",
     "RigConfig",
     "RigTrajectory",
+    "RigidMotion",
     "Scene",
-    "SceneConfig",
     "SceneError",
     "SequenceData",
     "SequenceJob",
@@ -78,8 +98,10 @@ __all__ = [
     "SynthConfig",
     "SynthConfigError",
     "SyntheticMeta",
+    "TextureBank",
     "View",
     "cam_to_cam_yaml",
+    "family_rig",
     "generate",
     "get_preset",
     "ground_truth_disparity",
@@ -88,7 +110,9 @@ __all__ = [
     "read_meta",
     "render_view",
     "resolve_config",
+    "sample_family",
     "sample_scene",
+    "sensor_preset",
     "sequence_jobs",
     "simulate_job",
     "simulate_sequence",

@@ -5,8 +5,11 @@ The tree is built in a hidden sibling folder (``.<name>.partial-`` and a random 
 written, so an interrupted run never leaves a tree that looks complete (the partial folder is
 removed on any error, including Ctrl-C).
 
-Randomness: sequence ``i`` of split ``s`` draws from ``SeedSequence(seed, spawn_key=(s, i))``, so a
-sequence depends only on the seed, its split and its index, never on the number of workers.
+Sequences: each split is shared among the scene families by ``config.families`` (largest
+remainders); sequence ``i`` of family ``f`` in split ``s`` is named ``synth_<f>_<s>_<i>``, e.g.
+``synth_indoor_test_00``, and draws its randomness from ``SeedSequence(seed, spawn_key=(s, f, i))``,
+so it depends only on the seed, its split, its family and its index: not on the number of workers,
+nor on the other families' weights (a one-family data set holds the same sequences of that family).
 """
 
 from __future__ import annotations
@@ -28,18 +31,18 @@ from tqdm import tqdm
 import evstereo
 from evstereo.config import from_dict, to_dict
 from evstereo.io_utils import atomic_write_text
-from evstereo.synthetic.config import SynthConfig, SynthConfigError
-from evstereo.synthetic.families.planes import sample_scene
+from evstereo.synthetic.config import FAMILIES, SynthConfig, SynthConfigError
+from evstereo.synthetic.families import family_rig, sample_family
 from evstereo.synthetic.presets import get_preset
 from evstereo.synthetic.preview import write_preview
-from evstereo.synthetic.rig import CAMERAS, StereoRig
+from evstereo.synthetic.rig import CAMERAS
 from evstereo.synthetic.sequence import SequenceData, simulate_sequence
 from evstereo.synthetic.writer import FILE_INDEX_STEP, write_sequence
 
 SPLITS = ("train", "test")
 META_FILE = "meta.yaml"
 META_FORMAT = "evstereo-synthetic"
-META_FORMAT_VERSION = 1
+META_FORMAT_VERSION = 2
 GT_INTERVAL_US = 100_000
 PREVIEW_DIR = "preview"
 WINDOW_50MS_US = 50_000
@@ -49,11 +52,12 @@ CLOCK_START_RANGE_US = (10**9, 6 * 10**10)
 
 @dataclass(frozen=True)
 class SequenceJob:
-    """One sequence to generate: its split, index within the split, and directory name."""
+    """One sequence to generate: its split, family, index within both, and directory name."""
 
     split: str
     index: int
     name: str
+    family: str = "planes"
 
 
 @dataclass(frozen=True)
@@ -86,35 +90,52 @@ def resolve_config(preset_or_config: str | SynthConfig) -> SynthConfig:
     return config.validate()
 
 
+def family_counts(weights: dict[str, float], count: int) -> dict[str, int]:
+    """``count`` sequences shared by ``weights``: ``floor(count * w / total)`` each, then one more for
+    the largest remainders (ties to the family listed first); families of weight 0 get none."""
+    total = sum(weights.values())
+    quotas = {name: count * w / total for name, w in weights.items()}
+    counts = {name: int(np.floor(q)) for name, q in quotas.items()}
+    leftover = count - sum(counts.values())
+    order = sorted(quotas, key=lambda name: (-(quotas[name] - counts[name]), FAMILIES.index(name)))
+    for name in order[:leftover]:
+        counts[name] += 1
+    return counts
+
+
 def sequence_jobs(config: SynthConfig) -> list[SequenceJob]:
-    """Every sequence of the data set, train first: names ``synth_train_00``, ``synth_test_00``, ..."""
+    """Every sequence of the data set, train first, families in :data:`FAMILIES` order:
+    ``synth_planes_train_00``, ..., ``synth_indoor_test_01``."""
+    weights = config.families.as_dict()
     jobs = []
     for split, count in zip(SPLITS, (config.dataset.num_train_sequences, config.dataset.num_test_sequences)):
-        digits = max(2, len(str(count - 1)))
-        jobs.extend(SequenceJob(split, i, f"synth_{split}_{i:0{digits}d}") for i in range(count))
+        for family, number in family_counts(weights, count).items():
+            digits = max(2, len(str(number - 1)))
+            jobs.extend(
+                SequenceJob(split, i, f"synth_{family}_{split}_{i:0{digits}d}", family) for i in range(number)
+            )
     return jobs
 
 
 def simulate_job(config: SynthConfig, job: SequenceJob, seed: int) -> SequenceData:
     """Simulate one sequence in memory (what :func:`generate` writes for it)."""
-    sequence_seed = np.random.SeedSequence(seed, spawn_key=(SPLITS.index(job.split), job.index))
-    clock_seed, scene_seed, left_seed, right_seed = sequence_seed.spawn(4)
-    rig = StereoRig.from_config(config.rig)
+    key = (SPLITS.index(job.split), FAMILIES.index(job.family), job.index)
+    clock_seed, scene_seed, left_seed, right_seed = np.random.SeedSequence(seed, spawn_key=key).spawn(4)
+    rig = family_rig(config, job.family)
     num_maps = config.dataset.frames_per_sequence
     t_first = int(np.random.default_rng(clock_seed).integers(*CLOCK_START_RANGE_US))
     gt_timestamps = t_first + GT_INTERVAL_US * np.arange(num_maps, dtype=np.int64)
     duration_s = (num_maps - 1) * GT_INTERVAL_US / 1e6
-    scene = sample_scene(np.random.default_rng(scene_seed), rig, config.scene, config.motion, duration_s)
+    scene = sample_family(job.family, np.random.default_rng(scene_seed), rig, config, duration_s)
     rngs = {"left": np.random.default_rng(left_seed), "right": np.random.default_rng(right_seed)}
-    return simulate_sequence(
-        scene, rig, gt_timestamps, config.events, config.motion, config.scene.optical_blur_sigma_px, rngs
-    )
+    blur = config.appearance.optical_blur_sigma_px
+    return simulate_sequence(scene, rig, gt_timestamps, config.events, config.motion, blur, rngs)
 
 
 def _generate_sequence(config: SynthConfig, job: SequenceJob, seed: int, root: str, preview: bool) -> dict:
     """Simulate and write one sequence under ``root``; returns its summary for ``meta.yaml``."""
     data = simulate_job(config, job, seed)
-    rig = StereoRig.from_config(config.rig)
+    rig = family_rig(config, job.family)
     sequence_dir = Path(root) / job.split / job.name
     stride = config.dataset.test_csv_stride if job.split == "test" else None
     write_sequence(sequence_dir, data, rig, stride)
@@ -129,6 +150,7 @@ def _sequence_summary(job: SequenceJob, data: SequenceData) -> dict:
     summary = {
         "name": job.name,
         "split": job.split,
+        "family": job.family,
         "t_offset_us": int(data.gt_timestamps_us[0]),
         "num_disparity_maps": int(len(data.gt_timestamps_us)),
         "last_file_index": FILE_INDEX_STEP * (len(data.gt_timestamps_us) - 1),
@@ -148,6 +170,16 @@ def _sequence_summary(job: SequenceJob, data: SequenceData) -> dict:
 
 
 def _data_set_summary(sequences: list[dict]) -> dict:
+    summary = _group_summary(sequences)
+    summary["families"] = {
+        family: _group_summary([s for s in sequences if s["family"] == family])
+        for family in FAMILIES
+        if any(s["family"] == family for s in sequences)
+    }
+    return summary
+
+
+def _group_summary(sequences: list[dict]) -> dict:
     rates = [s[f"event_rate_{c}_hz"] for s in sequences for c in CAMERAS]
     mean_rate = float(np.mean(rates))
     return {
@@ -228,7 +260,8 @@ def generate(
     """Generate a synthetic stereo event data set in the DSEC layout.
 
     Args:
-        preset_or_config: ``"tiny"``, ``"demo"``, ``"dsec"`` or a :class:`SynthConfig`.
+        preset_or_config: ``"tiny"``, ``"demo"``, ``"dsec"`` or a :class:`SynthConfig` (its
+            ``families`` weights say which scene families, :mod:`evstereo.synthetic.families`).
         out_dir: the tree to create; it must not exist, or be empty (or, with ``force``, hold a
             previously generated data set, which is replaced once the new one is complete).
         seed: same seed and configuration give byte-identical event arrays and PNGs.

@@ -67,11 +67,14 @@ class RigidMotion:
             not turn).
         base: float64 (3, 3), the orientation at zero rotation: its columns are the local axes in
             the world.
+        attached: the pose is relative to the rig (the left camera's frame) instead of the world:
+            the primitive moves with the cameras (a car's hood).
     """
 
     position: SmoothPath
     rotation: SmoothPath = field(default_factory=lambda: SmoothPath.fixed(np.zeros(3)))
     base: np.ndarray = field(default_factory=lambda: np.eye(3))
+    attached: bool = False
 
     @classmethod
     def fixed(cls, centre, base=None) -> RigidMotion:
@@ -92,12 +95,15 @@ class _Textured:
         texel_m: side of one texel in metres.
         texture_origin: float64 (2,) texel coordinates (column, row) of ``(s, t) = (0, 0)``.
         shading: 0 (flat, emits its texture) to 1 (fully lit by the scene's light, by orientation).
+        ground_truth: False for a surface without ground truth (the disparity of the pixels it
+            covers is invalid, 0), as a lidar-based ground truth has none on the car's own hood.
     """
 
     texture: np.ndarray
     texel_m: float
     texture_origin: np.ndarray
     shading: float = 0.0
+    ground_truth: bool = True
 
     def _check_texture(self, owner: str) -> None:
         if np.ndim(self.texture) != 2 or min(np.shape(self.texture)) < 2:
@@ -132,6 +138,7 @@ class PlanarSurface:
     texture_origin: np.ndarray
     spin: SmoothPath | None = None
     shading: float = 0.0
+    ground_truth: bool = True
 
     kind = PLANE
     coverage = False
@@ -171,9 +178,12 @@ class PlanarSurface:
             params[1] = (a * a).sum(axis=1).max()
         return params
 
-    def bounding_radius(self) -> float:
-        """Radius of a sphere about the local origin holding the whole primitive (inf: unbounded)."""
-        return np.inf if self.outline is None else float(np.linalg.norm(self.outline, axis=1).max())
+    def half_extents(self) -> np.ndarray:
+        """Half sizes (3,) of a box about the local origin, along the local axes, holding the whole
+        primitive (inf: unbounded)."""
+        if self.outline is None:
+            return np.full(3, np.inf)
+        return np.array([*np.abs(self.outline).max(axis=0), 0.0])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -197,8 +207,8 @@ class Ellipsoid(_Textured):
         params[:3] = self.radii
         return params
 
-    def bounding_radius(self) -> float:
-        return float(max(self.radii))
+    def half_extents(self) -> np.ndarray:
+        return np.asarray(self.radii, np.float64)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -237,8 +247,8 @@ class Cylinder(_Textured):
         params[:3] = self.radius, self.half_length, _ENDS[self.ends]
         return params
 
-    def bounding_radius(self) -> float:
-        return float(np.hypot(self.radius, self.half_length) + self.radius)
+    def half_extents(self) -> np.ndarray:
+        return np.array([self.radius, self.radius, self.half_length + self.radius])
 
 
 _ENDS = {"open": OPEN, "flat": FLAT, "round": ROUND}
@@ -266,8 +276,8 @@ class Box(_Textured):
         params[3] = 2 * max(self.half_size)  # side of one face's square in the texture layout
         return params
 
-    def bounding_radius(self) -> float:
-        return float(np.linalg.norm(self.half_size))
+    def half_extents(self) -> np.ndarray:
+        return np.asarray(self.half_size, np.float64)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -325,8 +335,8 @@ class HeightField(_Textured):
         params[3 : 3 + waves.size] = waves.ravel()
         return params
 
-    def bounding_radius(self) -> float:
-        return float(np.linalg.norm([*self.half_size, self.amplitude]))
+    def half_extents(self) -> np.ndarray:
+        return np.array([*self.half_size, self.amplitude])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -371,8 +381,8 @@ class Lattice(_Textured):
         params[:6] = *self.half_size, self.pitch_x, self.bar_x, self.pitch_y, self.bar_y
         return params
 
-    def bounding_radius(self) -> float:
-        return float(np.hypot(*self.half_size))
+    def half_extents(self) -> np.ndarray:
+        return np.array([*self.half_size, 0.0])
 
 
 Primitive = PlanarSurface | Ellipsoid | Cylinder | Box | HeightField | Lattice

@@ -55,8 +55,9 @@ def _inside_star(px, py, vertices, angles, lookup):
     after = lookup[min(int(angle * bins / 4.0), bins - 1)]
     while after < count and angles[after] < angle:
         after += 1
-    before = (after - 1) % count
-    after = after % count
+    before = after - 1 if after > 0 else count - 1
+    if after == count:
+        after = 0
     ax, ay = vertices[before, 0], vertices[before, 1]
     bx, by = vertices[after, 0], vertices[after, 1]
     return (bx - ax) * (py - ay) - (by - ay) * (px - ax) >= 0
@@ -64,21 +65,17 @@ def _inside_star(px, py, vertices, angles, lookup):
 
 @_inline
 def _hit_plane(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
-    if d2 == 0.0:
-        return np.inf
     lam = -o2 / d2
-    if lam <= NEAR_M:
+    if not lam > NEAR_M:  # behind, or parallel (inf or nan)
         return np.inf
-    if len(angles) > 0:
-        px, py = o0 + lam * d0, o1 + lam * d1
-        radius2 = px * px + py * py
-        if radius2 > shape[1]:  # outside the circle through the farthest vertex
-            return np.inf
-        if radius2 >= shape[0] and not _inside_star(
-            px, py, vertices, angles, lookup
-        ):  # not inside the inner circle
-            return np.inf
-    return lam
+    if len(angles) == 0:
+        return lam
+    px, py = o0 + lam * d0, o1 + lam * d1
+    radius2 = px * px + py * py
+    # Inside the circle within the outline, or inside the circle around it and then the outline.
+    if radius2 < shape[0] or (radius2 <= shape[1] and _inside_star(px, py, vertices, angles, lookup)):
+        return lam
+    return np.inf
 
 
 @_inline
@@ -349,42 +346,6 @@ def cast_rays(
 
 
 @_inline
-def _surface(kind, p0, p1, p2, shape):
-    """Texture coordinates ``(s, t)`` and the outward (unnormalised) normal at local point ``p``."""
-    if kind == ELLIPSOID:
-        a, b, c = shape[0], shape[1], shape[2]
-        mean = (a + b + c) / 3.0
-        s = mean * math.atan2(p1 / b, p0 / a)
-        t = mean * math.asin(min(1.0, max(-1.0, p2 / c)))
-        return s, t, p0 / (a * a), p1 / (b * b), p2 / (c * c)
-    if kind == CYLINDER:
-        radius, half, ends = shape[0], shape[1], int(shape[2])
-        if abs(p2) <= half:
-            return radius * math.atan2(p1, p0), p2, p0, p1, 0.0
-        side = 1.0 if p2 > 0 else -1.0
-        if ends == ROUND:
-            return radius * math.atan2(p1, p0), p2, p0, p1, p2 - side * half
-        return p0, p1 + side * (half + 2 * radius), 0.0, 0.0, side
-    if kind == BOX:
-        r0, r1, r2 = abs(p0) / shape[0], abs(p1) / shape[1], abs(p2) / shape[2]
-        cell = shape[3]
-        if r0 >= r1 and r0 >= r2:
-            sign = 1.0 if p0 > 0 else -1.0
-            face, u, v, n0, n1, n2 = (1 if p0 > 0 else 0), p1, p2, sign, 0.0, 0.0
-        elif r1 >= r2:
-            sign = 1.0 if p1 > 0 else -1.0
-            face, u, v, n0, n1, n2 = (3 if p1 > 0 else 2), p0, p2, 0.0, sign, 0.0
-        else:
-            sign = 1.0 if p2 > 0 else -1.0
-            face, u, v, n0, n1, n2 = (5 if p2 > 0 else 4), p0, p1, 0.0, 0.0, sign
-        return u + (face % 3 - 1) * cell, v + (face // 3 - 0.5) * cell, n0, n1, n2
-    if kind == HEIGHT_FIELD:
-        _, gx, gy = _height(shape, p0, p1)
-        return p0, p1, -gx, -gy, 1.0
-    return p0, p1, 0.0, 0.0, 1.0  # planes and lattices
-
-
-@_inline
 def _bilinear(atlas, offset, height, width, col, row):
     col = min(max(col, 0.0), width - 1.0)
     row = min(max(row, 0.0), height - 1.0)
@@ -406,26 +367,20 @@ def _sample(atlas, levels, offsets, heights, widths, tex_map, s, t, texels_per_p
     """
     col = s * tex_map[0] + tex_map[1]
     row = t * tex_map[0] + tex_map[2]
+    top = levels - 1
     level = math.log2(texels_per_pixel) if texels_per_pixel > 1.0 else 0.0
-    level = min(level, levels - 1.0)
+    if level > top:
+        level = float(top)
     low = int(level)
-    high = min(low + 1, levels - 1)
     weight = level - low
-    scale = 0.5**low
-    value = (1.0 - weight) * _bilinear(
+    scale = math.ldexp(1.0, -low)
+    high = low + 1 if low < top else top
+    half = scale * 0.5 if high > low else scale
+    return (1.0 - weight) * _bilinear(
         atlas, offsets[low], heights[low], widths[low], (col + 0.5) * scale - 0.5, (row + 0.5) * scale - 0.5
+    ) + weight * _bilinear(
+        atlas, offsets[high], heights[high], widths[high], (col + 0.5) * half - 0.5, (row + 0.5) * half - 0.5
     )
-    if weight > 0.0:
-        scale = 0.5**high
-        value += weight * _bilinear(
-            atlas,
-            offsets[high],
-            heights[high],
-            widths[high],
-            (col + 0.5) * scale - 0.5,
-            (row + 0.5) * scale - 0.5,
-        )
-    return value
 
 
 @_inline
@@ -442,40 +397,32 @@ def _lambert(shading, nx, ny, nz, light):
 
 @_jit
 def shade_opaque(
-    index, depth, kinds, shapes, frames, rects, shading, light, atlas, levels, tex_offset, tex_height,
+    index, depth, kinds, shapes, frames, shading, light, atlas, levels, tex_offset, tex_height,
     tex_width, tex_map, xn, yn, focal, intensity,
 ):  # fmt: skip
-    """Linear intensity of the opaque layer: texture times shading (``intensity`` must start at 0).
+    """Linear intensity of the opaque layer: texture times shading, 0 where nothing is hit.
 
-    ``light``: float64 (3,) unit direction towards the light, camera frame.
+    ``light``: float64 (3,) unit direction towards the light, camera frame. Per pixel only numbers
+    are read from the per-primitive arrays (no array views are made).
     """
-    for k in range(len(kinds)):
-        _shade_primitive(
-            k, kinds[k], shapes[k], frames[k], rects[k], shading[k], light, atlas, levels[k], tex_offset[k],
-            tex_height[k], tex_width[k], tex_map[k], index, depth, xn, yn, focal, intensity,
-        )  # fmt: skip
-
-
-@_jit
-def _shade_primitive(
-    k, kind, shape, f, rect, shading, light, atlas, levels, offsets, heights, widths, tex_map, index, depth,
-    xn, yn, focal, intensity,
-):  # fmt: skip
-    m00, m01, m02 = f[0, 0], f[0, 1], f[0, 2]
-    m10, m11, m12 = f[1, 0], f[1, 1], f[1, 2]
-    m20, m21, m22 = f[2, 0], f[2, 1], f[2, 2]
-    o0, o1, o2 = f[3, 0], f[3, 1], f[3, 2]
-    for y in range(rect[0], rect[1]):
+    lx, ly, lz = light[0], light[1], light[2]
+    height, width = index.shape
+    for y in range(height):
         v = yn[y]
-        for x in range(rect[2], rect[3]):
-            if index[y, x] != k:
+        for x in range(width):
+            k = index[y, x]
+            if k < 0:
+                intensity[y, x] = 0.0
                 continue
             u = xn[x]
             lam = depth[y, x]
-            d0 = m00 * u + m01 * v + m02
-            d1 = m10 * u + m11 * v + m12
-            d2 = m20 * u + m21 * v + m22
-            s, t, nx, ny, nz = _surface(kind, o0 + lam * d0, o1 + lam * d1, o2 + lam * d2, shape)
+            m00, m01, m02 = frames[k, 0, 0], frames[k, 0, 1], frames[k, 0, 2]
+            m10, m11, m12 = frames[k, 1, 0], frames[k, 1, 1], frames[k, 1, 2]
+            m20, m21, m22 = frames[k, 2, 0], frames[k, 2, 1], frames[k, 2, 2]
+            p0 = frames[k, 3, 0] + lam * (m00 * u + m01 * v + m02)
+            p1 = frames[k, 3, 1] + lam * (m10 * u + m11 * v + m12)
+            p2 = frames[k, 3, 2] + lam * (m20 * u + m21 * v + m22)
+            s, t, nx, ny, nz = _surface_of(kinds[k], p0, p1, p2, shapes, k)
             # The normal in camera coordinates (camera = M^T local), turned towards the viewer.
             cx = m00 * nx + m10 * ny + m20 * nz
             cy = m01 * nx + m11 * ny + m21 * nz
@@ -486,9 +433,82 @@ def _shade_primitive(
             # A pixel covers lam^2 / (f^2 |n . r|) of the surface (r = (xn, yn, 1), n a unit normal).
             norm = math.sqrt(cx * cx + cy * cy + cz * cz)
             facing = max(-along / norm, MIN_FOOTPRINT_COS) if norm > 0 else 1.0
-            texels = lam / (focal * math.sqrt(facing)) * tex_map[0]
-            value = _sample(atlas, levels, offsets, heights, widths, tex_map, s, t, texels)
-            intensity[y, x] = value * _lambert(shading, cx, cy, cz, light)
+            texels = lam / (focal * math.sqrt(facing)) * tex_map[k, 0]
+            value = _sample_of(atlas, levels, tex_offset, tex_height, tex_width, tex_map, k, s, t, texels)
+            w = shading[k]
+            if w > 0.0 and norm > 0.0:
+                cosine = max(0.0, (cx * lx + cy * ly + cz * lz) / norm)
+                value *= 1.0 - w + w * (AMBIENT + (1.0 - AMBIENT) * cosine)
+            intensity[y, x] = value
+
+
+@_inline
+def _surface_of(kind, p0, p1, p2, shapes, k):
+    """Texture coordinates ``(s, t)`` and the outward (unnormalised) normal at local point ``p`` of
+    primitive ``k`` (its row of ``shapes`` read element by element)."""
+    if kind == ELLIPSOID:
+        a, b, c = shapes[k, 0], shapes[k, 1], shapes[k, 2]
+        mean = (a + b + c) / 3.0
+        s = mean * math.atan2(p1 / b, p0 / a)
+        t = mean * math.asin(min(1.0, max(-1.0, p2 / c)))
+        return s, t, p0 / (a * a), p1 / (b * b), p2 / (c * c)
+    if kind == CYLINDER:
+        radius, half, ends = shapes[k, 0], shapes[k, 1], int(shapes[k, 2])
+        if abs(p2) <= half:
+            return radius * math.atan2(p1, p0), p2, p0, p1, 0.0
+        side = 1.0 if p2 > 0 else -1.0
+        if ends == ROUND:
+            return radius * math.atan2(p1, p0), p2, p0, p1, p2 - side * half
+        return p0, p1 + side * (half + 2 * radius), 0.0, 0.0, side
+    if kind == BOX:
+        r0, r1, r2 = abs(p0) / shapes[k, 0], abs(p1) / shapes[k, 1], abs(p2) / shapes[k, 2]
+        cell = shapes[k, 3]
+        if r0 >= r1 and r0 >= r2:
+            sign = 1.0 if p0 > 0 else -1.0
+            face, u, v, n0, n1, n2 = (1 if p0 > 0 else 0), p1, p2, sign, 0.0, 0.0
+        elif r1 >= r2:
+            sign = 1.0 if p1 > 0 else -1.0
+            face, u, v, n0, n1, n2 = (3 if p1 > 0 else 2), p0, p2, 0.0, sign, 0.0
+        else:
+            sign = 1.0 if p2 > 0 else -1.0
+            face, u, v, n0, n1, n2 = (5 if p2 > 0 else 4), p0, p1, 0.0, 0.0, sign
+        return u + (face % 3 - 1) * cell, v + (face // 3 - 0.5) * cell, n0, n1, n2
+    if kind == HEIGHT_FIELD:
+        gx = gy = 0.0
+        for w in range(4):
+            amplitude = shapes[k, 3 + 4 * w]
+            if amplitude == 0.0:
+                continue
+            kx, ky = shapes[k, 4 + 4 * w], shapes[k, 5 + 4 * w]
+            slope = amplitude * math.cos(kx * p0 + ky * p1 + shapes[k, 6 + 4 * w])
+            gx += slope * kx
+            gy += slope * ky
+        return p0, p1, -gx, -gy, 1.0
+    return p0, p1, 0.0, 0.0, 1.0  # planes and lattices
+
+
+@_inline
+def _sample_of(atlas, levels, tex_offset, tex_height, tex_width, tex_map, k, s, t, texels_per_pixel):
+    """Trilinear (mip-mapped) texture value of primitive ``k`` at ``(s, t)`` (metres); ``levels``,
+    ``tex_*`` (P, L) and ``tex_map`` (P, 3) ``(1 / texel, col0, row0)`` are read element by element."""
+    col = s * tex_map[k, 0] + tex_map[k, 1]
+    row = t * tex_map[k, 0] + tex_map[k, 2]
+    top = levels[k] - 1
+    level = math.log2(texels_per_pixel) if texels_per_pixel > 1.0 else 0.0
+    if level > top:
+        level = float(top)
+    low = int(level)
+    weight = level - low
+    scale = math.ldexp(1.0, -low)
+    high = low + 1 if low < top else top
+    half = scale * 0.5 if high > low else scale
+    return (1.0 - weight) * _bilinear(
+        atlas, tex_offset[k, low], tex_height[k, low], tex_width[k, low],
+        (col + 0.5) * scale - 0.5, (row + 0.5) * scale - 0.5,
+    ) + weight * _bilinear(
+        atlas, tex_offset[k, high], tex_height[k, high], tex_width[k, high],
+        (col + 0.5) * half - 0.5, (row + 0.5) * half - 0.5,
+    )  # fmt: skip
 
 
 @_inline
@@ -748,6 +768,64 @@ def _composite_rod(
             nx, ny, nz = -cosine * vx + sine * sx, -cosine * vy + sine * sy, -cosine * vz + sine * sz
             value *= _lambert(shading, nx, ny, nz, light)
             intensity[y, x] = cover * value + (1.0 - cover) * intensity[y, x]
+
+
+@_jit
+def bounding_regions(frames, extents, focal, cx, cy, width, height, regions):
+    """The image region ``(y0, y1, x0, x1)`` each primitive's local bounding box projects into.
+
+    The box (half sizes ``extents[k]`` about the local origin; inf: unbounded, the whole image) is
+    clipped at the near plane: its corners in front of the camera and the points where its edges
+    cross the plane are projected, so a box reaching behind the camera still gets a tight region;
+    a box wholly behind gets none. ``regions``: int64 (P, 4), written in place.
+    """
+    corners = np.empty((8, 3))
+    for k in range(len(extents)):
+        if not (np.isfinite(extents[k, 0]) and np.isfinite(extents[k, 1]) and np.isfinite(extents[k, 2])):
+            regions[k, 0], regions[k, 1], regions[k, 2], regions[k, 3] = 0, height, 0, width
+            continue
+        for c in range(8):
+            l0 = extents[k, 0] * (1.0 if c & 4 else -1.0) - frames[k, 3, 0]
+            l1 = extents[k, 1] * (1.0 if c & 2 else -1.0) - frames[k, 3, 1]
+            l2 = extents[k, 2] * (1.0 if c & 1 else -1.0) - frames[k, 3, 2]
+            for i in range(3):  # camera coordinates: X = M^T (p - o)
+                corners[c, i] = frames[k, 0, i] * l0 + frames[k, 1, i] * l1 + frames[k, 2, i] * l2
+        x_lo, x_hi, y_lo, y_hi = np.inf, -np.inf, np.inf, -np.inf
+        for a in range(8):
+            for b in range(a, 8):
+                if a == b:
+                    z = corners[a, 2]
+                    if z <= NEAR_M:
+                        continue
+                    px, py = corners[a, 0] / z, corners[a, 1] / z
+                else:
+                    if bin_count(a ^ b) != 1:
+                        continue
+                    za, zb = corners[a, 2], corners[b, 2]
+                    if (za - NEAR_M) * (zb - NEAR_M) >= 0:
+                        continue
+                    u = (2 * NEAR_M - za) / (zb - za)
+                    z = za + u * (zb - za)
+                    px = (corners[a, 0] + u * (corners[b, 0] - corners[a, 0])) / z
+                    py = (corners[a, 1] + u * (corners[b, 1] - corners[a, 1])) / z
+                x_lo, x_hi = min(x_lo, px), max(x_hi, px)
+                y_lo, y_hi = min(y_lo, py), max(y_hi, py)
+        if x_lo > x_hi:
+            regions[k, 0], regions[k, 1], regions[k, 2], regions[k, 3] = 0, 0, 0, 0
+            continue
+        regions[k, 0] = int(min(max(math.floor(focal * y_lo + cy), 0.0), height))
+        regions[k, 1] = int(min(max(math.ceil(focal * y_hi + cy) + 1, 0.0), height))
+        regions[k, 2] = int(min(max(math.floor(focal * x_lo + cx), 0.0), width))
+        regions[k, 3] = int(min(max(math.ceil(focal * x_hi + cx) + 1, 0.0), width))
+
+
+@_inline
+def bin_count(value):
+    count = 0
+    while value:
+        count += value & 1
+        value >>= 1
+    return count
 
 
 @_jit

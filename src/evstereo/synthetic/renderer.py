@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from evstereo.synthetic import raycast
+from evstereo.synthetic.motion import RigTrajectory
 from evstereo.synthetic.primitives import NUM_SHAPE_PARAMS, PlanarSurface
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
@@ -56,7 +57,7 @@ class PackedScene:
 
     Attributes:
         kinds: int64 (P,); shapes: float64 (P, S); opaque: bool (P,); shading: float64 (P,).
-        radius: float64 (P,) bounding radius about the local origin (inf: unbounded plane).
+        extents: float64 (P, 3) half sizes of a local box holding each primitive (inf: unbounded plane).
         outline_*: the star polygons of the planes: start and count per primitive, vertices and their
             diamond angles (:func:`evstereo.synthetic.raycast.diamond_angle`, increasing), and the
             lookup table of :func:`evstereo.synthetic.raycast._inside_star` per primitive.
@@ -66,13 +67,15 @@ class PackedScene:
             tex_width: int64 (P, L); tex_map: float64 (P, 3) ``(1 / texel_m, origin column, origin row)``.
         coverage_points: float64 (P, 5, 3) local points whose motion bounds the sub-frame step of a
             coverage primitive (unused rows repeat the first).
+        attached: bool (P,) poses relative to the rig; ground_truth: bool (P,) surfaces with ground truth.
+        rig_motion: the scene's rig trajectory (for the attached primitives).
     """
 
     kinds: np.ndarray
     shapes: np.ndarray
     opaque: np.ndarray
     shading: np.ndarray
-    radius: np.ndarray
+    extents: np.ndarray
     outline_start: np.ndarray
     outline_count: np.ndarray
     outline_xy: np.ndarray
@@ -88,11 +91,25 @@ class PackedScene:
     tex_width: np.ndarray
     tex_map: np.ndarray
     coverage_points: np.ndarray
+    attached: np.ndarray
+    ground_truth: np.ndarray
+    rig_motion: RigTrajectory
 
     def poses(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """World-from-local rotations (P, 3, 3) and origins (P, 3) of every primitive at ``t_s``."""
-        centres = _path_at(self.position, t_s)
-        return batch_rotation(_path_at(self.rotation, t_s)) @ self.base, centres
+        """World-from-local rotations (P, 3, 3) and origins (P, 3) of every primitive at ``t_s``
+        (the last few times are remembered: a sub-frame asks for the same times several times)."""
+        cache = self.__dict__.setdefault("_pose_cache", {})
+        if t_s not in cache:
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            rotations = batch_rotation(_path_at(self.rotation, t_s)) @ self.base
+            origins = _path_at(self.position, t_s)
+            if self.attached.any():  # poses relative to the rig: composed with the rig's pose
+                rig_rotation, rig_centre = self.rig_motion.pose(t_s)
+                rotations[self.attached] = rig_rotation @ rotations[self.attached]
+                origins[self.attached] = rig_centre + origins[self.attached] @ rig_rotation.T
+            cache[t_s] = (rotations, origins)
+        return cache[t_s]
 
 
 def _path_at(params: np.ndarray, t_s: float) -> np.ndarray:
@@ -183,7 +200,7 @@ def pack_scene(scene: Scene) -> PackedScene:
         shapes=np.array([s.shape_params() for s in surfaces], np.float64).reshape(count, NUM_SHAPE_PARAMS),
         opaque=np.array([not s.coverage for s in surfaces], np.bool_),
         shading=np.array([float(s.shading) for s in surfaces], np.float64),
-        radius=np.array([s.bounding_radius() for s in surfaces], np.float64),
+        extents=np.array([s.half_extents() for s in surfaces], np.float64).reshape(count, 3),
         outline_start=outline_start,
         outline_count=outline_count,
         outline_xy=np.ascontiguousarray(np.concatenate(outlines)),
@@ -201,6 +218,9 @@ def pack_scene(scene: Scene) -> PackedScene:
             [[1.0 / s.texel_m, s.texture_origin[0], s.texture_origin[1]] for s in surfaces], np.float64
         ).reshape(count, 3),
         coverage_points=np.array([_coverage_points(s) for s in surfaces]).reshape(count, 5, 3),
+        attached=np.array([m.attached for m in motions], np.bool_),
+        ground_truth=np.array([s.ground_truth for s in surfaces], np.bool_),
+        rig_motion=scene.rig_motion,
     )
 
 
@@ -221,27 +241,10 @@ def _frames(packed: PackedScene, t_s: float, rotation: np.ndarray, centre: np.nd
     return frames, (origins - centre) @ rotation
 
 
-def _regions(rig: StereoRig, origins_camera: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """(P, 4) ``(y0, y1, x0, x1)``: the image region each bounding sphere can project into."""
-    regions = np.zeros((len(radius), 4), np.int64)
-    regions[:, 1], regions[:, 3] = rig.height, rig.width
-    x, y, z = origins_camera.T
-    bounded = np.isfinite(radius)
-    behind = bounded & (z + radius <= NEAR_M)
-    regions[behind] = 0
-    ahead = bounded & (z - radius > NEAR_M)
-    if ahead.any():
-        r, zc = radius[ahead], z[ahead]
-        near, far = zc - r, zc + r
-        limits = []
-        for centre_coord, principal, size in ((x[ahead], rig.cx, rig.width), (y[ahead], rig.cy, rig.height)):
-            low = np.minimum((centre_coord - r) / near, (centre_coord - r) / far)
-            high = np.maximum((centre_coord + r) / near, (centre_coord + r) / far)
-            lo = np.clip(np.floor(rig.focal_px * low + principal), 0, size).astype(np.int64)
-            hi = np.clip(np.ceil(rig.focal_px * high + principal) + 1, 0, size).astype(np.int64)
-            limits.append((lo, hi))
-        (x0, x1), (y0, y1) = limits
-        regions[ahead] = np.stack([y0, y1, x0, x1], axis=1)
+def _regions(rig: StereoRig, frames: np.ndarray, extents: np.ndarray) -> np.ndarray:
+    """(P, 4) ``(y0, y1, x0, x1)``: the image region each primitive can cover (:func:`raycast.bounding_regions`)."""
+    regions = np.empty((len(extents), 4), np.int64)
+    raycast.bounding_regions(frames, extents, rig.focal_px, rig.cx, rig.cy, rig.width, rig.height, regions)
     return regions
 
 
@@ -250,7 +253,7 @@ def render_view(scene: Scene, rig: StereoRig, camera: str, t_s: float, with_inte
     packed = scene.packed
     rotation, centre = camera_pose(scene, rig, camera, t_s)
     frames, origins_camera = _frames(packed, t_s, rotation, centre)
-    regions = _regions(rig, origins_camera, packed.radius)
+    regions = _regions(rig, frames, packed.extents)
     xn, yn = (a.ravel() for a in rig.normalized_coordinates())
     shape = (rig.height, rig.width)
     depth = np.full(shape, np.inf)
@@ -264,11 +267,11 @@ def render_view(scene: Scene, rig: StereoRig, camera: str, t_s: float, with_inte
     )  # fmt: skip
     intensity = None
     if with_intensity:
-        intensity = np.zeros(shape, np.float64)
+        intensity = np.empty(shape, np.float64)
         light = rotation.T @ scene.lighting.direction
         textures = (packed.atlas, packed.levels, packed.tex_offset, packed.tex_height, packed.tex_width)
         raycast.shade_opaque(
-            index_opaque, depth_opaque, packed.kinds, packed.shapes, frames, regions, packed.shading, light,
+            index_opaque, depth_opaque, packed.kinds, packed.shapes, frames, packed.shading, light,
             *textures, packed.tex_map, xn, yn, rig.focal_px, intensity,
         )  # fmt: skip
         coverage = np.flatnonzero(~packed.opaque)

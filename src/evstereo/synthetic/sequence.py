@@ -1,9 +1,10 @@
 """One stereo sequence: sub-frames rendered adaptively, events of both cameras, ground-truth disparity.
 
 Sub-frames are placed as ESIM does: the next one comes when the fastest visible surface point of
-either camera has moved ``max_subframe_shift_px`` (and no later than ``max_subframe_interval_us``).
-The step is predicted from the last one and checked before rendering: a step that moves some
-point further is shortened, so no point moves more than the bound between two sub-frames.
+either camera has moved ``max_subframe_shift_px`` (and no later than ``max_subframe_interval_us``),
+or when the scene's global light could have changed by ``max_subframe_log_change``. The step is
+predicted from the last one and checked before rendering: a step that moves some point further is
+shortened, so no point moves more than the bound between two sub-frames.
 """
 
 from __future__ import annotations
@@ -48,11 +49,16 @@ class SequenceData:
 def ground_truth_disparity(scene: Scene, rig: StereoRig, t_s: float) -> np.ndarray:
     """Left-camera disparity ``f b / Z`` of the front-most surface at ``t_s``: float32 (H, W).
 
-    0 (invalid) where no surface is hit, and where the match ``x - d`` falls left of the right
-    sensor (``x - d < -0.5``): the point is visible in the left view only. Points occluded in the
-    right view by a nearer surface keep their disparity, as in DSEC's ground truth.
+    0 (invalid) where no surface is hit, where the surface has no ground truth (a car's hood), and
+    where the match ``x - d`` falls left of the right sensor (``x - d < -0.5``): the point is visible
+    in the left view only. Points occluded in the right view by a nearer surface keep their
+    disparity, as in DSEC's ground truth.
     """
-    disparity = rig.disparity_from_depth(render_view(scene, rig, "left", t_s, with_intensity=False).depth)
+    view = render_view(scene, rig, "left", t_s, with_intensity=False)
+    disparity = rig.disparity_from_depth(view.depth)
+    without = ~scene.packed.ground_truth
+    if without.any():
+        disparity[(view.surface >= 0) & without[np.maximum(view.surface, 0)]] = 0.0
     columns = np.arange(rig.width, dtype=np.float64)[None, :]
     disparity[columns - disparity < -0.5] = 0.0
     return disparity.astype(np.float32)
@@ -112,8 +118,12 @@ def simulate_sequence(
     bound = motion_config.max_subframe_shift_px
     longest = int(motion_config.max_subframe_interval_us)
     step, t, largest_shift, num_subframes = longest, t0, 0.0, 1
+    light_bound = motion_config.max_subframe_log_change
     while t < t_end:
         step = min(step, t_end - t)
+        rate = scene.lighting.max_log_rate(scene_time(t), scene_time(t + step))
+        if rate * step / 1e6 > light_bound:
+            step = max(1, int(light_bound / rate * 1e6))
         while True:
             shift = max(max_displacement(scene, rig, views[c], c, scene_time(t + step)) for c in CAMERAS)
             if shift <= bound or step == 1:
@@ -129,6 +139,7 @@ def simulate_sequence(
         step = max(1, min(longest, predicted, 2 * step))
     events = {}
     for camera in CAMERAS:
-        events[camera] = merge_events([concatenate(chunks[camera]), simulators[camera].noise(t_end)])
+        merged = merge_events([concatenate(chunks[camera]), simulators[camera].noise(t_end)])
+        events[camera] = simulators[camera].jitter(merged, t_end)
     disparity = np.stack([ground_truth_disparity(scene, rig, scene_time(int(t))) for t in gt_timestamps_us])
     return SequenceData(events, gt_timestamps_us, disparity, num_subframes, largest_shift)

@@ -169,3 +169,103 @@ _PATTERN_FUNCTIONS = {
     "blobs": _blobs_pattern,
     "lines": _lines_pattern,
 }
+
+
+# Side of the base images a texture bank draws its crops from, and the feature size they are made at.
+BANK_SIDE = 384
+BANK_SCALE_PX = 3.0
+# No texture grows beyond this many texels, nor this many on a side (its texel is enlarged instead).
+MAX_TEXTURE_TEXELS = 2**18
+MAX_TEXTURE_SIDE = 2048
+
+
+class TextureBank:
+    """The textures of one scene: a few base images per texture model, made once (weak regions
+    included), from which every surface takes a turned, mirrored and rescaled crop (so that a scene
+    of forty objects costs a few base images, and surfaces of one scene share materials as real
+    scenes do).
+
+    Args:
+        rng: the scene's random source.
+        appearance: the texture-model weights, contrasts and weak-texture settings.
+    """
+
+    def __init__(self, rng: np.random.Generator, appearance):
+        from evstereo.synthetic.config import TEXTURE_MODELS
+
+        self._rng = rng
+        self._appearance = appearance
+        self._models = TEXTURE_MODELS
+        weights = np.asarray(appearance.texture_models, np.float64)
+        self._weights = weights / weights.sum()
+        self._bases: dict[tuple[str, str | None], np.ndarray] = {}
+
+    def _base(self, model: str, group: str | None) -> np.ndarray:
+        from evstereo.synthetic import natural
+
+        key = (model, group if model == "photo" else None)
+        if key not in self._bases:
+            rng, side = self._rng, BANK_SIDE
+            if model == "pattern":
+                image = make_texture(rng, side, side, BANK_SCALE_PX, 0.0)
+            elif model == "dead_leaves":
+                image = natural.dead_leaves(rng, side, side, BANK_SCALE_PX * 0.75, BANK_SCALE_PX * 25)
+            elif model == "power_law":
+                image = natural.power_law_noise(
+                    rng, side, side, rng.uniform(*self._appearance.power_law_alpha)
+                )
+            else:
+                image = natural.photo_texture(rng, side, side, BANK_SCALE_PX, group)
+            fraction = self._appearance.weak_region_fraction
+            if fraction > 0:
+                image = _weaken_patches(rng, image, BANK_SCALE_PX, fraction)
+            self._bases[key] = np.clip(image, 0.0, 1.0).astype(np.float32)
+        return self._bases[key]
+
+    def pattern(self, height: int, width: int, scale_px: float, group: str | None = None) -> np.ndarray:
+        """A texture pattern in [0, 1], float32 (height, width), with features of about ``scale_px`` texels.
+
+        ``group``: ``"ground"`` or ``"facade"`` makes photographs come from those that look like it.
+        """
+        rng = self._rng
+        model = self._models[int(rng.choice(len(self._models), p=self._weights))]
+        base = self._base(model, group)
+        # The base's features are BANK_SCALE_PX texels: a crop of it scaled by zoom has them at scale_px.
+        zoom = max(float(scale_px), 0.25) / BANK_SCALE_PX
+        image = np.rot90(base, int(rng.integers(4)))
+        if rng.random() < 0.5:
+            image = image[::-1]
+        need_h, need_w = int(np.ceil(height / zoom)) + 2, int(np.ceil(width / zoom)) + 2
+        reps_h = -(-need_h // image.shape[0])
+        reps_w = -(-need_w // image.shape[1])
+        if reps_h > 1 or reps_w > 1:
+            image = np.pad(image, ((0, image.shape[0] * reps_h), (0, image.shape[1] * reps_w)), "symmetric")
+        y0 = int(rng.integers(0, image.shape[0] - need_h + 1))
+        x0 = int(rng.integers(0, image.shape[1] - need_w + 1))
+        crop = np.ascontiguousarray(image[y0 : y0 + need_h, x0 : x0 + need_w], np.float32)
+        size = (max(2, int(round(need_w * zoom))), max(2, int(round(need_h * zoom))))
+        interpolation = cv2.INTER_AREA if zoom < 1 else cv2.INTER_LINEAR
+        return np.clip(cv2.resize(crop, size, interpolation=interpolation)[:height, :width], 0.0, 1.0)
+
+    def texture(
+        self,
+        height: int,
+        width: int,
+        scale_px: float | None = None,
+        group: str | None = None,
+        weak: bool | None = None,
+    ) -> np.ndarray:
+        """Linear intensity texture of one surface: ``exp(mean + contrast * (pattern - 0.5))``, float32.
+
+        ``scale_px`` defaults to a log-uniform draw from ``appearance.texture_scale_px``; ``weak``
+        (weakly textured all over) to a draw with ``appearance.weak_texture_fraction``.
+        """
+        a, rng = self._appearance, self._rng
+        if scale_px is None:
+            scale_px = float(np.exp(rng.uniform(*np.log(a.texture_scale_px))))
+        if weak is None:
+            weak = bool(rng.random() < a.weak_texture_fraction)
+        pattern = self.pattern(int(height), int(width), scale_px, group)
+        contrast = rng.uniform(*(a.weak_log_contrast if weak else a.log_contrast))
+        mean = rng.uniform(*a.mean_log_intensity)
+        return np.exp(mean + contrast * (pattern - 0.5)).astype(np.float32)

@@ -1,4 +1,4 @@
-"""Scenes with known depth: textured planes (a background and objects with random outlines).
+"""The ``planes`` family: textured planes (a background and objects with random outlines).
 
 A surface is a plane through a moving origin ``C(t)`` spanned by unit axes ``u, v`` (world frame,
 fixed orientation). A point ``C(t) + s u + t v`` has plane coordinates ``(s, t)`` in metres; its
@@ -6,24 +6,27 @@ texture value is read at texel ``texture_origin + (s, t) / texel_m`` (column, ro
 by a star-shaped polygon around the origin; the background is unbounded.
 
 :func:`sample_scene` draws a scene for a rig and a duration such that every visible point keeps its
-disparity inside ``scene.disparity_range_px`` and the background fills both views at all times.
+disparity inside ``planes.disparity_range_px`` and the background fills both views at all times.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from evstereo.synthetic.config import MotionConfig, SceneConfig
+from evstereo.synthetic.config import MotionConfig, PlanesConfig, SynthConfig
+from evstereo.synthetic.families.common import random_lighting
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import PlanarSurface
 from evstereo.synthetic.rig import CAMERAS, StereoRig
-from evstereo.synthetic.scene import Scene, SceneError
-from evstereo.synthetic.textures import make_texture
+from evstereo.synthetic.scene import Lighting, Scene, SceneError
+from evstereo.synthetic.textures import TextureBank
 
 PLACEMENT_TRIES = 200
 # Time step of the checks that a placement keeps its disparities in range over the sequence.
 CHECK_STEP_S = 0.01
 TEXTURE_MARGIN_TEXELS = 8
+# The far background's texture is kept below this many texels a side (coarser texels beyond).
+MAX_BACKGROUND_SIDE = 4096
 
 
 def random_outline(rng: np.random.Generator, radius_m: float, polygon: bool) -> np.ndarray:
@@ -84,18 +87,26 @@ def _corner_rays(rig: StereoRig) -> np.ndarray:
     return np.array([[x, y, 1.0] for x in xs for y in ys])
 
 
-def _place_background(rng, rig, scene_cfg, motion, duration_s):
-    """Draw the background plane: (centre, u, v, lowest and highest plane coordinates seen (m), depth),
-    or None when it leaves the disparity range or does not fill both views at some time."""
+def place_background(
+    rng, rig, disparity_range, background_disparity, max_slant_deg, motion, duration_s, log_uniform=False
+):
+    """Draw a background plane: (centre, u, v, lowest and highest plane coordinates seen (m), depth),
+    or None when it leaves ``disparity_range`` or does not fill both views at some time.
+
+    Its disparity on the optical axis at mid-sequence is drawn from ``background_disparity``
+    (log-uniform when ``log_uniform``), its slant up to ``max_slant_deg``."""
     t_mid = duration_s / 2
     rotation_mid, centre_mid = motion.pose(t_mid)
-    disparity = rng.uniform(*scene_cfg.background_disparity_px)
+    if log_uniform:
+        disparity = float(np.exp(rng.uniform(*np.log(background_disparity))))
+    else:
+        disparity = rng.uniform(*background_disparity)
     depth = rig.focal_baseline / disparity
     centre = centre_mid + rotation_mid @ np.array([0.0, 0.0, depth])
-    slant = np.deg2rad(rng.uniform(0, scene_cfg.background_max_slant_deg))
+    slant = np.deg2rad(rng.uniform(0, max_slant_deg))
     u, v = _plane_axes(rng, rotation_mid, slant)
     normal = np.cross(u, v)
-    d_min, d_max = scene_cfg.disparity_range_px
+    d_min, d_max = disparity_range
     rays = _corner_rays(rig)
     plane_points = []
     for rotation, camera_centre in _camera_poses(rig, motion, _check_times(duration_s)):
@@ -110,19 +121,42 @@ def _place_background(rng, rig, scene_cfg, motion, duration_s):
     return centre, u, v, plane_points.min(axis=0), plane_points.max(axis=0), depth
 
 
-def _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s):
+def background_surface(rng, rig, bank, placed) -> PlanarSurface:
+    """The textured, unbounded plane of a :func:`place_background` placement (one texel: one pixel)."""
+    centre, u, v, low, high, depth = placed
+    texel_m = depth / rig.focal_px
+    low = low - TEXTURE_MARGIN_TEXELS * texel_m
+    high = high + TEXTURE_MARGIN_TEXELS * texel_m
+    size = np.ceil((high - low) / texel_m).astype(int) + 1
+    texture = bank.texture(int(size[1]), int(size[0]))
+    scale = max(1.0, float(max(size)) / (MAX_BACKGROUND_SIDE - 1))
+    if scale > 1.0:  # a huge far plane: coarser texels, the same look
+        texture = texture[:: int(np.ceil(scale)), :: int(np.ceil(scale))]
+        texel_m *= int(np.ceil(scale))
+    return PlanarSurface(
+        path=SmoothPath.fixed(centre),
+        axis_u=u,
+        axis_v=v,
+        outline=None,
+        texture=np.ascontiguousarray(texture),
+        texel_m=texel_m,
+        texture_origin=-low / texel_m,
+    )
+
+
+def _place_object(rng, rig, planes_cfg, motion_cfg, motion, duration_s):
     """Draw one object; returns (path, u, v, outline, depth) or None when it leaves the disparity range."""
     t_mid = duration_s / 2
     rotation_mid, centre_mid = motion.pose(t_mid)
-    disparity = rng.uniform(*scene_cfg.object_disparity_px)
+    disparity = rng.uniform(*planes_cfg.object_disparity_px)
     depth = rig.focal_baseline / disparity
     pixel = np.array([rng.uniform(0, rig.width - 1), rng.uniform(0, rig.height - 1)])
     ray = np.array([(pixel[0] - rig.cx) / rig.focal_px, (pixel[1] - rig.cy) / rig.focal_px, 1.0])
     centre = centre_mid + rotation_mid @ (depth * ray)
-    radius_m = rng.uniform(*scene_cfg.object_radius_fraction) * rig.height * depth / rig.focal_px
-    outline = random_outline(rng, radius_m, polygon=rng.random() < scene_cfg.polygon_fraction)
-    slanted = rng.random() < scene_cfg.slanted_object_fraction
-    slant = np.deg2rad(rng.uniform(0, scene_cfg.object_max_slant_deg)) if slanted else 0.0
+    radius_m = rng.uniform(*planes_cfg.object_radius_fraction) * rig.height * depth / rig.focal_px
+    outline = random_outline(rng, radius_m, polygon=rng.random() < planes_cfg.polygon_fraction)
+    slanted = rng.random() < planes_cfg.slanted_object_fraction
+    slant = np.deg2rad(rng.uniform(0, planes_cfg.object_max_slant_deg)) if slanted else 0.0
     u, v = _plane_axes(rng, rotation_mid, slant)
     if rng.random() < motion_cfg.moving_object_fraction:
         speed_m_s = rng.uniform(*motion_cfg.object_speed_px_s) * depth / rig.focal_px
@@ -130,7 +164,7 @@ def _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s):
         path = SmoothPath.random(rng, max_speed, motion_cfg.motion_period_s, centre, t_mid)
     else:
         path = SmoothPath.fixed(centre)
-    d_min, d_max = scene_cfg.disparity_range_px
+    d_min, d_max = planes_cfg.disparity_range_px
     corners = outline[:, :1] * u + outline[:, 1:] * v
     for t in _check_times(duration_s):
         rotation, rig_centre = motion.pose(float(t))
@@ -143,73 +177,67 @@ def _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s):
     return path, u, v, outline, depth
 
 
-def _surface_texture(rng, scene_cfg, height, width, weak):
-    """Linear intensity texture of one surface: float32 (height, width)."""
-    scale = float(np.exp(rng.uniform(*np.log(scene_cfg.texture_scale_px))))
-    pattern = make_texture(rng, height, width, scale, scene_cfg.weak_region_fraction)
-    contrast = rng.uniform(*(scene_cfg.weak_log_contrast if weak else scene_cfg.log_contrast))
-    mean = rng.uniform(*scene_cfg.mean_log_intensity)
-    return np.exp(mean + contrast * (pattern - 0.5)).astype(np.float32)
+def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
+    """A ``planes`` scene (``config.planes``, ``config.motion``, ``config.appearance``)."""
+    bank = TextureBank(rng, config.appearance)
+    lighting = random_lighting(rng, config.appearance, duration_s)
+    return sample_scene(rng, rig, config.planes, config.motion, duration_s, bank, lighting)
 
 
 def sample_scene(
     rng: np.random.Generator,
     rig: StereoRig,
-    scene_cfg: SceneConfig,
+    planes_cfg: PlanesConfig,
     motion_cfg: MotionConfig,
     duration_s: float,
+    bank: TextureBank | None = None,
+    lighting: Lighting | None = None,
 ) -> Scene:
-    """Draw a random scene and rig trajectory.
+    """Draw a random ``planes`` scene and rig trajectory.
 
     One texel is one pixel at the depth where a surface is placed, so texture features have the same
     size in the image at every depth. Objects move parallel to the image plane at an image speed drawn
-    independently of their depth.
+    independently of their depth. ``bank`` defaults to the default appearance's textures, ``lighting``
+    to a constant light.
 
     Raises:
         SceneError: when no placement keeps the disparities in range after many tries.
     """
+    if bank is None:
+        from evstereo.synthetic.config import AppearanceConfig
+
+        bank = TextureBank(rng, AppearanceConfig())
     motion = RigTrajectory(
         SmoothPath.random(rng, motion_cfg.ego_speed_mps, motion_cfg.motion_period_s),
         SmoothPath.random(rng, np.deg2rad(motion_cfg.ego_angular_speed_dps), motion_cfg.motion_period_s),
     )
-    background = _try(lambda: _place_background(rng, rig, scene_cfg, motion, duration_s), "the background")
-    centre, u, v, low, high, depth = background
-    texel_m = depth / rig.focal_px
-    low = low - TEXTURE_MARGIN_TEXELS * texel_m
-    high = high + TEXTURE_MARGIN_TEXELS * texel_m
-    size = np.ceil((high - low) / texel_m).astype(int) + 1
-    weak = rng.random() < scene_cfg.weak_texture_fraction
-    surfaces = [
-        PlanarSurface(
-            path=SmoothPath.fixed(centre),
-            axis_u=u,
-            axis_v=v,
-            outline=None,
-            texture=_surface_texture(rng, scene_cfg, int(size[1]), int(size[0]), weak),
-            texel_m=texel_m,
-            texture_origin=-low / texel_m,
-        )
-    ]
-    num_objects = int(rng.integers(scene_cfg.num_objects[0], scene_cfg.num_objects[1] + 1))
+    placed = _try(
+        lambda: place_background(
+            rng, rig, planes_cfg.disparity_range_px, planes_cfg.background_disparity_px,
+            planes_cfg.background_max_slant_deg, motion, duration_s,
+        ),
+        "the background",
+    )  # fmt: skip
+    surfaces = [background_surface(rng, rig, bank, placed)]
+    num_objects = int(rng.integers(planes_cfg.num_objects[0], planes_cfg.num_objects[1] + 1))
     for index in range(num_objects):
         path, u, v, outline, depth = _try(
-            lambda: _place_object(rng, rig, scene_cfg, motion_cfg, motion, duration_s), f"object {index}"
+            lambda: _place_object(rng, rig, planes_cfg, motion_cfg, motion, duration_s), f"object {index}"
         )
         texel_m = depth / rig.focal_px
         half = int(np.ceil(np.abs(outline).max() / texel_m)) + TEXTURE_MARGIN_TEXELS
-        weak = rng.random() < scene_cfg.weak_texture_fraction
         surfaces.append(
             PlanarSurface(
                 path=path,
                 axis_u=u,
                 axis_v=v,
                 outline=outline,
-                texture=_surface_texture(rng, scene_cfg, 2 * half + 1, 2 * half + 1, weak),
+                texture=bank.texture(2 * half + 1, 2 * half + 1),
                 texel_m=texel_m,
                 texture_origin=np.array([half, half], np.float64),
             )
         )
-    return Scene(tuple(surfaces), motion, float(duration_s))
+    return Scene(tuple(surfaces), motion, float(duration_s), lighting or Lighting())
 
 
 def _try(place, what: str):
@@ -218,6 +246,6 @@ def _try(place, what: str):
         if placed is not None:
             return placed
     raise SceneError(
-        f"could not place {what} with its disparities inside scene.disparity_range_px in "
+        f"could not place {what} with its disparities inside planes.disparity_range_px in "
         f"{PLACEMENT_TRIES} tries: widen the range or slow down the motion (motion.ego_speed_mps)"
     )
