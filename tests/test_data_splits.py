@@ -16,8 +16,10 @@ from evstereo.data import (
     DsecStereo,
     ablation_split,
     city_of,
+    family_of,
     parse_split,
     select_sequences,
+    split_families,
 )
 from test_data_helpers import TEST, TRAIN, build_tree
 
@@ -118,3 +120,55 @@ def test_a_test_sequence_under_train_is_not_trained_on(tmp_path):
     root = build_tree(tmp_path)
     shutil.copytree(root / "train" / TRAIN[0], root / "train" / "zurich_city_14_a")
     assert "zurich_city_14_a" not in sequences_of(root, "train")
+
+
+FAMILY_NAMES = [
+    f"synth_{family}_train_{i:02d}" for family in ("planes", "indoor", "driving") for i in range(3)
+]
+FAMILY_TESTS = [f"synth_{family}_test_00" for family in ("planes", "indoor", "driving")]
+
+
+def test_family_of_reads_the_synthetic_names():
+    assert family_of("synth_indoor_test_03") == "indoor" and family_of("synth_planes_train_00") == "planes"
+    assert family_of("zurich_city_14_c") is None and family_of("synth_train_00") is None
+
+
+def test_family_filters_keep_or_drop_families():
+    assert select_sequences("test:indoor", [], FAMILY_TESTS) == ["synth_indoor_test_00"]
+    assert select_sequences("test:-indoor", [], FAMILY_TESTS) == [
+        "synth_driving_test_00",
+        "synth_planes_test_00",
+    ]
+    assert select_sequences("train:planes+driving", FAMILY_NAMES, []) == sorted(
+        n for n in FAMILY_NAMES if "indoor" not in n
+    )
+    # DSEC sequences have no family: a '-' filter keeps them, a '+' filter drops them.
+    assert select_sequences("test:-indoor", [], SPEC_TEST) == SPEC_TEST
+    assert select_sequences("test:indoor", [], SPEC_TEST) == []
+    assert parse_split("ablation_val_night:-indoor") == ("ablation_val", True)
+    assert split_families("train:-indoor+flying") == (None, ("indoor", "flying"))
+
+
+@pytest.mark.parametrize("split", ["train:", "train:Indoor", "train:-", "train:in door"])
+def test_a_malformed_family_filter_is_named(split):
+    with pytest.raises(ValueError, match="family filter"):
+        parse_split(split)
+
+
+def test_the_ablation_split_divides_each_family_apart():
+    train, val = ablation_split(FAMILY_NAMES)
+    for family in ("planes", "indoor", "driving"):
+        assert len([n for n in val if family in n]) == 1 and len([n for n in train if family in n]) == 2
+    # Leaving a family out of the training split does not move the others' sequences.
+    without = select_sequences("ablation_train:-indoor", FAMILY_NAMES, [])
+    assert without == [n for n in train if "indoor" not in n]
+
+
+def test_a_family_filter_that_keeps_nothing_names_the_families_found(tiny_tree):
+    with pytest.raises(
+        DatasetError, match=r"split 'test:kitchen'.*holds no sequences.*families found: indoor, planes"
+    ):
+        DsecStereo(tiny_tree, "test:kitchen", representation=REPRESENTATION)
+    assert [
+        s.name for s in DsecStereo(tiny_tree, "test:indoor", representation=REPRESENTATION).sequences
+    ] == ["synth_indoor_test_00"]

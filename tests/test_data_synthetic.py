@@ -32,7 +32,10 @@ def polarity_agreement(sample, shift_by_disparity: bool) -> float:
 
 def test_splits_and_groups_of_the_synthetic_tree(tree):
     names = {split: [s.name for s in DsecStereo(tree, split).sequences] for split in ("train", "test")}
-    assert names == {"train": ["synth_train_00", "synth_train_01"], "test": ["synth_test_00"]}
+    assert names == {
+        "train": ["synth_indoor_train_00", "synth_planes_train_00", "synth_planes_train_01"],
+        "test": ["synth_indoor_test_00", "synth_planes_test_00"],
+    }
     ablation = [
         s.name for split in ("ablation_train", "ablation_val") for s in DsecStereo(tree, split).sequences
     ]

@@ -44,7 +44,7 @@ def test_evaluate_writes_tables_json_and_figures(checkpoint, tiny_tree, tmp_path
         == 0
     )
     printed = capsys.readouterr().out
-    assert "Table 1 layout" in printed and "Table 4 layout" in printed and "synth_test_00" in printed
+    assert "Table 1 layout" in printed and "Table 4 layout" in printed and "synth_planes_test_00" in printed
     content = json.loads((out / "metrics.json").read_text())
     pooled = content["disparity"]["All"]["pooled"]
     assert pooled["num_images"] == content["frames"] > 0 and pooled["mae"] > 0
@@ -59,18 +59,18 @@ def test_evaluate_writes_tables_json_and_figures(checkpoint, tiny_tree, tmp_path
 def test_evaluate_refuses_a_split_without_ground_truth(checkpoint, tiny_tree, tmp_path, capsys):
     test_root = tmp_path / "no_gt"
     (test_root / "test").mkdir(parents=True)
-    sequence = tiny_tree / "test" / "synth_test_00"
-    target = test_root / "test" / "synth_test_00"
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
+    target = test_root / "test" / "synth_planes_test_00"
     target.mkdir()
     for part in ("events", "calibration"):
         (target / part).symlink_to(sequence / part)
-    (target / "synth_test_00.csv").symlink_to(sequence / "synth_test_00.csv")
+    (target / "synth_planes_test_00.csv").symlink_to(sequence / "synth_planes_test_00.csv")
     assert main(["evaluate", str(checkpoint), "--data", str(test_root), "--split", "test"]) == 2
     assert "no ground truth" in capsys.readouterr().err
 
 
 def test_predict_on_dsec_h5_pairs_writes_pngs_colour_and_depth(checkpoint, tiny_tree, tmp_path, capsys):
-    sequence = tiny_tree / "test" / "synth_test_00"
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
     out = tmp_path / "pred"
     args = [
         "predict", str(checkpoint),
@@ -94,7 +94,7 @@ def test_predict_on_dsec_h5_pairs_writes_pngs_colour_and_depth(checkpoint, tiny_
 
 
 def test_predict_on_npz_pairs_at_given_timestamps(checkpoint, tiny_tree, tmp_path):
-    sequence = tiny_tree / "test" / "synth_test_00"
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
     paths = []
     for side in ("left", "right"):
         events = read_events(sequence / "events" / side / "events.h5", 48, 64)
@@ -133,11 +133,13 @@ def test_submit_writes_a_validated_zip(checkpoint, tiny_tree, tmp_path, capsys):
     out = tmp_path / "submission.zip"
     assert main(["submit", str(checkpoint), "--dsec-root", str(tiny_tree), "--out", str(out)]) == 0
     assert "not DSEC's test set" in capsys.readouterr().out
-    csv = (tiny_tree / "test" / "synth_test_00" / "synth_test_00.csv").read_text().splitlines()[1:]
-    indices = [int(row.split(",")[1]) for row in csv if row.strip()]
+    expected = []
+    for sequence in sorted((tiny_tree / "test").iterdir()):
+        csv = (sequence / f"{sequence.name}.csv").read_text().splitlines()[1:]
+        expected += [f"{sequence.name}/{int(row.split(',')[1]):06d}.png" for row in csv if row.strip()]
     with zipfile.ZipFile(out) as archive:
         names = sorted(archive.namelist())
-        assert names == sorted(f"synth_test_00/{i:06d}.png" for i in indices)
+        assert names == sorted(expected)
         image = cv2.imdecode(np.frombuffer(archive.read(names[0]), np.uint8), cv2.IMREAD_UNCHANGED)
     assert image.dtype == np.uint16 and image.shape == (48, 64)
 

@@ -96,10 +96,10 @@ def test_smooth_path_respects_its_speed_bound_and_passes_through_its_point():
 def test_sampled_scenes_stay_in_the_disparity_range_and_the_background_fills_both_views(preset):
     config = get_preset(preset)
     rig = StereoRig.from_config(config.rig)
-    d_min, d_max = config.scene.disparity_range_px
+    d_min, d_max = config.planes.disparity_range_px
     for seed in range(3):
-        scene = sample_scene(np.random.default_rng(seed), rig, config.scene, config.motion, 2.0)
-        low, high = config.scene.num_objects
+        scene = sample_scene(np.random.default_rng(seed), rig, config.planes, config.motion, 2.0)
+        low, high = config.planes.num_objects
         assert low + 1 <= len(scene.surfaces) <= high + 1
         for t in np.linspace(0, 2.0, 5):
             for camera in ("left", "right"):
@@ -113,7 +113,7 @@ def test_sampled_scenes_stay_in_the_disparity_range_and_the_background_fills_bot
 def test_texture_features_have_the_same_image_size_at_every_depth():
     config = get_preset("demo")
     rig = StereoRig.from_config(config.rig)
-    scene = sample_scene(np.random.default_rng(5), rig, config.scene, config.motion, 2.0)
+    scene = sample_scene(np.random.default_rng(5), rig, config.planes, config.motion, 2.0)
     rotation, centre = scene.rig_motion.pose(1.0)
     for surface in scene.surfaces:
         depth = ((surface.path.at(1.0) - centre) @ rotation)[2]
@@ -122,13 +122,13 @@ def test_texture_features_have_the_same_image_size_at_every_depth():
 
 def test_an_impossible_disparity_range_is_reported():
     config = get_preset("tiny")
-    config.scene.disparity_range_px = (2.0, 2.2)
-    config.scene.background_disparity_px = (2.0, 2.2)
-    config.scene.object_disparity_px = (2.0, 2.2)
+    config.planes.disparity_range_px = (2.0, 2.2)
+    config.planes.background_disparity_px = (2.0, 2.2)
+    config.planes.object_disparity_px = (2.0, 2.2)
     config.motion.ego_speed_mps = (0.0, 0.0, 5.0)
     rig = StereoRig.from_config(config.rig)
     with pytest.raises(SceneError, match="disparity_range_px"):
-        sample_scene(np.random.default_rng(0), rig, config.scene, config.motion, 2.0)
+        sample_scene(np.random.default_rng(0), rig, config.planes, config.motion, 2.0)
 
 
 def test_cam_to_cam_yaml_gives_the_rig_back_through_the_calibration_reader(tmp_path):
@@ -156,10 +156,10 @@ def test_presets_are_valid_and_sized_as_documented():
     dsec = get_preset("dsec")
     assert (dsec.rig.height, dsec.rig.width) == (480, 640)
     assert dsec.rig.focal_px * dsec.rig.baseline_m == pytest.approx(350, rel=0.01)
-    assert dsec.scene.disparity_range_px[1] == 100
+    assert dsec.planes.disparity_range_px[1] == 100
     demo = get_preset("demo")
     assert demo.rig.height % 48 == 0 and demo.rig.width % 48 == 0
-    assert demo.scene.disparity_range_px == (2.0, 40.0)
+    assert demo.planes.disparity_range_px == (2.0, 40.0)
     tiny = get_preset("tiny")
     assert tiny.rig.height * tiny.rig.width <= 64 * 64 and tiny.dataset.frames_per_sequence <= 5
 
@@ -174,25 +174,53 @@ def test_get_preset_returns_independent_copies_and_names_unknown_presets():
 @pytest.mark.parametrize(
     ("section", "field", "value", "message"),
     [
-        ("events", "threshold_on", -0.1, r"events.threshold_on must be >= events.threshold_min"),
+        ("events", "threshold_on", -0.1, r"events.threshold_on must be > 0, got -0.1"),
+        ("events", "threshold_on", 0.005, r"events.threshold_on must be >= events.threshold_min"),
+        ("families", "driving", -1.0, r"families.driving must be >= 0, got -1.0"),
+        ("driving", "speed_mps", (5.0, 2.0), r"driving.speed_mps must be a \(low, high\) pair"),
+        ("driving", "hood_fraction", 0.9, r"driving.hood_fraction must be in \[0, 0.4\], got 0.9"),
+        ("driving", "sky_distance_m", (100.0, 1e7), r"driving.sky_distance_m must be near enough"),
+        ("indoor", "baseline_m", 0.0, r"indoor.baseline_m must be > 0, got 0.0"),
+        (
+            "flying",
+            "object_disparity_px",
+            (2.0, 50.0),
+            r"flying.object_disparity_px must be at most max_disparity_px",
+        ),
+        (
+            "appearance",
+            "texture_models",
+            (0.0, 0.0, 0.0, 0.0),
+            r"appearance.texture_models must be weights that sum",
+        ),
         ("events", "noise_on_fraction", 1.5, r"events.noise_on_fraction must be in \[0, 1\]"),
         ("events", "refractory_us", -1.0, r"events.refractory_us must be >= 0"),
         (
-            "scene",
+            "planes",
             "disparity_range_px",
             (2.0, 70.0),
-            r"scene.disparity_range_px must be below the image width",
+            r"planes.disparity_range_px must be below the image width",
         ),
-        ("scene", "disparity_range_px", (5.0, 2.0), r"scene.disparity_range_px must be a \(low, high\) pair"),
-        ("scene", "object_disparity_px", (0.5, 10.0), r"scene.object_disparity_px must be inside"),
-        ("scene", "background_max_slant_deg", 75.0, r"scene.background_max_slant_deg must be in \[0, 60\)"),
+        (
+            "planes",
+            "disparity_range_px",
+            (5.0, 2.0),
+            r"planes.disparity_range_px must be a \(low, high\) pair",
+        ),
+        ("planes", "object_disparity_px", (0.5, 10.0), r"planes.object_disparity_px must be inside"),
+        ("planes", "background_max_slant_deg", 75.0, r"planes.background_max_slant_deg must be in \[0, 60\)"),
         ("rig", "focal_px", 0.0, r"rig.focal_px must be > 0"),
         ("rig", "height", 8, r"rig.height/rig.width must be at least 16"),
         ("motion", "max_subframe_shift_px", 3.0, r"motion.max_subframe_shift_px must be in \(0, 2\]"),
         ("motion", "ego_speed_mps", (1.0, -1.0, 0.0), r"motion.ego_speed_mps must be >= 0"),
         ("dataset", "frames_per_sequence", 1, r"dataset.frames_per_sequence must be >= 2"),
         ("dataset", "num_train_sequences", 0, None),
-        ("scene", "optical_blur_sigma_px", float("nan"), r"scene.optical_blur_sigma_px must be finite"),
+        (
+            "appearance",
+            "optical_blur_sigma_px",
+            float("nan"),
+            r"appearance.optical_blur_sigma_px must be finite",
+        ),
     ],
 )
 def test_bad_parameters_are_named(section, field, value, message):
@@ -212,3 +240,33 @@ def test_a_data_set_needs_at_least_one_sequence():
         SynthConfigError, match="num_train_sequences \\+ dataset.num_test_sequences must be >= 1"
     ):
         config.validate()
+
+
+def test_a_mixture_whose_weights_do_not_sum_to_a_positive_number_is_refused():
+    from evstereo.synthetic import FamilyWeights
+
+    config = get_preset("tiny")
+    config.families = FamilyWeights(planes=0.0, flying=0.0, driving=0.0, indoor=0.0)
+    with pytest.raises(
+        SynthConfigError, match=r"families must be weights that sum to a positive number, got \{'planes': 0.0"
+    ):
+        config.validate()
+    with pytest.raises(
+        SynthConfigError,
+        match=r"unknown scene family 'kitchen'; known families: planes, flying, driving, indoor",
+    ):
+        FamilyWeights.only("indoor", "kitchen")
+
+
+def test_an_unknown_family_in_a_config_file_or_override_is_named():
+    from evstereo.config import ConfigError, apply_overrides, from_dict
+    from evstereo.synthetic import SynthConfig
+
+    with pytest.raises(ConfigError, match=r"unknown config key 'families.kitchen'; known keys: driving"):
+        from_dict(SynthConfig, {"families": {"kitchen": 1.0}})
+
+    with pytest.raises(
+        ConfigError,
+        match=r"unknown config key 'families.kitchen'.*known keys here: driving, flying, indoor, planes",
+    ):
+        apply_overrides(get_preset("tiny"), ["families.kitchen=1"])

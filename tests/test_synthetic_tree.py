@@ -32,20 +32,20 @@ def sequences(root: Path) -> list[Path]:
     return sorted(p for split in ("train", "test") for p in (root / split).iterdir())
 
 
+TRAIN = ["synth_indoor_train_00", "synth_planes_train_00", "synth_planes_train_01"]
+TEST = ["synth_indoor_test_00", "synth_planes_test_00"]
+
+
 def test_the_tree_has_the_dsec_layout(tree):
-    assert [p.name for p in sorted((tree / "train").iterdir())] == ["synth_train_00", "synth_train_01"]
-    assert [p.name for p in sorted((tree / "test").iterdir())] == ["synth_test_00"]
+    assert [p.name for p in sorted((tree / "train").iterdir())] == TRAIN
+    assert [p.name for p in sorted((tree / "test").iterdir())] == TEST
     for seq in sequences(tree):
         for camera in ("left", "right"):
             assert (seq / "events" / camera / "events.h5").is_file()
             assert (seq / "events" / camera / "rectify_map.h5").is_file()
         assert (seq / "calibration" / "cam_to_cam.yaml").is_file()
         assert (seq / f"{seq.name}.csv").is_file() == (seq.parent.name == "test")
-    assert sorted(p.name for p in (tree / "preview").iterdir()) == [
-        "synth_test_00.png",
-        "synth_train_00.png",
-        "synth_train_01.png",
-    ]
+    assert sorted(p.name for p in (tree / "preview").iterdir()) == sorted(f"{n}.png" for n in TRAIN + TEST)
     assert not list(tree.parent.glob(".tiny.*"))  # no partial or old tree left beside it
 
 
@@ -97,13 +97,24 @@ def test_calibration_describes_the_rig(tree):
     for seq in sequences(tree):
         calibration = StereoCalibration.from_dsec_yaml(seq / "calibration" / "cam_to_cam.yaml")
         assert calibration.focal_px == pytest.approx(config.rig.focal_px)
-        assert calibration.baseline_m == pytest.approx(config.rig.baseline_m)
+        # The hand-held indoor rig has its own baseline.
+        baseline = config.indoor.baseline_m if "_indoor_" in seq.name else config.rig.baseline_m
+        assert calibration.baseline_m == pytest.approx(baseline)
 
 
 def test_meta_holds_every_parameter_and_the_seed(tree):
     meta = read_meta(tree)
     assert meta.config == get_preset("tiny") and meta.seed == 0
-    assert [s["name"] for s in meta.sequences] == ["synth_train_00", "synth_train_01", "synth_test_00"]
+    assert [s["name"] for s in meta.sequences] == [
+        "synth_planes_train_00",
+        "synth_planes_train_01",
+        "synth_indoor_train_00",
+        "synth_planes_test_00",
+        "synth_indoor_test_00",
+    ]
+    assert [s["family"] for s in meta.sequences] == ["planes", "planes", "indoor", "planes", "indoor"]
+    assert set(meta.summary["families"]) == {"planes", "indoor"}
+    assert meta.summary["families"]["indoor"]["num_sequences"] == 2
     for summary in meta.sequences:
         seq = tree / summary["split"] / summary["name"]
         for camera in ("left", "right"):
@@ -111,7 +122,7 @@ def test_meta_holds_every_parameter_and_the_seed(tree):
                 assert len(reader) == summary[f"events_{camera}"]
                 assert reader.t_offset == summary["t_offset_us"]
         assert summary["largest_subframe_shift_px"] <= 1.0
-    assert meta.summary["num_disparity_maps"] == 12
+    assert meta.summary["num_disparity_maps"] == 20
     assert meta.summary["mean_events_per_camera_per_50ms"] > 0
 
 

@@ -36,10 +36,13 @@ from evstereo.data.splits import (
     SYNTHETIC_GROUP,
     ablation_split,
     city_of,
+    family_of,
     is_night,
+    keep_families,
     parse_split,
     select_sequences,
     split_directory,
+    split_families,
 )
 from evstereo.data.transforms import augment, crop, pad_frame, random_crop_origin, vertical_flip
 
@@ -71,6 +74,7 @@ __all__ = [
     "cache_key",
     "camera_representation",
     "city_of",
+    "family_of",
     "crop",
     "decode_mes",
     "encode_mes",
@@ -81,12 +85,14 @@ __all__ = [
     "make_loader",
     "open_split",
     "pad_frame",
+    "keep_families",
     "parse_split",
     "preprocess",
     "random_crop_origin",
     "select_sequences",
     "sequence_names",
     "split_directory",
+    "split_families",
     "split_sequence_names",
     "vertical_flip",
 ]

@@ -9,7 +9,7 @@ from pathlib import Path
 from evstereo.data.config import DataConfig
 from evstereo.data.errors import DatasetError, SequenceError, SkippedSequenceWarning
 from evstereo.data.sequence import DsecSequence
-from evstereo.data.splits import parse_split, select_sequences, split_directory
+from evstereo.data.splits import FAMILY_SEPARATOR, family_of, parse_split, select_sequences, split_directory
 
 
 @dataclass
@@ -72,7 +72,11 @@ def split_sequence_names(config: DataConfig, split: str) -> tuple[Path, str, lis
                 )
         names = [name for name in names if name in config.sequences]
     if not names:
-        raise DatasetError(f"split {split!r} of {root} holds no sequences (found under {folder}: {found})")
+        families = sorted({f for f in map(family_of, found) if f})
+        detail = f"; families found: {', '.join(families)}" if families and FAMILY_SEPARATOR in split else ""
+        raise DatasetError(
+            f"split {split!r} of {root} holds no sequences (found under {folder}: {found}{detail})"
+        )
     return root, split_dir, names
 
 

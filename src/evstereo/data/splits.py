@@ -9,6 +9,12 @@ Splits (paper section "Dataset Selection"):
   fixed seed (paper Tables 2-4).
 * any of these with ``_night`` appended (``ablation_val_night``, ``test_night``): only its
   night sequences (paper Table 3 uses ``ablation_val_night``).
+* any of these with a **family filter** after a colon, for the synthetic scene families (a
+  sequence's family is the second word of its name, ``synth_<family>_<split>_<NN>``; see
+  :func:`family_of`): ``test:indoor`` keeps the ``indoor`` sequences, ``train:flying+driving``
+  those two families, ``train:-indoor`` every family but ``indoor`` (the training set of a model
+  that is then tested on the held-out family, ``test:indoor``). Sequences without a family (DSEC's)
+  are kept by a ``-`` filter and dropped by a ``+`` one.
 
 The ablation split is **by sequence**, not by frame: DSEC frames come at 10 Hz from a moving car,
 so neighbouring frames are almost the same picture, and a frame-level split would put
@@ -17,7 +23,9 @@ stratified into night and day sequences so that the night ablation set is never 
 sequence's side is decided by a hash of the seed and its name: a DSEC sequence is placed as it
 would be in the full 41-sequence training set whether or not the others are on disk (27 training
 and 14 validation sequences with the default seed), and other sequences (synthetic ones) are
-divided among themselves the same way.
+divided among themselves the same way, each synthetic family apart, so that every family with
+two or more training sequences has some on both sides (and ``ablation_val:-indoor`` is the
+ablation validation set of the families but ``indoor``).
 """
 
 from __future__ import annotations
@@ -125,13 +133,60 @@ def is_night(sequence: str, night_sequences: tuple[str, ...] | list[str] = DEFAU
     return sequence in night_sequences
 
 
+FAMILY_SEPARATOR = ":"
+SYNTHETIC_PREFIX = "synth_"
+
+
+def family_of(sequence: str) -> str | None:
+    """The synthetic scene family of a sequence named ``synth_<family>_<split>_<NN>``, else None."""
+    if not sequence.startswith(SYNTHETIC_PREFIX):
+        return None
+    parts = sequence[len(SYNTHETIC_PREFIX) :].split("_")
+    if len(parts) != 3 or parts[1] not in ("train", "test") or not parts[0].isalpha():
+        return None
+    return parts[0]
+
+
+def split_families(split: str) -> tuple[tuple[str, ...] | None, tuple[str, ...]]:
+    """The family filter of a split name: ``(kept, excluded)``.
+
+    ``"test:indoor"`` -> ``(("indoor",), ())``; ``"train:-indoor"`` -> ``(None, ("indoor",))``;
+    ``"train"`` -> ``(None, ())`` (no filter). Raises ValueError for a malformed filter.
+    """
+    if FAMILY_SEPARATOR not in split:
+        return None, ()
+    _, text = split.split(FAMILY_SEPARATOR, 1)
+    exclude = text.startswith("-")
+    names = tuple(text[1:].split("+") if exclude else text.split("+"))
+    if not all(name.isalpha() and name.islower() for name in names):
+        raise ValueError(
+            f"split {split!r}: the family filter after ':' must be FAMILY[+FAMILY...] or -FAMILY[+FAMILY...] "
+            f"(lower-case family names, e.g. test:indoor, train:-indoor)"
+        )
+    return (None, names) if exclude else (names, ())
+
+
 def parse_split(split: str) -> tuple[str, bool]:
-    """``"ablation_val_night"`` -> ``("ablation_val", True)``; raises ValueError for an unknown name."""
-    if split not in SPLIT_NAMES:
-        raise ValueError(f"unknown split {split!r}; known splits: {', '.join(SPLIT_NAMES)}")
-    if split.endswith(NIGHT_SUFFIX):
-        return split[: -len(NIGHT_SUFFIX)], True
-    return split, False
+    """``"ablation_val_night"`` -> ``("ablation_val", True)`` (a family filter, ``":indoor"``, is
+    checked and set aside); raises ValueError for an unknown name."""
+    split_families(split)
+    base = split.split(FAMILY_SEPARATOR, 1)[0]
+    if base not in SPLIT_NAMES:
+        raise ValueError(
+            f"unknown split {split!r}; known splits: {', '.join(SPLIT_NAMES)}, each optionally with a "
+            f"family filter such as ':indoor' or ':-indoor'"
+        )
+    if base.endswith(NIGHT_SUFFIX):
+        return base[: -len(NIGHT_SUFFIX)], True
+    return base, False
+
+
+def keep_families(split: str, names: list[str]) -> list[str]:
+    """The ``names`` that pass the family filter of ``split``."""
+    kept, excluded = split_families(split)
+    if kept is not None:
+        return [name for name in names if family_of(name) in kept]
+    return [name for name in names if family_of(name) not in excluded]
 
 
 def split_directory(split: str) -> str:
@@ -148,8 +203,8 @@ def ablation_split(
 ) -> tuple[list[str], list[str]]:
     """Divide training sequences into ablation training and validation sequences (sorted lists).
 
-    Night and day sequences are divided separately; in each group the ``round(n * val_fraction)``
-    sequences with the smallest ``sha256(f"{seed}/{name}")`` go to validation. DSEC sequences are
+    Night and day sequences, and each synthetic family, are divided separately; in each group the
+    ``round(n * val_fraction)`` sequences with the smallest ``sha256(f"{seed}/{name}")`` go to validation. DSEC sequences are
     divided within the full :data:`DSEC_TRAIN_SEQUENCES` list, others among themselves.
     """
     present = set(train_sequences)
@@ -157,8 +212,8 @@ def ablation_split(
     others = [name for name in present if name not in DSEC_TRAIN_SEQUENCES]
     validation = set()
     for population in (list(DSEC_TRAIN_SEQUENCES) if dsec else [], others):
-        for night in (True, False):
-            group = [name for name in population if is_night(name, night_sequences) == night]
+        for key in sorted({(is_night(n, night_sequences), family_of(n) or "") for n in population}):
+            group = [n for n in population if (is_night(n, night_sequences), family_of(n) or "") == key]
             ranked = sorted(group, key=lambda name: _rank(seed, name))
             validation.update(ranked[: math.floor(len(group) * val_fraction + 0.5)])
     return sorted(present - validation), sorted(present & validation)
@@ -184,7 +239,7 @@ def select_sequences(
         names = ablation_train if base == "ablation_train" else ablation_val
     if night_only:
         names = [name for name in names if is_night(name, night_sequences)]
-    return names
+    return keep_families(split, names)
 
 
 def _rank(seed: int, name: str) -> str:

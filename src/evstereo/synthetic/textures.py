@@ -171,7 +171,7 @@ _PATTERN_FUNCTIONS = {
 }
 
 
-# Side of the base images a texture bank draws its crops from, and the feature size they are made at.
+# Largest side of the base images a texture bank draws its crops from, and their feature size.
 BANK_SIDE = 384
 BANK_SCALE_PX = 3.0
 # No texture grows beyond this many texels, nor this many on a side (its texel is enlarged instead).
@@ -188,9 +188,10 @@ class TextureBank:
     Args:
         rng: the scene's random source.
         appearance: the texture-model weights, contrasts and weak-texture settings.
+        side: side of the base images (default :data:`BANK_SIDE`; small images need less).
     """
 
-    def __init__(self, rng: np.random.Generator, appearance):
+    def __init__(self, rng: np.random.Generator, appearance, side: int = BANK_SIDE):
         from evstereo.synthetic.config import TEXTURE_MODELS
 
         self._rng = rng
@@ -199,13 +200,14 @@ class TextureBank:
         weights = np.asarray(appearance.texture_models, np.float64)
         self._weights = weights / weights.sum()
         self._bases: dict[tuple[str, str | None], np.ndarray] = {}
+        self._side = int(side)
 
     def _base(self, model: str, group: str | None) -> np.ndarray:
         from evstereo.synthetic import natural
 
         key = (model, group if model == "photo" else None)
         if key not in self._bases:
-            rng, side = self._rng, BANK_SIDE
+            rng, side = self._rng, self._side
             if model == "pattern":
                 image = make_texture(rng, side, side, BANK_SCALE_PX, 0.0)
             elif model == "dead_leaves":

@@ -19,6 +19,11 @@ CHECK_TIMES = 6
 CHECK_ROUNDS = 6
 
 
+def bank_side(rig: StereoRig) -> int:
+    """Side of a scene's base texture images: twice the image's larger side, 128 to 384 texels."""
+    return int(np.clip(2 * max(rig.width, rig.height), 128, 384))
+
+
 def textured(
     bank: TextureBank,
     extent_m: tuple[float, float],

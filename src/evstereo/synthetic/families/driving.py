@@ -69,7 +69,7 @@ def _pitch_limit(rig: StereoRig, height: float, max_disparity: float) -> float:
 def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
     """A ``driving`` scene."""
     d = config.driving
-    bank = TextureBank(rng, config.appearance)
+    bank = TextureBank(rng, config.appearance, common.bank_side(rig))
     lighting = common.random_lighting(rng, config.appearance, duration_s)
     shading_range = config.appearance.shading
     height = rng.uniform(*d.camera_height_m)

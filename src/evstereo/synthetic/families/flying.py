@@ -39,7 +39,7 @@ SHEET_MAX_SLOPE = 0.6
 def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
     """A ``flying`` scene: a background and ``flying.num_objects`` moving objects."""
     flying, motion_cfg = config.flying, config.motion
-    bank = TextureBank(rng, config.appearance)
+    bank = TextureBank(rng, config.appearance, common.bank_side(rig))
     lighting = common.random_lighting(rng, config.appearance, duration_s)
     rig_motion = common.random_rig_motion(
         rng, motion_cfg.ego_speed_mps, motion_cfg.ego_angular_speed_dps, motion_cfg.motion_period_s

@@ -1,7 +1,7 @@
 """The ``indoor`` family: a room, a table with clutter, a hand-held stereo rig (baseline ``indoor.baseline_m``).
 
 World frame: x right, y down, z forward; the floor is ``y = 0``. The room is a box seen from inside
-(walls, floor and ceiling with their own textures, posters on the walls); the rig is held 1.3-1.7 m
+(walls, floor and ceiling with their own textures, posters on the walls); the rig is held 1.1-1.6 m
 above the floor near the back wall, pitched down towards a table, and moves as a hand does (bounded
 translation and rotation speeds, periods of a fraction of a second to two seconds). Clutter at
 ``clutter_distance_m``: on the table (balls and fruit, books and boxes, cups and bottles, pens,
@@ -38,14 +38,18 @@ FACING_RIG = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]).T
 def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
     """An ``indoor`` scene (``rig`` should already carry ``indoor.baseline_m``)."""
     indoor = config.indoor
-    bank = TextureBank(rng, config.appearance)
+    bank = TextureBank(rng, config.appearance, common.bank_side(rig))
     lighting = common.random_lighting(rng, config.appearance, duration_s)
     shading_range = config.appearance.shading
     width, depth, height = (
         rng.uniform(*r) for r in (indoor.room_width_m, indoor.room_depth_m, indoor.room_height_m)
     )
-    camera = np.array([rng.uniform(-0.2, 0.2) * width, -rng.uniform(1.3, 1.7), rng.uniform(0.5, 1.0)])
-    table_distance = float(np.clip(rng.uniform(*indoor.clutter_distance_m), 1.0, depth - camera[2] - 1.0))
+    camera = np.array([rng.uniform(-0.2, 0.2) * width, -rng.uniform(1.1, 1.6), rng.uniform(0.5, 1.0)])
+    # The table's near edge is 0.1-1 m beyond the nearest clutter distance: its clutter is near.
+    near = indoor.clutter_distance_m[0]
+    table_half = (rng.uniform(0.4, 0.8), rng.uniform(0.3, 0.5))
+    table_distance = near + table_half[1] + rng.uniform(0.1, 1.0)
+    table_distance = float(min(table_distance, depth - camera[2] - table_half[1] - 0.3))
     pitch_down = np.arctan2(-camera[1] - 0.75, table_distance) * rng.uniform(0.7, 1.1)
     rig_motion = RigTrajectory(
         SmoothPath.random(rng, indoor.speed_mps, indoor.motion_period_s, through=camera),
@@ -57,7 +61,6 @@ def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, durati
     surfaces = [_room(rng, bank, width, depth, height, shading_range)]
     surfaces += _posters(rng, bank, width, depth, height)
     table_centre = np.array([camera[0] + rng.uniform(-0.3, 0.3), -0.75, camera[2] + table_distance])
-    table_half = (rng.uniform(0.4, 0.8), rng.uniform(0.3, 0.5))
     surfaces += _table(rng, bank, table_centre, table_half, shading_range)
     count = int(rng.integers(indoor.num_clutter[0], indoor.num_clutter[1] + 1))
     for _ in range(count):

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from evstereo.synthetic.config import MotionConfig, PlanesConfig, SynthConfig
-from evstereo.synthetic.families.common import random_lighting
+from evstereo.synthetic.families.common import bank_side, random_lighting
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import PlanarSurface
 from evstereo.synthetic.rig import CAMERAS, StereoRig
@@ -179,7 +179,7 @@ def _place_object(rng, rig, planes_cfg, motion_cfg, motion, duration_s):
 
 def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
     """A ``planes`` scene (``config.planes``, ``config.motion``, ``config.appearance``)."""
-    bank = TextureBank(rng, config.appearance)
+    bank = TextureBank(rng, config.appearance, bank_side(rig))
     lighting = random_lighting(rng, config.appearance, duration_s)
     return sample_scene(rng, rig, config.planes, config.motion, duration_s, bank, lighting)
 
