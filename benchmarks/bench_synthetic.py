@@ -90,7 +90,9 @@ def main() -> None:
     parser.add_argument("--preset", default="demo", choices=("demo", "dsec", "tiny"))
     parser.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES))
     parser.add_argument("--sequences", type=int, default=2, help="sequences per family (default 2)")
-    parser.add_argument("--frames", type=int, default=21, help="ground-truth maps per sequence (default 21: 2 s)")
+    parser.add_argument(
+        "--frames", type=int, default=21, help="ground-truth maps per sequence (default 21: 2 s)"
+    )
     parser.add_argument("--reference", help="a source checkout (holding src/evstereo) to compare against")
     args = parser.parse_args()
     print(f"machine: {machine_description()}; load {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
@@ -108,12 +110,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         for index in range(args.sequences):
             if args.reference:
-                results["reference"].append(run_reference_sequence(args.reference, args.preset, index, args.frames))
+                results["reference"].append(
+                    run_reference_sequence(args.reference, args.preset, index, args.frames)
+                )
             for family in args.families:
                 results[family].append(run_family_sequence(args.preset, family, index, args.frames, folder))
-    cost = {name: sum(r["seconds"] for r in runs) / (len(runs) * pixel_seconds) for name, runs in results.items()}
-    print(f"{args.preset} {config.rig.width}x{config.rig.height}, {args.sequences} x {duration_s:.1f} s per row")
-    print(f"{'':>10} {'s/seq':>7} {'sub-frames/s':>13} {'us/(px s)':>10} {'vs planes':>10} {'vs reference':>13}")
+    cost = {
+        name: sum(r["seconds"] for r in runs) / (len(runs) * pixel_seconds) for name, runs in results.items()
+    }
+    print(
+        f"{args.preset} {config.rig.width}x{config.rig.height}, {args.sequences} x {duration_s:.1f} s per row"
+    )
+    print(
+        f"{'':>10} {'s/seq':>7} {'sub-frames/s':>13} {'us/(px s)':>10} {'vs planes':>10} {'vs reference':>13}"
+    )
     for name, runs in results.items():
         seconds = sum(r["seconds"] for r in runs) / len(runs)
         subframes = sum(r["subframes"] for r in runs) / (len(runs) * duration_s)

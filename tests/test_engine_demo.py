@@ -20,25 +20,66 @@ def test_demo_on_the_tiny_preset_writes_report_metrics_pictures_and_a_usable_che
     printed = capsys.readouterr().out
     assert "ev_mgdispnet_small" in printed and "sgbm" in printed and "median" in printed
     content = json.loads((out / "metrics.json").read_text())
-    assert set(content["methods"]) == {"ev_mgdispnet_small", "sgbm", "sgbm_filled", "median"}
+    methods = {"ev_mgdispnet_small", "ev_mgdispnet_small_on_sgbm_pixels", "sgbm", "sgbm_filled", "median"}
+    assert set(content["methods"]) == methods
+    assert content["train_split"] == "ablation_train:-indoor" and content["test_split"] == "test:-indoor"
     for method in content["methods"].values():
         assert method["pooled"]["num_images"] == content["test_frames"] > 0
     assert content["methods"]["ev_mgdispnet_small"]["pooled"]["density"] == 1.0
-    assert 0 < content["methods"]["sgbm"]["pooled"]["density"] < 1
+    sgbm = content["methods"]["sgbm"]["pooled"]
+    like = content["methods"]["ev_mgdispnet_small_on_sgbm_pixels"]["pooled"]
+    assert 0 < sgbm["density"] < 1
+    # The like-for-like row is the model on exactly SGBM's pixels.
+    assert like["num_pixels"] == sgbm["num_pixels"] and like["density"] == sgbm["density"]
+    held = content["held_out"]
+    assert held["families"] == ["indoor"] and held["test_split"] == "test:indoor" and held["test_frames"] == 3
+    assert set(held["methods"]) == methods
+    for method in held["methods"].values():
+        assert method["pooled"]["num_images"] == held["test_frames"]
     assert set(content["target"]["checks"]) == {
         "mae_vs_sgbm",
         "mae_vs_sgbm_filled",
         "mae_vs_median",
         "density",
+        "mae_on_sgbm_pixels_vs_sgbm",
+        "1pe_on_sgbm_pixels_vs_sgbm",
+        "held_out_mae_vs_sgbm_filled",
+        "held_out_mae_vs_in_family",
     }
     report = (out / "report.md").read_text()
+    assert "A scene family never seen in training: indoor" in report
+    assert "EV-MGDispNet on the pixels SGBM answers" in report
+    assert "held-out family (test:indoor)" in printed
     for picture in ("training_curve.png", "network_input.png"):
         assert f"figures/{picture}" in report and cv2.imread(str(out / "figures" / picture)) is not None
     assert len(list((out / "figures").glob("panel_*.png"))) >= 1
     checkpoint = out / "run" / "checkpoints" / "last.pt"
-    assert main(["evaluate", str(checkpoint), "--data", str(tiny_tree), "--split", "test"]) == 0
+    assert main(["evaluate", str(checkpoint), "--data", str(tiny_tree), "--split", "test:indoor"]) == 0
 
 
 def test_demo_refuses_a_data_set_of_another_preset(tiny_tree, tmp_path, capsys):
     assert main(["demo", "--data", str(tiny_tree), "--out", str(tmp_path / "d"), "--minutes", "0.1"]) == 2
     assert "holds the synthetic preset 'tiny', not 'demo'" in capsys.readouterr().err
+
+
+def test_held_out_split_follows_the_training_split():
+    from evstereo.engine.demo import held_out_split
+
+    assert held_out_split("train:-indoor", "test:-indoor") == "test:indoor"
+    assert held_out_split("ablation_train:-indoor+driving", "test") == "test:indoor+driving"
+    assert held_out_split("train", "test") is None and held_out_split("train:planes", "test:planes") is None
+
+
+def test_demo_refuses_a_data_set_of_an_older_format(tiny_tree, tmp_path, capsys):
+    import shutil
+
+    import yaml
+
+    old = tmp_path / "old"
+    shutil.copytree(tiny_tree, old)
+    meta = yaml.safe_load((old / "meta.yaml").read_text())
+    meta["format_version"] = 1
+    (old / "meta.yaml").write_text(yaml.safe_dump(meta))
+    args = ["demo", "--preset", "tiny", "--data", str(old), "--out", str(tmp_path / "d"), "--minutes", "0.1"]
+    assert main(args) == 2
+    assert "format version 1" in capsys.readouterr().err

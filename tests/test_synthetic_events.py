@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from evstereo.events import concatenate
 from evstereo.synthetic import (
     EventConfig,
     EventSimulator,
@@ -20,7 +21,6 @@ from evstereo.synthetic import (
     sensor_preset,
     simulate_sequence,
 )
-from evstereo.events import concatenate
 from evstereo.synthetic.event_simulator import photoreceptor_intensity
 
 NOISELESS = sensor_preset("clean")

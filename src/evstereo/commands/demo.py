@@ -38,13 +38,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     content = run_demo(args.out, args.minutes, args.device, args.data, args.seed, args.overrides, args.preset)
-    methods = content["methods"]
-    print(f"{'method':<22} {'MAE':>7} {'RMSE':>7} {'1PE':>7} {'2PE':>7} {'density':>8}")
-    for name, result in methods.items():
-        e = result["pooled"]
-        print(
-            f"{name:<22} {e['mae']:7.3f} {e['rmse']:7.3f} {e['1pe']:7.2f} {e['2pe']:7.2f} {100 * e['density']:7.1f}%"
+    tables = [(f"test frames ({content['test_split']})", content["methods"])]
+    if "held_out" in content:
+        tables.append(
+            (f"held-out family ({content['held_out']['test_split']})", content["held_out"]["methods"])
         )
+    for title, methods in tables:
+        print(f"{title}:\n{'method':<36} {'MAE':>7} {'RMSE':>7} {'1PE':>7} {'2PE':>7} {'density':>8}")
+        for name, result in methods.items():
+            e = result["pooled"]
+            print(
+                f"{name:<36} {e['mae']:7.3f} {e['rmse']:7.3f} {e['1pe']:7.2f} {e['2pe']:7.2f} {100 * e['density']:7.1f}%"
+            )
     target = content["target"]
     print(
         f"target {'met' if target['met'] else 'NOT met'}: model/SGBM {target['ratio_to_sgbm']:.2f}, "

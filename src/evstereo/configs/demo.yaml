@@ -1,4 +1,6 @@
-# The CPU demo: the `small` EV-MGDispNet on the synthetic `demo` preset (192x144, disparities 2-40 px).
+# The CPU demo: the `small` EV-MGDispNet on the synthetic `demo` preset (192x144, disparities 0-40 px,
+# four scene families). It trains on every family but `indoor` and is tested on the others' test
+# sequences and, apart, on the held-out `indoor` ones (the split names: evstereo.data.splits).
 # `evstereo demo` trains it for a time budget (10 minutes on CPU); to train it by hand:
 #   evstereo synth --preset demo --out data/demo
 #   evstereo train configs/demo.yaml --set train.time_budget_s=600 --out runs/demo
@@ -10,9 +12,9 @@ loss:
   census_weight: 0.1
 data:
   root: data/demo
-  train_split: train
+  train_split: "train:-indoor"
   val_split: ""
-  test_split: test
+  test_split: "test:-indoor"
   crop: null  # whole 192x144 frames: crops of them cut objects and learn slower (docs/demo.md)
   vflip_probability: 0.5
   num_workers: 1

@@ -1,4 +1,5 @@
-# The `tiny` synthetic preset and a handful of steps: what the tests and smoke checks run.
+# The `tiny` synthetic preset and a handful of steps: what the tests and smoke checks run
+# (`planes` sequences; the `indoor` ones are held out, as in configs/demo.yaml).
 #   evstereo synth --preset tiny --out data/tiny
 #   evstereo train configs/tiny.yaml --out runs/tiny
 name: tiny
@@ -9,9 +10,9 @@ loss:
   census_weight: 0.1
 data:
   root: data/tiny
-  train_split: ablation_train
-  val_split: ablation_val
-  test_split: test
+  train_split: "ablation_train:-indoor"
+  val_split: "ablation_val:-indoor"
+  test_split: "test:-indoor"
   crop: null
   vflip_probability: 0.5
   num_workers: 0

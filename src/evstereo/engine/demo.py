@@ -1,12 +1,19 @@
 """``demo``: the main job end to end on built-in synthetic data, in minutes, with a report.
 
-1. generate the ``demo`` synthetic set (DSEC layout) unless it is there;
-2. train the ``small`` EV-MGDispNet for the time budget (``configs/demo.yaml``);
-3. evaluate it on the held-out synthetic test sequences;
+1. generate the ``demo`` synthetic set (DSEC layout, four scene families) unless it is there;
+2. train the ``small`` EV-MGDispNet for the time budget (``configs/demo.yaml``) on the training
+   sequences of every family but the held-out one (``train:-indoor``);
+3. evaluate it on the test sequences of the same families (``test:-indoor``) and, apart, on those
+   of the held-out family (``test:indoor``): scenes of a kind it never saw;
 4. run the baselines on the same frames: StereoSGBM on event count images (settings tuned once on
-   training frames) and the constant median disparity of the training frames;
-5. write ``report.md`` (metrics table, training curve, Fig. 4-style panels, timings),
-   ``metrics.json`` (one entry per method) and keep the checkpoint for ``evaluate`` / ``predict``.
+   training frames) and the constant median disparity of the training frames; and the model
+   again on only the pixels SGBM answers (the like-for-like comparison with SGBM's own figure);
+5. write ``report.md`` (the two tables, training curve, Fig. 4-style panels, timings),
+   ``metrics.json`` (one entry per method, in family and held out) and keep the checkpoint for
+   ``evaluate`` / ``predict``.
+
+The held-out families are those the training split leaves out with a ``-`` family filter
+(:func:`evstereo.data.splits.split_families`); a training split without one gives no second table.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ import torch
 import evstereo
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides, from_dict
-from evstereo.data import DsecStereo
+from evstereo.data import DsecStereo, split_families
 from evstereo.engine.config import ExperimentConfig
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.evaluate import frame_figure, network_input_figure
@@ -93,44 +100,89 @@ def _spread_indices(count: int, wanted: int) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, count - 1, min(count, wanted))})
 
 
-def _baselines(train_set: DsecStereo, test_set: DsecStereo, max_disparity: int) -> tuple[dict, dict]:
-    """Metrics of SGBM (raw and hole-filled) and of the median predictor on the test frames."""
+@dataclasses.dataclass(frozen=True)
+class Baselines:
+    """SGBM settings tuned on training frames and the median disparity of those frames."""
+
+    params: object
+    median_px: float
+    info: dict
+
+
+def tune_baselines(train_set: DsecStereo, max_disparity: int) -> Baselines:
+    """Tune SGBM (by hole-filled MAE) on up to :data:`SGBM_TUNING_FRAMES` frames spread over the
+    training set, and take their median ground-truth disparity."""
     tuning = []
     for index in _spread_indices(len(train_set), SGBM_TUNING_FRAMES):
         left, right = _count_images(train_set, index)
         tuning.append((left, right, *_ground_truth(train_set, index)))
     params, records = tune_sgbm(tuning, max_disparity)
-    train_values = np.concatenate([d[v] for _, _, d, v in tuning])
-    median = float(np.median(train_values))
-    tables = {"sgbm": MetricsTable(), "sgbm_filled": MetricsTable(), "median": MetricsTable()}
-    start = time.perf_counter()
+    median = float(np.median(np.concatenate([d[v] for _, _, d, v in tuning])))
+    info = {
+        "sgbm_params": dataclasses.asdict(params),
+        "sgbm_tuning": {"frames": len(tuning), "candidates": records},
+        "median_disparity_px": median,
+    }
+    return Baselines(params, median, info)
+
+
+def baseline_tables(
+    test_set: DsecStereo, baselines: Baselines, max_disparity: int, model_maps: dict | None = None
+) -> dict[str, MetricsTable]:
+    """Metrics of SGBM (its own pixels and hole-filled) and of the median predictor on every frame of
+    ``test_set``; with ``model_maps`` (``(sequence, timestamp) -> disparity (H, W)`` of the model on
+    the same frames) also ``model_on_sgbm_pixels``: the model on exactly the pixels SGBM answers."""
+    names = ["sgbm", "sgbm_filled", "median"] + (["model_on_sgbm_pixels"] if model_maps is not None else [])
+    tables = {name: MetricsTable() for name in names}
     for index in range(len(test_set)):
         number, frame = test_set.locate(index)
         sequence = test_set.sequences[number]
         timestamp = int(sequence.timestamps[frame])
         left, right = _count_images(test_set, index)
         target, valid = (torch.from_numpy(a) for a in _ground_truth(test_set, index))
-        raw = sgbm_disparity(left, right, max_disparity, params)
-        predicted = torch.from_numpy(np.isfinite(raw))
+        raw = sgbm_disparity(left, right, max_disparity, baselines.params)
+        answered = torch.from_numpy(np.isfinite(raw))
         tables["sgbm"].add(
             image_errors(
-                torch.from_numpy(np.nan_to_num(raw)), target, valid, sequence.name, timestamp, predicted
+                torch.from_numpy(np.nan_to_num(raw)), target, valid, sequence.name, timestamp, answered
             )
         )
         tables["sgbm_filled"].add(
             image_errors(torch.from_numpy(fill_holes(raw)), target, valid, sequence.name, timestamp)
         )
         tables["median"].add(
-            image_errors(torch.full_like(target, median), target, valid, sequence.name, timestamp)
+            image_errors(
+                torch.full_like(target, baselines.median_px), target, valid, sequence.name, timestamp
+            )
         )
-    seconds = time.perf_counter() - start
-    info = {
-        "sgbm_params": dataclasses.asdict(params),
-        "sgbm_tuning": {"frames": len(tuning), "candidates": records},
-        "median_disparity_px": median,
-        "baseline_seconds": seconds,
-    }
-    return tables, info
+        if model_maps is not None:
+            model = torch.from_numpy(model_maps[(sequence.name, timestamp)])
+            tables["model_on_sgbm_pixels"].add(
+                image_errors(model, target, valid, sequence.name, timestamp, answered)
+            )
+    return tables
+
+
+def held_out_split(train_split: str, test_split: str) -> str | None:
+    """The test split of the families the training split leaves out (``train:-indoor`` -> ``test:indoor``),
+    or None when it leaves none out."""
+    _, excluded = split_families(train_split)
+    if not excluded:
+        return None
+    return f"{test_split.split(':', 1)[0]}:{'+'.join(excluded)}"
+
+
+def evaluate_with_maps(model, dataset: DsecStereo, device: torch.device, on_frame=None):
+    """:func:`evaluate_model`, also keeping the model's disparity map of every frame (for the
+    like-for-like comparison with SGBM): returns (result, ``(sequence, timestamp) -> (H, W)``)."""
+    maps = {}
+
+    def keep(frame: FramePrediction) -> None:
+        maps[(frame.sequence, frame.timestamp_us)] = frame.disparity
+        if on_frame is not None:
+            on_frame(frame)
+
+    return evaluate_model(model, dataset, device, on_frame=keep), maps
 
 
 def _curve_png(path: Path, records: list[dict]) -> Path:
@@ -224,13 +276,34 @@ def run_demo(
         seen += 1
 
     start = time.perf_counter()
-    evaluation = evaluate_model(model, test_set, torch_device, on_frame=keep_for_panels)
+    evaluation, model_maps = evaluate_with_maps(model, test_set, torch_device, keep_for_panels)
     timings["evaluation_s"] = time.perf_counter() - start
     timings["evaluation_ms_per_frame"] = 1000 * timings["evaluation_s"] / max(1, len(test_set))
 
+    max_disparity = trained_config.model.max_disparity
     train_set = DsecStereo.from_config(trained_config.data, trained_config.data.train_split, augment=False)
-    baseline_tables, baseline_info = _baselines(train_set, test_set, trained_config.model.max_disparity)
-    timings["baselines_s"] = baseline_info.pop("baseline_seconds")
+    start = time.perf_counter()
+    baselines = tune_baselines(train_set, max_disparity)
+    baseline_results = baseline_tables(test_set, baselines, max_disparity, model_maps)
+    timings["baselines_s"] = time.perf_counter() - start
+
+    held_out = None
+    held_split = held_out_split(trained_config.data.train_split, trained_config.data.test_split)
+    if held_split is not None:
+        start = time.perf_counter()
+        held_set = DsecStereo.from_config(trained_config.data, held_split, augment=False)
+        held_evaluation, held_maps = evaluate_with_maps(model, held_set, torch_device)
+        held_tables = baseline_tables(held_set, baselines, max_disparity, held_maps)
+        held_out = {
+            "families": list(split_families(trained_config.data.train_split)[1]),
+            "test_split": held_split,
+            "test_frames": len(held_set),
+            "summaries": {
+                "model": held_evaluation.table.overall(),
+                **{k: t.overall() for k, t in held_tables.items()},
+            },
+        }
+        timings["held_out_evaluation_s"] = time.perf_counter() - start
 
     panels = []
     for frame in frames:
@@ -244,7 +317,9 @@ def run_demo(
 
     model_method = f"ev_mgdispnet_{trained_config.model.preset}"
     summaries = {model_method: evaluation.table.overall()}
-    summaries.update({name: table.overall() for name, table in baseline_tables.items()})
+    summaries.update(
+        {_method_name(name, model_method): table.overall() for name, table in baseline_results.items()}
+    )
     timings["total_s"] = time.perf_counter() - started
     content = {
         "evstereo_version": evstereo.__version__,
@@ -253,6 +328,7 @@ def run_demo(
         "config": PRESET_CONFIGS[preset],
         "model_method": model_method,
         "data": str(root),
+        "train_split": trained_config.data.train_split,
         "test_split": trained_config.data.test_split,
         "test_frames": len(test_set),
         "checkpoint": str(checkpoint),
@@ -261,26 +337,50 @@ def run_demo(
             "epochs": result.epochs_completed,
             "stopped": result.stopped_because,
         },
-        "methods": {
-            name: {kind: errors.as_dict() for kind, errors in summary.items()}
-            for name, summary in summaries.items()
-        },
+        "methods": _methods_json(summaries),
         "per_sequence": disparity_summary(evaluation.table)["sequences"],
         "eaa_consistency": consistency_summary(evaluation.consistency),
-        "baselines": baseline_info,
+        "baselines": baselines.info,
         "timings": timings,
     }
-    content["target"] = _target(summaries, model_method)
+    held_summaries = None
+    if held_out is not None:
+        held_summaries = {
+            _method_name(name, model_method): summary for name, summary in held_out.pop("summaries").items()
+        }
+        held_out["methods"] = _methods_json(held_summaries)
+        content["held_out"] = held_out
+    content["target"] = _target(summaries, model_method, held_summaries)
     atomic_write_text(out / "metrics.json", json.dumps(content, indent=2))
     atomic_write_text(
-        out / "report.md", _report(content, summaries, curve, panels, network_input, trained_config)
+        out / "report.md",
+        _report(content, summaries, held_summaries, curve, panels, network_input, trained_config),
     )
     return content
 
 
-def _target(summaries: dict, model_method: str) -> dict:
-    """The demo's bar: model MAE <= SGBM / 2 and <= median / 4, at >= 90 % density."""
+def _method_name(name: str, model_method: str) -> str:
+    """``model`` -> the model's method name; ``model_on_sgbm_pixels`` -> ``<model>_on_sgbm_pixels``."""
+    if name == "model":
+        return model_method
+    if name == "model_on_sgbm_pixels":
+        return f"{model_method}_on_sgbm_pixels"
+    return name
+
+
+def _methods_json(summaries: dict) -> dict:
+    return {
+        name: {kind: errors.as_dict() for kind, errors in summary.items()}
+        for name, summary in summaries.items()
+    }
+
+
+def _target(summaries: dict, model_method: str, held_out: dict | None = None) -> dict:
+    """The demo's bar: model MAE <= SGBM / 2 and <= median / 4, at >= 90 % density; like for like, on
+    the pixels SGBM answers, model MAE <= SGBM's / 2 and model 1PE below SGBM's; on the held-out
+    family, model MAE below hole-filled SGBM's and at most 1.5x the in-family MAE."""
     model = summaries[model_method]["pooled"]
+    like = summaries[f"{model_method}_on_sgbm_pixels"]["pooled"]
     sgbm = summaries["sgbm"]["pooled"]
     filled = summaries["sgbm_filled"]["pooled"]
     median = summaries["median"]["pooled"]
@@ -289,20 +389,44 @@ def _target(summaries: dict, model_method: str) -> dict:
         "mae_vs_sgbm_filled": model.mae <= filled.mae / 2,
         "mae_vs_median": model.mae <= median.mae / 4,
         "density": model.density >= 0.9,
+        "mae_on_sgbm_pixels_vs_sgbm": like.mae <= sgbm.mae / 2,
+        "1pe_on_sgbm_pixels_vs_sgbm": like.pe1 < sgbm.pe1,
     }
-    return {
+    target = {
         "model_mae": model.mae,
         "ratio_to_sgbm": model.mae / sgbm.mae,
         "ratio_to_sgbm_filled": model.mae / filled.mae,
         "ratio_to_median": model.mae / median.mae,
-        "checks": checks,
-        "met": all(checks.values()),
+        "ratio_to_sgbm_on_its_pixels": like.mae / sgbm.mae,
     }
+    if held_out is not None:
+        held = held_out[model_method]["pooled"]
+        checks["held_out_mae_vs_sgbm_filled"] = held.mae < held_out["sgbm_filled"]["pooled"].mae
+        checks["held_out_mae_vs_in_family"] = held.mae <= 1.5 * model.mae
+        target["held_out_ratio_to_sgbm_filled"] = held.mae / held_out["sgbm_filled"]["pooled"].mae
+        target["held_out_ratio_to_in_family"] = held.mae / model.mae
+    target["checks"] = checks
+    target["met"] = all(checks.values())
+    return target
+
+
+def _method_rows(summaries: dict, content: dict, config: ExperimentConfig) -> list[str]:
+    model = content["model_method"]
+    return [
+        "| Method | MAE | RMSE | 1PE | 2PE | Density |",
+        "|---|---|---|---|---|---|",
+        _row(f"EV-MGDispNet {config.model.preset} (ours)", summaries[model]),
+        _row("EV-MGDispNet on the pixels SGBM answers", summaries[f"{model}_on_sgbm_pixels"]),
+        _row("StereoSGBM on event counts (its own pixels)", summaries["sgbm"]),
+        _row("StereoSGBM, holes filled", summaries["sgbm_filled"]),
+        _row(f"Constant median ({content['baselines']['median_disparity_px']:.2f} px)", summaries["median"]),
+    ]
 
 
 def _report(
     content: dict,
     summaries: dict,
+    held_out: dict | None,
     curve: Path,
     panels: list[str],
     network_input: Path | None,
@@ -310,30 +434,46 @@ def _report(
 ) -> str:
     t = content["timings"]
     target = content["target"]
+    checks = target["checks"]
     lines = [
         "# evstereo demo",
         "",
         f"EV-MGDispNet (`{config.model.preset}` preset) trained for {t['training_s'] / 60:.1f} min "
         f"({content['training']['steps']} steps, stopped: {content['training']['stopped']}) on the synthetic "
-        f"`{content['preset']}` set, evaluated on its {content['test_frames']} held-out test frames "
-        f"(sequences never seen in training). Machine: {content['machine']}.",
+        f"`{content['preset']}` set (split `{content['train_split']}`), evaluated on its {content['test_frames']} "
+        f"test frames of the same scene families (`{content['test_split']}`: sequences never seen in "
+        f"training). Machine: {content['machine']}.",
         "",
         "## Disparity errors on the test sequences",
         "",
         "Pooled over all valid ground-truth pixels; MAE and RMSE in pixels, 1PE / 2PE in % of pixels; "
-        "density = share of ground-truth pixels that received an estimate.",
+        "density = share of ground-truth pixels that received an estimate. The second row is the model "
+        "on exactly the pixels SGBM answers: the like-for-like comparison with SGBM's own figure.",
         "",
-        "| Method | MAE | RMSE | 1PE | 2PE | Density |",
-        "|---|---|---|---|---|---|",
-        _row(f"EV-MGDispNet {config.model.preset} (ours)", summaries[content["model_method"]]),
-        _row("StereoSGBM on event counts (its own pixels)", summaries["sgbm"]),
-        _row("StereoSGBM, holes filled", summaries["sgbm_filled"]),
-        _row(f"Constant median ({content['baselines']['median_disparity_px']:.2f} px)", summaries["median"]),
+        *_method_rows(summaries, content, config),
         "",
-        f"Target (model MAE <= 1/2 SGBM, <= 1/4 median, density >= 90 %): "
-        f"{'met' if target['met'] else 'NOT met'} - model / SGBM = {target['ratio_to_sgbm']:.2f}, "
+        f"Target (model MAE <= 1/2 SGBM, <= 1/4 median, density >= 90 %; on SGBM's pixels MAE <= 1/2 and "
+        f"1PE below SGBM's): {'met' if target['met'] else 'NOT met'} - model / SGBM = {target['ratio_to_sgbm']:.2f}, "
+        f"on SGBM's pixels {target['ratio_to_sgbm_on_its_pixels']:.2f} "
+        f"(1PE {'below' if checks['1pe_on_sgbm_pixels_vs_sgbm'] else 'not below'} SGBM's), "
         f"model / SGBM filled = {target['ratio_to_sgbm_filled']:.2f}, model / median = {target['ratio_to_median']:.2f}.",
         "",
+    ]
+    if held_out is not None:
+        info = content["held_out"]
+        lines += [
+            f"## A scene family never seen in training: {', '.join(info['families'])}",
+            "",
+            f"The same model on the {info['test_frames']} test frames of the held-out family "
+            f"(`{info['test_split']}`), with the same SGBM settings and median.",
+            "",
+            *_method_rows(held_out, content, config),
+            "",
+            f"Held-out MAE / hole-filled SGBM's = {target['held_out_ratio_to_sgbm_filled']:.2f} (target < 1), "
+            f"/ in-family MAE = {target['held_out_ratio_to_in_family']:.2f} (target <= 1.5).",
+            "",
+        ]
+    lines += [
         "SGBM settings, tuned once on "
         f"{content['baselines']['sgbm_tuning']['frames']} training frames by hole-filled MAE: "
         f"`{content['baselines']['sgbm_params']}`.",

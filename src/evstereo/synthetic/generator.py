@@ -344,6 +344,12 @@ def read_meta(root: str | os.PathLike) -> SyntheticMeta:
     meta = yaml.safe_load(path.read_text())
     if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
         raise ValueError(f"{path}: not an evstereo synthetic data set description")
+    if meta.get("format_version") != META_FORMAT_VERSION:
+        raise ValueError(
+            f"{path}: a synthetic data set of format version {meta.get('format_version')!r}, written by "
+            f"evstereo {meta.get('evstereo_version')}; this version reads version {META_FORMAT_VERSION} "
+            f"(scene families): generate it again"
+        )
     return SyntheticMeta(
         config=from_dict(SynthConfig, meta["config"]),
         seed=int(meta["seed"]),
