@@ -45,7 +45,10 @@ def test_the_tree_has_the_dsec_layout(tree):
             assert (seq / "events" / camera / "rectify_map.h5").is_file()
         assert (seq / "calibration" / "cam_to_cam.yaml").is_file()
         assert (seq / f"{seq.name}.csv").is_file() == (seq.parent.name == "test")
-    assert sorted(p.name for p in (tree / "preview").iterdir()) == sorted(f"{n}.png" for n in TRAIN + TEST)
+    previews = sorted(p.name for p in (tree / "preview").iterdir())
+    assert previews == sorted([*(f"{n}.png" for n in TRAIN + TEST), "families.png"])
+    overview = cv2.imread(str(tree / "preview" / "families.png"))
+    assert overview is not None and overview.shape[0] > overview.shape[1] / 3  # one row per family (two)
     assert not list(tree.parent.glob(".tiny.*"))  # no partial or old tree left beside it
 
 
@@ -222,13 +225,17 @@ def run_cli(*argv: str) -> int:
 def test_command_line_generates_with_overrides(tmp_path, capsys):
     out = tmp_path / "cli"
     code = run_cli(
-        "--preset", "tiny", "--out", str(out), "--seed", "7", "--workers", "1", "--quiet",
+        "--preset", "tiny", "--out", str(out), "--seed", "7", "--workers", "1", "--quiet", "--sensor", "clean",
         "--set", "dataset.num_train_sequences=1", "--set", "dataset.num_test_sequences=0",
+        "--set", "events.threshold_on=0.3",
     )  # fmt: skip
     assert code == 0
-    assert "wrote 1 sequences, 4 disparity maps" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "wrote 1 sequences, 4 disparity maps" in printed and "planes: 1 sequences" in printed
     meta = read_meta(out)
     assert meta.seed == 7 and meta.config.dataset.num_train_sequences == 1
+    # The clean sensor, then the override on top of it.
+    assert meta.config.events.shot_noise_rate_hz == 0 and meta.config.events.threshold_on == 0.3
 
 
 def test_command_line_errors_are_one_line_messages(tmp_path):

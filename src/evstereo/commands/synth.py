@@ -8,7 +8,7 @@ import time
 from evstereo.cli import CommandError
 from evstereo.commands import add_override_option
 from evstereo.config import ConfigError, apply_overrides
-from evstereo.synthetic import PRESET_NAMES, generate, get_preset, read_meta
+from evstereo.synthetic import PRESET_NAMES, SENSOR_PRESETS, generate, get_preset, read_meta, sensor_preset
 
 HELP = "generate a synthetic stereo event data set with exact disparity, in the DSEC layout"
 
@@ -20,7 +20,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same data")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
-    parser.add_argument("--preview", action="store_true", help="also write preview/<seq>.png per sequence")
+    parser.add_argument(
+        "--preview",
+        action="store_true",
+        help="also write preview/<seq>.png per sequence and preview/families.png",
+    )
+    parser.add_argument(
+        "--sensor",
+        choices=sorted(SENSOR_PRESETS),
+        help="event sensor preset (default: the preset's, realistic); applied before --set",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing synthetic data set in DIR")
     add_override_option(
         parser, "override a preset parameter, e.g. --set dataset.num_train_sequences=4 (repeatable)"
@@ -30,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        config = apply_overrides(get_preset(args.preset), args.overrides)
+        config = get_preset(args.preset)
+        if args.sensor:
+            config.events = sensor_preset(args.sensor)
+        config = apply_overrides(config, args.overrides)
     except ConfigError as exc:
         raise CommandError(str(exc)) from exc
     start = time.perf_counter()
@@ -49,9 +61,11 @@ def run(args: argparse.Namespace) -> int:
         f"wrote {summary['num_sequences']} sequences, {summary['num_disparity_maps']} disparity maps to {root} "
         f"in {elapsed:.1f} s"
     )
-    print(
-        f"events per camera: {summary['mean_event_rate_per_camera_hz'] / 1e6:.3f} Mev/s, "
-        f"{summary['mean_events_per_camera_per_50ms']:.0f} per 50 ms; disparity "
-        f"{summary['disparity_min_px']:.1f}-{summary['disparity_max_px']:.1f} px"
-    )
+    for name, part in [("all", summary), *summary.get("families", {}).items()]:
+        print(
+            f"{name:>8}: {part['num_sequences']} sequences, events per camera "
+            f"{part['mean_event_rate_per_camera_hz'] / 1e6:.3f} Mev/s ({part['mean_events_per_camera_per_50ms']:.0f} "
+            f"per 50 ms), disparity {part['disparity_min_px']:.2f}-{part['disparity_max_px']:.1f} px, "
+            f"valid {100 * part['mean_valid_disparity_fraction']:.1f} %"
+        )
     return 0

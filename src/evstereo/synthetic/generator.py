@@ -34,7 +34,7 @@ from evstereo.io_utils import atomic_write_text
 from evstereo.synthetic.config import FAMILIES, SynthConfig, SynthConfigError
 from evstereo.synthetic.families import family_rig, sample_family
 from evstereo.synthetic.presets import get_preset
-from evstereo.synthetic.preview import write_preview
+from evstereo.synthetic.preview import write_overview, write_preview
 from evstereo.synthetic.rig import CAMERAS
 from evstereo.synthetic.sequence import SequenceData, simulate_sequence
 from evstereo.synthetic.writer import FILE_INDEX_STEP, write_sequence
@@ -45,6 +45,7 @@ META_FORMAT = "evstereo-synthetic"
 META_FORMAT_VERSION = 2
 GT_INTERVAL_US = 100_000
 PREVIEW_DIR = "preview"
+OVERVIEW_FILE = "families.png"
 WINDOW_50MS_US = 50_000
 # Sequence clocks start at a random microsecond in this range, like the system clocks of DSEC.
 CLOCK_START_RANGE_US = (10**9, 6 * 10**10)
@@ -267,7 +268,8 @@ def generate(
         seed: same seed and configuration give byte-identical event arrays and PNGs.
         workers: processes (default: one per available CPU, at most one per sequence); 1 runs in
             this process.
-        preview: also write ``preview/<seq>.png`` per sequence.
+        preview: also write ``preview/<seq>.png`` per sequence, and ``preview/families.png``: a
+            row per scene family.
         progress: show a progress bar.
 
     Returns:
@@ -294,6 +296,11 @@ def generate(
         bar = tqdm(total=len(jobs), desc=f"synth {config.name}", unit="seq", disable=not progress)
         with bar:
             summaries = _run_jobs(config, jobs, int(seed), partial, preview, num_workers, bar)
+        if preview:
+            shown = {}
+            for job in jobs:
+                shown.setdefault(job.family, f"{job.split}/{job.name}")
+            write_overview(partial, shown, partial / PREVIEW_DIR / OVERVIEW_FILE)
         meta = {
             "format": META_FORMAT,
             "format_version": META_FORMAT_VERSION,

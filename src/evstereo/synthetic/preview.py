@@ -85,3 +85,57 @@ def write_preview(
     with atomic_output(path) as tmp:
         figure.savefig(tmp, dpi=110)
     return path
+
+
+def write_overview(
+    root: str | os.PathLike,
+    sequences: dict[str, str],
+    path: str | os.PathLike,
+    window_us: int = PREVIEW_WINDOW_US,
+) -> Path:
+    """One row per scene family: left events, right events and disparity at the middle map of one of
+    its sequences. ``sequences``: family -> ``split/name`` of the sequence to show."""
+    root = Path(root)
+    panel = 3.0
+    rows = list(sequences.items())
+    figure = Figure(figsize=(3 * panel + 1.0, len(rows) * panel * 0.8 + 0.6))
+    axes = figure.subplots(len(rows), 3, squeeze=False)
+    colormap = matplotlib.colormaps["turbo"].with_extremes(bad="black")
+    for row, (family, relative) in zip(axes, rows):
+        sequence_dir = root / relative
+        timestamps = np.loadtxt(timestamps_path(sequence_dir), dtype=np.int64, ndmin=1)
+        number = max(1, len(timestamps) // 2)
+        t = int(timestamps[number])
+        disparity_file = disparity_dir(sequence_dir) / disparity_file_name(number)
+        raw = cv2_shape(disparity_file)
+        height, width = raw
+        for ax, camera in zip(row[:2], CAMERAS):
+            with DsecEventReader(events_path(sequence_dir, camera), height, width) as reader:
+                events = reader.read_window(t - window_us, t)
+            ax.imshow(event_image(event_count_images(events, height, width)), interpolation="nearest")
+            ax.set_title(f"{family}: {camera}, {len(events)} events", fontsize=8)
+        disparity = read_disparity_png(disparity_file, (height, width))
+        shown = row[2].imshow(np.ma.masked_equal(disparity, 0), cmap=colormap, interpolation="nearest")
+        row[2].set_title(f"{family}: disparity (px), {sequence_dir.name}", fontsize=8)
+        figure.colorbar(shown, ax=row[2], fraction=0.046, pad=0.04).ax.tick_params(labelsize=7)
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    figure.suptitle(
+        "scene families (black: invalid disparity; red ON, blue OFF; 50 ms of events)", fontsize=9
+    )
+    figure.tight_layout()
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        figure.savefig(tmp, dpi=110)
+    return path
+
+
+def cv2_shape(png: Path) -> tuple[int, int]:
+    """(height, width) of a disparity PNG."""
+    import cv2
+
+    image = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise OSError(f"{png}: cannot read")
+    return image.shape[:2]
