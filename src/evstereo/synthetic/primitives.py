@@ -166,7 +166,8 @@ class PlanarSurface:
         return inside_star_polygon(self.outline, s, t)
 
     def shape_params(self) -> np.ndarray:
-        """Squared radii of the circles inside and around the outline (quick tests before the exact one)."""
+        """Squared radii of the circles inside and around the outline, and the half side of the square
+        that the outline's cell grid covers (quick tests before the exact one)."""
         params = np.zeros(NUM_SHAPE_PARAMS)
         if self.outline is not None:
             a = np.asarray(self.outline, np.float64)
@@ -176,6 +177,7 @@ class PlanarSurface:
             nearest = a + along[:, None] * edge
             params[0] = (nearest * nearest).sum(axis=1).min()
             params[1] = (a * a).sum(axis=1).max()
+            params[2] = 1.01 * float(np.abs(a).max())  # half side of the square of the outline's grid
         return params
 
     def half_extents(self) -> np.ndarray:

@@ -27,6 +27,8 @@ AMBIENT = 0.3
 # The smallest |n . r| used to estimate a texture footprint (grazing views).
 MIN_FOOTPRINT_COS = 0.05
 HEIGHT_FIELD_ITERATIONS = 40
+# States of the cells of a plane's outline grid.
+GRID_OUTSIDE, GRID_INSIDE, GRID_EDGE = 0, 1, 2
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 # Called per pixel: inlined, so that no array changes hands (and is reference-counted) per pixel.
@@ -64,16 +66,22 @@ def _inside_star(px, py, vertices, angles, lookup):
 
 
 @_inline
-def _hit_plane(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _hit_plane(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     lam = -o2 / d2
     if not lam > NEAR_M:  # behind, or parallel (inf or nan)
         return np.inf
     if len(angles) == 0:
         return lam
     px, py = o0 + lam * d0, o1 + lam * d1
-    radius2 = px * px + py * py
-    # Inside the circle within the outline, or inside the circle around it and then the outline.
-    if radius2 < shape[0] or (radius2 <= shape[1] and _inside_star(px, py, vertices, angles, lookup)):
+    # The cell of the outline's grid (OUTSIDE / INSIDE / EDGE); only a cell the outline crosses
+    # needs the exact test.
+    size = grid.shape[0]
+    column = int(math.floor((px + shape[2]) * size / (2 * shape[2])))
+    row = int(math.floor((py + shape[2]) * size / (2 * shape[2])))
+    if column < 0 or row < 0 or column >= size or row >= size:
+        return np.inf
+    cell = grid[row, column]
+    if cell == GRID_INSIDE or (cell == GRID_EDGE and _inside_star(px, py, vertices, angles, lookup)):
         return lam
     return np.inf
 
@@ -240,7 +248,7 @@ def _region_caster(hit):
     """
 
     @_jit
-    def cast(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index):
+    def cast(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index):
         m00, m01, m02 = frame[0, 0], frame[0, 1], frame[0, 2]
         m10, m11, m12 = frame[1, 0], frame[1, 1], frame[1, 2]
         m20, m21, m22 = frame[2, 0], frame[2, 1], frame[2, 2]
@@ -252,7 +260,7 @@ def _region_caster(hit):
                 d0 = m00 * u + m01 * v + m02
                 d1 = m10 * u + m11 * v + m12
                 d2 = m20 * u + m21 * v + m22
-                lam = hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup)
+                lam = hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid)
                 if lam < depth[y, x]:
                     depth[y, x] = lam
                     index[y, x] = k
@@ -261,32 +269,32 @@ def _region_caster(hit):
 
 
 @_inline
-def _plane_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
-    return _hit_plane(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup)
+def _plane_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
+    return _hit_plane(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid)
 
 
 @_inline
-def _ellipsoid_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _ellipsoid_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     return _hit_ellipsoid(o0, o1, o2, d0, d1, d2, shape)
 
 
 @_inline
-def _cylinder_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _cylinder_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     return _hit_cylinder(o0, o1, o2, d0, d1, d2, shape)
 
 
 @_inline
-def _box_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _box_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     return _hit_box(o0, o1, o2, d0, d1, d2, shape)
 
 
 @_inline
-def _height_field_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _height_field_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     return _hit_height_field(o0, o1, o2, d0, d1, d2, shape)
 
 
 @_inline
-def _lattice_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup):
+def _lattice_hit(o0, o1, o2, d0, d1, d2, shape, vertices, angles, lookup, grid):
     return _hit_lattice(o0, o1, o2, d0, d1, d2, shape)
 
 
@@ -299,25 +307,25 @@ _cast_lattice = _region_caster(_lattice_hit)
 
 
 @_jit
-def _cast_primitive(kind, frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index):
+def _cast_primitive(kind, frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index):
     if kind == PLANE:
-        _cast_plane(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_plane(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
     elif kind == ELLIPSOID:
-        _cast_ellipsoid(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_ellipsoid(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
     elif kind == CYLINDER:
-        _cast_cylinder(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_cylinder(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
     elif kind == BOX:
-        _cast_box(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_box(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
     elif kind == HEIGHT_FIELD:
-        _cast_height_field(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_height_field(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
     elif kind == LATTICE:
-        _cast_lattice(frame, rect, shape, vertices, angles, lookup, k, xn, yn, depth, index)
+        _cast_lattice(frame, rect, shape, vertices, angles, lookup, grid, k, xn, yn, depth, index)
 
 
 @_jit
 def cast_rays(
     kinds, shapes, frames, rects, opaque, outline_start, outline_count, outline_xy, outline_angle,
-    outline_lookup, xn, yn, depth_all, index_all, depth_opaque, index_opaque,
+    outline_lookup, outline_grid, xn, yn, depth_all, index_all, depth_opaque, index_opaque,
 ):  # fmt: skip
     """Nearest hit per pixel over the opaque primitives, then over all (buffers filled in place).
 
@@ -341,7 +349,7 @@ def cast_rays(
             start, count = outline_start[k], outline_count[k]
             _cast_primitive(
                 kinds[k], frames[k], rects[k], shapes[k], outline_xy[start : start + count],
-                outline_angle[start : start + count], outline_lookup[k], k, xn, yn, depth, index,
+                outline_angle[start : start + count], outline_lookup[k], outline_grid[k], k, xn, yn, depth, index,
             )  # fmt: skip
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from evstereo.synthetic import raycast
@@ -27,6 +28,7 @@ from evstereo.synthetic.scene import Scene
 NEAR_M = raycast.NEAR_M
 MAX_MIP_LEVELS = 12
 OUTLINE_LOOKUP_BINS = 128
+OUTLINE_GRID = 128
 # Coverage primitives limit the sub-frame step by the motion of these local points.
 _COVERAGE_MARGIN_PX = 2.0
 
@@ -60,7 +62,8 @@ class PackedScene:
         extents: float64 (P, 3) half sizes of a local box holding each primitive (inf: unbounded plane).
         outline_*: the star polygons of the planes: start and count per primitive, vertices and their
             diamond angles (:func:`evstereo.synthetic.raycast.diamond_angle`, increasing), and the
-            lookup table of :func:`evstereo.synthetic.raycast._inside_star` per primitive.
+            lookup table of :func:`evstereo.synthetic.raycast._inside_star` per primitive, and its
+            grid (:func:`outline_grid`).
         position, rotation: float64 (P, 5, 3) path parameters (offset, velocity, amplitude,
             angular frequency, phase); base: float64 (P, 3, 3).
         atlas: float32 (N,) every texture's mip levels; levels: int64 (P,); tex_offset, tex_height,
@@ -81,6 +84,7 @@ class PackedScene:
     outline_xy: np.ndarray
     outline_angle: np.ndarray
     outline_lookup: np.ndarray
+    outline_grid: np.ndarray
     position: np.ndarray
     rotation: np.ndarray
     base: np.ndarray
@@ -162,6 +166,24 @@ def _coverage_points(primitive) -> np.ndarray:
     return points
 
 
+def outline_grid(vertices: np.ndarray, half_side: float, size: int) -> np.ndarray:
+    """int8 (size, size) cells over ``[-half_side, half_side]^2`` (row: t, column: s) of a polygon:
+    :data:`raycast.GRID_INSIDE` for cells wholly inside, ``GRID_OUTSIDE`` wholly outside, and
+    ``GRID_EDGE`` for the cells an edge may cross (the cells the edges are drawn through, grown by
+    one cell): only those need the exact point-in-polygon test."""
+    scale = size / (2 * half_side)
+    points = (np.asarray(vertices) + half_side) * scale - 0.5  # cell centres at integers
+    fixed = np.round(points * 16).astype(np.int32).reshape(-1, 1, 2)
+    inside = np.zeros((size, size), np.uint8)
+    cv2.fillPoly(inside, [fixed], 1, cv2.LINE_8, 4)
+    edges = np.zeros((size, size), np.uint8)
+    cv2.polylines(edges, [fixed], True, 1, 1, cv2.LINE_8, 4)
+    edges = cv2.dilate(edges, np.ones((3, 3), np.uint8))
+    grid = np.where(inside > 0, raycast.GRID_INSIDE, raycast.GRID_OUTSIDE).astype(np.int8)
+    grid[edges > 0] = raycast.GRID_EDGE
+    return grid
+
+
 def pack_scene(scene: Scene) -> PackedScene:
     """The arrays :func:`render_view` and :func:`max_displacement` work on."""
     surfaces = scene.surfaces
@@ -169,6 +191,7 @@ def pack_scene(scene: Scene) -> PackedScene:
     outline_start = np.zeros(count, np.int64)
     outline_count = np.zeros(count, np.int64)
     outline_lookup = np.zeros((count, OUTLINE_LOOKUP_BINS), np.int64)
+    grids = np.zeros((count, OUTLINE_GRID, OUTLINE_GRID), np.int8)
     outlines, angles = [np.zeros((0, 2))], [np.zeros(0)]
     total = 0
     for k, surface in enumerate(surfaces):
@@ -181,6 +204,7 @@ def pack_scene(scene: Scene) -> PackedScene:
             angles.append(diamond[order])
             bin_starts = 4.0 * np.arange(OUTLINE_LOOKUP_BINS) / OUTLINE_LOOKUP_BINS
             outline_lookup[k] = np.searchsorted(diamond[order], bin_starts, side="left")
+            grids[k] = outline_grid(vertices, surface.shape_params()[2], OUTLINE_GRID)
             total += len(vertices)
     pyramids = [mip_levels(surface.texture) for surface in surfaces]
     depth = max((len(p) for p in pyramids), default=1)
@@ -206,6 +230,7 @@ def pack_scene(scene: Scene) -> PackedScene:
         outline_xy=np.ascontiguousarray(np.concatenate(outlines)),
         outline_angle=np.ascontiguousarray(np.concatenate(angles)),
         outline_lookup=outline_lookup,
+        outline_grid=grids,
         position=np.array([_path_params(m.position) for m in motions]).reshape(count, 5, 3),
         rotation=np.array([_path_params(m.rotation) for m in motions]).reshape(count, 5, 3),
         base=np.array([m.base for m in motions], np.float64).reshape(count, 3, 3),
@@ -262,7 +287,7 @@ def render_view(scene: Scene, rig: StereoRig, camera: str, t_s: float, with_inte
     index_opaque = np.full(shape, -1, np.int32)
     raycast.cast_rays(
         packed.kinds, packed.shapes, frames, regions, packed.opaque, packed.outline_start,
-        packed.outline_count, packed.outline_xy, packed.outline_angle, packed.outline_lookup, xn, yn, depth, index,
+        packed.outline_count, packed.outline_xy, packed.outline_angle, packed.outline_lookup, packed.outline_grid, xn, yn, depth, index,
         depth_opaque, index_opaque,
     )  # fmt: skip
     intensity = None
