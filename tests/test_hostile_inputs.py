@@ -54,15 +54,15 @@ class Inputs:
 
     @property
     def left(self) -> str:
-        return str(self.tree / "test" / "synth_test_00" / "events" / "left" / "events.h5")
+        return str(self.tree / "test" / "synth_planes_test_00" / "events" / "left" / "events.h5")
 
     @property
     def right(self) -> str:
-        return str(self.tree / "test" / "synth_test_00" / "events" / "right" / "events.h5")
+        return str(self.tree / "test" / "synth_planes_test_00" / "events" / "right" / "events.h5")
 
 
 def _write_bad_files(bad: Path, tree: Path, checkpoint: Path) -> None:
-    source = tree / "test" / "synth_test_00" / "events" / "left" / "events.h5"
+    source = tree / "test" / "synth_planes_test_00" / "events" / "left" / "events.h5"
     (bad / "empty.npz").write_bytes(b"")
     (bad / "empty.raw").write_bytes(b"")
     (bad / "random.npz").write_bytes(np.random.default_rng(0).bytes(4096))
@@ -187,7 +187,7 @@ CASES = [
     case("synth-unknown-preset", lambda i, o: ["synth", "--preset", "huge", "--out", str(o / "d")], "'huge'"),
     case("synth-negative-count", lambda i, o: synth(i, o, "--set", "dataset.num_train_sequences=-1", "--out", str(o / "d")), "dataset.num_train_sequences"),
     case("synth-unknown-key", lambda i, o: synth(i, o, "--set", "bogus.key=1", "--out", str(o / "d")), "unknown config key 'bogus"),
-    case("synth-nan-parameter", lambda i, o: synth(i, o, "--set", "scene.optical_blur_sigma_px=.nan", "--out", str(o / "d")), "scene.optical_blur_sigma_px: must be a finite number"),
+    case("synth-nan-parameter", lambda i, o: synth(i, o, "--set", "appearance.optical_blur_sigma_px=.nan", "--out", str(o / "d")), "appearance.optical_blur_sigma_px: must be a finite number"),
     case("synth-out-is-a-file", lambda i, o: synth(i, o, "--out", i.a_file), "exists and is not a folder"),
     case("synth-out-not-empty", lambda i, o: synth(i, o, "--out", str(i.bad / "used")), "is not empty; use --force"),
     case("synth-force-on-user-files", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "used")), "not a synthetic data set"),

@@ -41,7 +41,7 @@ TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 
 
 def events_of(tiny_tree, side="left") -> Path:
-    return tiny_tree / "test" / "synth_test_00" / "events" / side / "events.h5"
+    return tiny_tree / "test" / "synth_planes_test_00" / "events" / side / "events.h5"
 
 
 def recorded_range(tiny_tree) -> tuple[int, int]:
@@ -328,8 +328,8 @@ def test_synth_force_replaces_only_a_folder_that_holds_nothing_but_a_generation(
     extras = [
         ("notes.txt", "notes.txt"),
         ("runs/demo/last.pt", "runs"),
-        ("train/synth_train_00/notes.txt", "train/synth_train_00/notes.txt"),
-        ("test/synth_test_99/events.h5", "test/synth_test_99"),
+        ("train/synth_planes_train_00/notes.txt", "train/synth_planes_train_00/notes.txt"),
+        ("test/synth_planes_test_99/events.h5", "test/synth_planes_test_99"),
     ]
     for extra, named in extras:
         (out / extra).parent.mkdir(parents=True, exist_ok=True)

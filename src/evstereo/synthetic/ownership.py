@@ -3,7 +3,7 @@
 ``evstereo synth --force`` replaces a folder only when everything in it came from a generation:
 ``meta.yaml``, the split folders holding the sequences that ``meta.yaml`` lists (each with the DSEC
 layout's ``events/``, ``disparity/``, ``calibration/`` and, for test sequences, ``<seq>.csv``) and
-``preview/<seq>.png``. Anything else (notes, a ``runs/`` folder, a cache, a stray sequence) is the
+``preview/<seq>.png`` with the families overview. Anything else (notes, a ``runs/`` folder, a cache, a stray sequence) is the
 user's, and its presence makes the replacement refused.
 """
 
@@ -15,13 +15,16 @@ from pathlib import Path
 SEQUENCE_ENTRIES = ("events", "disparity", "calibration")
 
 
-def foreign_entries(root: Path, meta: dict, meta_file: str, preview_dir: str) -> list[Path]:
+def foreign_entries(
+    root: Path, meta: dict, meta_file: str, preview_dir: str, preview_files: tuple[str, ...] = ()
+) -> list[Path]:
     """The entries of ``root`` that the generation described by ``meta`` did not write (sorted).
 
     Args:
         root: the data set's folder.
         meta: the content of its ``meta_file``; ``meta["sequences"]`` lists ``{"name", "split"}``.
         meta_file, preview_dir: the names of the description file and the preview folder.
+        preview_files: pictures of the preview folder besides the per-sequence ones.
     """
     listed = meta.get("sequences") or []
     sequences = {(s.get("split"), s.get("name")) for s in listed if isinstance(s, dict)}
@@ -43,7 +46,7 @@ def foreign_entries(root: Path, meta: dict, meta_file: str, preview_dir: str) ->
                 foreign.extend(e for e in sequence.iterdir() if e.name not in allowed)
             continue
         if entry.name == preview_dir and entry.is_dir() and not entry.is_symlink():
-            pictures = {f"{name}.png" for _, name in sequences}
+            pictures = {f"{name}.png" for _, name in sequences} | set(preview_files)
             foreign.extend(e for e in entry.iterdir() if e.name not in pictures or not e.is_file())
             continue
         foreign.append(entry)
