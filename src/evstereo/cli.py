@@ -13,10 +13,7 @@ import sys
 
 import evstereo
 import evstereo.commands
-
-
-class CommandError(Exception):
-    """An error to report to the user in one line, without a traceback (exit code 2)."""
+from evstereo.commands import CommandError
 
 
 def _command_modules() -> dict:

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 
 
+class CommandError(Exception):
+    """An error to report to the user in one line, without a traceback (exit code 2)."""
+
+
 def add_override_option(parser: argparse.ArgumentParser, description: str) -> None:
     """``--set KEY=VALUE`` (repeatable), collected into ``args.overrides``."""
     parser.add_argument(

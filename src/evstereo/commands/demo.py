@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from evstereo.cli import CommandError
-from evstereo.commands import add_override_option
+from evstereo.commands import CommandError, add_override_option
 from evstereo.engine.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"

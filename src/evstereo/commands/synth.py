@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from evstereo.cli import CommandError
-from evstereo.commands import add_override_option
+from evstereo.commands import CommandError, add_override_option
 from evstereo.config import ConfigError, apply_overrides
 from evstereo.synthetic import PRESET_NAMES, generate, get_preset, read_meta
 

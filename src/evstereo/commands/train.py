@@ -13,8 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from evstereo.cli import CommandError
-from evstereo.commands import add_override_option
+from evstereo.commands import CommandError, add_override_option
 from evstereo.engine.config import load_experiment
 from evstereo.engine.trainer import TrainingDiverged, train
 
