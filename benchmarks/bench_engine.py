@@ -93,7 +93,7 @@ def eval_throughput(config, frames: int) -> dict:
         pass
     return {
         "frames_per_s": len(indices) / (time.perf_counter() - start),
-        "size": f"{test_set.width}x{test_set.height}",
+        "size": f"{test_set.height}x{test_set.width}",
     }
 
 

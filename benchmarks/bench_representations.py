@@ -75,7 +75,7 @@ def main() -> None:
     print(machine_description())
     events = random_window(args.events, height, width)
     print(
-        f"{args.events:,} random sorted events at {width}x{height}, L = {args.channels}, median of {args.repeats}"
+        f"{args.events:,} random sorted events at {height}x{width}, L = {args.channels}, median of {args.repeats}"
     )
 
     def ours(backend):

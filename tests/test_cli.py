@@ -19,7 +19,7 @@ def test_help_lists_subcommands(capsys):
 def test_info_on_the_real_recording(shared_data, capsys):
     assert main(["info", str(shared_data / "real_gen3_vga" / "recording.evt2.raw")]) == 0
     out = capsys.readouterr().out
-    assert "521,252" in out and "95.9 ms" in out and "640x480" in out
+    assert "521,252" in out and "95.9 ms" in out and "480x640" in out
 
 
 def test_info_on_a_missing_file_is_a_one_line_error(tmp_path, capsys):

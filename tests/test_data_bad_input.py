@@ -80,7 +80,7 @@ def test_ground_truth_png_that_is_not_16_bit(root):
 
 def test_ground_truth_png_of_the_wrong_size(root):
     write_disparity_png(root / "train" / BAD / "disparity" / "event" / "000006.png", np.ones((40, 64)))
-    expect_error(root, "disparity/event/000006.png", "ground truth is 64x40 but the rectify maps are 64x48")
+    expect_error(root, "disparity/event/000006.png", "ground truth is 40x64 but the rectify maps are 48x64")
 
 
 def test_ground_truth_file_that_is_not_a_png(root):

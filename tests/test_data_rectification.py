@@ -54,5 +54,5 @@ def test_empty_events_and_size_mismatch():
     lookup = RectifyLookup(identity_rectify_map(12, 16) + np.float32(1))
     empty = random_events(0, 12, 16)
     assert len(lookup.apply(empty)) == 0
-    with pytest.raises(ValueError, match="rectify map is 16x12"):
+    with pytest.raises(ValueError, match="rectify map is 12x16"):
         lookup.apply(random_events(10, 12, 15))

@@ -126,7 +126,7 @@ def test_predict_rejects_mismatched_sensor_sizes(checkpoint, tmp_path, capsys):
     left = write_npz(tmp_path / "l.npz", random_events(100, 48, 64))
     right = write_npz(tmp_path / "r.npz", random_events(100, 40, 64))
     assert main(["predict", str(checkpoint), str(left), str(right), "--out", str(tmp_path / "o")]) == 2
-    assert "left sensor is 64x48, right is 64x40" in capsys.readouterr().err
+    assert "left sensor is 48x64, right is 40x64" in capsys.readouterr().err
 
 
 def test_submit_writes_a_validated_zip(checkpoint, tiny_tree, tmp_path, capsys):

@@ -38,7 +38,7 @@ def test_bad_polarity_is_rejected():
 def test_outside_coordinates_raise_or_are_dropped_and_counted():
     args = ([0, 5, 1, 2], [0, 0, 4, 1], [0, 1, 2, 3], [1, 1, 0, 0])
     with pytest.raises(
-        EventsError, match=r"2 events lie outside the 5x4 sensor; first at index 1 \(x=5, y=0\)"
+        EventsError, match=r"2 events lie outside the 4x5 sensor; first at index 1 \(x=5, y=0\)"
     ):
         make(*args)
     with pytest.warns(UserWarning, match="dropped 2 events"):

@@ -239,7 +239,7 @@ CASES = [
     case("predict-out-is-a-file", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", i.a_file], lambda i, o: f"{i.a_file}: exists and is not a folder"),
     case("predict-mixed-kinds", lambda i, o: predict(i, o, right=i.good__npz), "left and right files are of different kinds"),
     case("predict-empty-npz", lambda i, o: predict(i, o, left=i.empty__npz, right=i.good__npz), lambda i, o: f"{i.empty__npz}: empty file"),
-    case("predict-sensor-sizes-differ", lambda i, o: predict(i, o, left=i.good__npz, right=i.small__npz), "left sensor is 64x48, right is 64x40"),
+    case("predict-sensor-sizes-differ", lambda i, o: predict(i, o, left=i.good__npz, right=i.small__npz), "left sensor is 48x64, right is 40x64"),
     case("predict-cuda-on-cpu", lambda i, o: predict(i, o, "--device", "cuda"), "CUDA is not available", marks=NO_CUDA),
     case("predict-nan-model", lambda i, o: ["predict", i.nan__pt, i.left, i.right, "--out", str(o / "pred"), "--max-frames", "1"], "the model's disparity is NaN or infinite"),
     # submit

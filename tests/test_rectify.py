@@ -51,5 +51,5 @@ def test_identity_map_is_a_no_op():
 
 def test_map_and_sensor_size_must_agree():
     events = Events.from_arrays([0], [0], [1], [1], 4, 6)
-    with pytest.raises(ValueError, match="rectify map is 5x4"):
+    with pytest.raises(ValueError, match="rectify map is 4x5"):
         rectify_events(events, identity_rectify_map(4, 5))

@@ -46,16 +46,6 @@ def padding_for(height: int, width: int, multiple: int) -> Padding:
     return Padding(height, width, (-height) % multiple, (-width) % multiple)
 
 
-def pad_to_multiple(x: torch.Tensor, multiple: int, value: float = 0.0) -> tuple[torch.Tensor, Padding]:
-    """Pad (..., H, W) at the bottom and right to multiples of ``multiple``.
-
-    Returns:
-        The padded tensor (..., H', W') and the :class:`Padding` to undo it with :func:`unpad`.
-    """
-    padding = padding_for(x.shape[-2], x.shape[-1], multiple)
-    return apply_padding(x, padding, value), padding
-
-
 def apply_padding(x: torch.Tensor, padding: Padding, value: float = 0.0) -> torch.Tensor:
     """Pad (..., H, W) as ``padding`` says (H, W must be its original size)."""
     if tuple(x.shape[-2:]) != (padding.height, padding.width):

@@ -54,11 +54,6 @@ def event_image_rgb(counts: np.ndarray) -> np.ndarray:
     return rgb
 
 
-def signed_image_rgb(values: np.ndarray, limit: float = 1.0) -> np.ndarray:
-    """Signed map (H, W) in [-limit, limit] (MES channel, E_EAA): blue < 0, white 0, red > 0."""
-    return colorize(values, -limit, limit, "bwr")
-
-
 def write_rgb_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
     """Write uint8 RGB (H, W, 3) as PNG, atomically."""
     path = Path(path)

@@ -112,8 +112,8 @@ def _check_consistent(sequences: list[DsecSequence], split: str) -> None:
     for sequence in sequences[1:]:
         if (sequence.height, sequence.width) != (first.height, first.width):
             raise DatasetError(
-                f"split {split!r}: sequence {sequence.name!r} is {sequence.width}x{sequence.height} but "
-                f"{first.name!r} is {first.width}x{first.height}; a split must have one frame size"
+                f"split {split!r}: sequence {sequence.name!r} is {sequence.height}x{sequence.width} but "
+                f"{first.name!r} is {first.height}x{first.width}; a split must have one frame size"
             )
     with_gt = [s.name for s in sequences if s.has_ground_truth]
     if with_gt and len(with_gt) != len(sequences):

@@ -217,7 +217,7 @@ class DsecStereo(Dataset):
         action = "kept with empty windows" if self.sequences[0].split_dir == "test" else "skipped"
         lines = [
             f"split {self.split!r} of {self.config.root}: {len(self.sequences)} sequences, {len(self)} frames "
-            f"of {self.width}x{self.height}, ground truth: {'yes' if self.has_ground_truth else 'no'}",
+            f"of {self.height}x{self.width}, ground truth: {'yes' if self.has_ground_truth else 'no'}",
             f"frames with no events before them: {without} ({action})",
         ]
         if self._cache is not None:

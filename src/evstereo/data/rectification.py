@@ -39,7 +39,7 @@ class RectifyLookup:
         self.width = self.raw_width if width is None else int(width)
         if self.width >= OUTSIDE_COLUMN or self.height > OUTSIDE_COLUMN:
             raise ValueError(
-                f"rectified image {self.width}x{self.height} is too large for uint16 coordinates"
+                f"rectified image {self.height}x{self.width} is too large for uint16 coordinates"
             )
         # Same rounding and bounds as evstereo.events.rectify_events, done once per pixel.
         x = np.rint(rectify_map[..., 0])
@@ -58,13 +58,13 @@ class RectifyLookup:
         """Rectified events, in order; ``dropped_outside`` counts those that land outside the image."""
         if (events.height, events.width) != (self.raw_height, self.raw_width):
             raise ValueError(
-                f"rectify map is {self.raw_width}x{self.raw_height} but the events come from a "
-                f"{events.width}x{events.height} sensor"
+                f"rectify map is {self.raw_height}x{self.raw_width} but the events come from a "
+                f"{events.height}x{events.width} sensor"
             )
         if self.is_identity:
             return events
         x, y, t, p, kept = _rectify(events.x, events.y, events.t, events.p, self.table, self.raw_width)
-        return Events._trusted(
+        return Events.unchecked(
             x[:kept],
             y[:kept],
             t[:kept],

@@ -111,7 +111,7 @@ class DsecSequence:
         return len(self.timestamps)
 
     def __repr__(self) -> str:
-        return f"DsecSequence({self.split_dir}/{self.name}, frames={len(self)}, {self.width}x{self.height})"
+        return f"DsecSequence({self.split_dir}/{self.name}, frames={len(self)}, {self.height}x{self.width})"
 
     @property
     def has_ground_truth(self) -> bool:
@@ -269,7 +269,7 @@ class DsecSequence:
             )
         if (height, width) != (self.height, self.width):
             raise self._error(
-                path, f"ground truth is {width}x{height} but the rectify maps are {self.width}x{self.height}"
+                path, f"ground truth is {height}x{width} but the rectify maps are {self.height}x{self.width}"
             )
 
     def _check_frame_times(self, timestamps: np.ndarray, has_events: np.ndarray, frames_file: Path) -> None:

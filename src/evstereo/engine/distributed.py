@@ -15,12 +15,17 @@ import torch.distributed as dist
 
 @dataclass(frozen=True)
 class DistInfo:
-    """Where this process stands: ``rank`` of ``world_size`` processes, on ``device``."""
+    """Where this process stands: ``rank`` of ``world_size`` processes, on ``device``.
+
+    ``owns_process_group``: the process group was created by :func:`init_distributed` (and is
+    destroyed by :func:`shutdown_distributed`), not by the caller.
+    """
 
     rank: int
     world_size: int
     local_rank: int
     device: torch.device
+    owns_process_group: bool = False
 
     @property
     def is_main(self) -> bool:
@@ -69,15 +74,17 @@ def init_distributed(device_name: str = "auto") -> DistInfo:
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     device = resolve_device(device_name, local_rank)
-    if world_size > 1 and not dist.is_initialized():
+    owns = world_size > 1 and not dist.is_initialized()
+    if owns:
         if device.type == "cuda":
             torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo", rank=rank, world_size=world_size)
-    return DistInfo(rank, world_size, local_rank, device)
+    return DistInfo(rank, world_size, local_rank, device, owns)
 
 
-def shutdown_distributed() -> None:
-    if dist.is_initialized():
+def shutdown_distributed(info: DistInfo) -> None:
+    """Leave the process group that :func:`init_distributed` created (one made by the caller stays)."""
+    if info.owns_process_group and dist.is_initialized():
         dist.destroy_process_group()
 
 

@@ -213,7 +213,7 @@ def predict_recording(
     sources = tuple(open_source(p, height, width) for p in paths)
     if (sources[0].height, sources[0].width) != (sources[1].height, sources[1].width):
         raise ValueError(
-            f"left sensor is {sources[0].width}x{sources[0].height}, right is {sources[1].width}x{sources[1].height}"
+            f"left sensor is {sources[0].height}x{sources[0].width}, right is {sources[1].height}x{sources[1].width}"
         )
     if maps is None:
         maps = tuple(identity_rectify_map(s.height, s.width) for s in sources)
@@ -221,7 +221,7 @@ def predict_recording(
     for lookup, source, path in zip(lookups, sources, paths):
         if (lookup.raw_height, lookup.raw_width) != (source.height, source.width):
             raise ValueError(
-                f"{path}: sensor is {source.width}x{source.height}, its rectify map {lookup.raw_width}x{lookup.raw_height}"
+                f"{path}: sensor is {source.height}x{source.width}, its rectify map {lookup.raw_height}x{lookup.raw_width}"
             )
     common = common_time_range(*sources)
     times = frame_timestamps(common, timestamps, rate_hz, rep)

@@ -31,7 +31,14 @@ from evstereo.engine.checkpoint import (
     save_checkpoint,
 )
 from evstereo.engine.config import ExperimentConfig
-from evstereo.engine.distributed import DistInfo, any_true, barrier, init_distributed, mean_over_ranks
+from evstereo.engine.distributed import (
+    DistInfo,
+    any_true,
+    barrier,
+    init_distributed,
+    mean_over_ranks,
+    shutdown_distributed,
+)
 from evstereo.engine.inference import autocast, evaluate_model, to_device
 from evstereo.engine.run_dir import RunDirectory, read_metrics
 from evstereo.engine.schedule import warmup_cosine_factor
@@ -160,16 +167,19 @@ def train(
     """
     config = prepare_run(config, run_dir, resume, data_root)
     info = init_distributed(config.train.device)
-    paths = RunDirectory(run_dir, writer=info.is_main)
-    trainer = _Trainer(config, paths, info)
     try:
-        if info.is_main:
-            paths.lock.acquire()
-            _check_run_folder(paths, resume)  # again: another run may have started meanwhile
-        return trainer.run(resume)
+        paths = RunDirectory(run_dir, writer=info.is_main)
+        trainer = _Trainer(config, paths, info)
+        try:
+            if info.is_main:
+                paths.lock.acquire()
+                _check_run_folder(paths, resume)  # again: another run may have started meanwhile
+            return trainer.run(resume)
+        finally:
+            paths.close()
+            paths.lock.release()
     finally:
-        paths.close()
-        paths.lock.release()
+        shutdown_distributed(info)
 
 
 class _Trainer:

@@ -32,8 +32,9 @@ class Events:
         dropped_outside: how many events were removed because they fell outside the sensor
             (only non-zero when built with ``on_outside="drop"``).
 
-    Build with :meth:`from_arrays`, which converts and validates. No function of the package
-    modifies the arrays of an :class:`Events` in place; slicing methods return views.
+    Build with :meth:`from_arrays`, which converts and validates, or with :meth:`unchecked` from
+    arrays known to be valid. No function of the package modifies the arrays of an :class:`Events`
+    in place; slicing methods return views.
     """
 
     x: np.ndarray
@@ -98,17 +99,17 @@ class Events:
             count = int(outside.sum())
             if on_outside == "raise":
                 raise EventsError(
-                    f"{source}: {count} events lie outside the {width}x{height} sensor; first at index "
+                    f"{source}: {count} events lie outside the {height}x{width} sensor; first at index "
                     f"{first} (x={int(x_raw[first])}, y={int(y_raw[first])})"
                 )
             keep = ~outside
             x_raw, y_raw, t_arr, p_arr = x_raw[keep], y_raw[keep], t_arr[keep], p_arr[keep]
             dropped = count
             warnings.warn(
-                f"{source}: dropped {count} events outside the {width}x{height} sensor",
+                f"{source}: dropped {count} events outside the {height}x{width} sensor",
                 stacklevel=2,
             )
-        return cls._trusted(
+        return cls.unchecked(
             _as_dtype(x_raw, COORD_DTYPE),
             _as_dtype(y_raw, COORD_DTYPE),
             t_arr,
@@ -119,14 +120,45 @@ class Events:
         )
 
     @classmethod
-    def _trusted(cls, x, y, t, p, height, width, dropped_outside=0) -> Events:
-        """Build from arrays already of the right dtypes and known valid (no checks)."""
+    def unchecked(
+        cls,
+        x: np.ndarray,
+        y: np.ndarray,
+        t: np.ndarray,
+        p: np.ndarray,
+        height: int,
+        width: int,
+        dropped_outside: int = 0,
+    ) -> Events:
+        """Build from arrays that already hold valid events, without checking or copying them.
+
+        For code that produces events itself (readers, rectification, simulators) and so knows
+        them valid; anything else should use :meth:`from_arrays`.
+
+        Args:
+            x, y: ``uint16`` (N,) inside the ``height`` x ``width`` sensor.
+            t: ``int64`` (N,) non-decreasing microseconds.
+            p: ``uint8`` (N,) in {0, 1}.
+            height, width: sensor size.
+            dropped_outside: how many events the producer removed for lying outside the sensor.
+
+        Nothing is verified: arrays of other dtypes, unequal lengths or unsorted times give an
+        :class:`Events` that breaks the container's contract.
+
+        >>> import numpy as np
+        >>> xy = np.array([3, 1], np.uint16)
+        >>> Events.unchecked(xy, xy, np.array([10, 20], np.int64), np.array([1, 0], np.uint8), 4, 5)
+        Events(n=2, sensor=4x5, t=[10, 20] us)
+        """
         return cls(x, y, t, p, int(height), int(width), int(dropped_outside))
+
+    #: Former private name of :meth:`unchecked`, kept until every caller uses the public one.
+    _trusted = unchecked
 
     @classmethod
     def empty(cls, height: int, width: int) -> Events:
         """No events on a ``height`` x ``width`` sensor."""
-        return cls._trusted(
+        return cls.unchecked(
             np.empty(0, COORD_DTYPE),
             np.empty(0, COORD_DTYPE),
             np.empty(0, TIME_DTYPE),
@@ -140,7 +172,7 @@ class Events:
 
     def __repr__(self) -> str:
         span = f", t=[{self.t[0]}, {self.t[-1]}] us" if len(self) else ""
-        return f"Events(n={len(self)}, sensor={self.width}x{self.height}{span})"
+        return f"Events(n={len(self)}, sensor={self.height}x{self.width}{span})"
 
     @property
     def duration_us(self) -> int:
@@ -151,7 +183,7 @@ class Events:
         """A contiguous slice of events (views, no copy)."""
         if not isinstance(index, slice) or index.step not in (None, 1):
             raise TypeError("Events can only be sliced contiguously, e.g. events[a:b]")
-        return Events._trusted(
+        return Events.unchecked(
             self.x[index], self.y[index], self.t[index], self.p[index], self.height, self.width
         )
 
@@ -169,11 +201,11 @@ class Events:
 
     def shifted(self, dt_us: int) -> Events:
         """The same events with ``dt_us`` added to every timestamp."""
-        return Events._trusted(self.x, self.y, self.t + np.int64(dt_us), self.p, self.height, self.width)
+        return Events.unchecked(self.x, self.y, self.t + np.int64(dt_us), self.p, self.height, self.width)
 
     def masked(self, keep: np.ndarray) -> Events:
         """The events where the boolean array ``keep`` (N,) is true (a copy)."""
-        return Events._trusted(
+        return Events.unchecked(
             self.x[keep], self.y[keep], self.t[keep], self.p[keep], self.height, self.width
         )
 
@@ -195,7 +227,7 @@ def concatenate(parts: list[Events]) -> Events:
         raise EventsError("concatenate: parts come from sensors of different sizes")
     joined = [np.concatenate([getattr(e, f) for e in parts]) for f in "xytp"]
     _check_sorted(joined[2], "concatenate")
-    return Events._trusted(*joined, height, width)
+    return Events.unchecked(*joined, height, width)
 
 
 def _as_dtype(a: np.ndarray, dtype) -> np.ndarray:

@@ -49,7 +49,7 @@ class EventFileSummary:
             f"events      {self.num_events:,}",
             f"time        [{self.t_first_us}, {self.t_last_us}] us",
             f"duration    {self.duration_us / 1000:.1f} ms",
-            f"resolution  {self.width}x{self.height}",
+            f"resolution  {self.height}x{self.width} (H x W)",
             f"event rate  {self.rate_mev_s:.3f} Mev/s",
             f"ON events   {on}",
         ]

@@ -86,7 +86,7 @@ def rectify_events(
     map_h, map_w = rectify_map.shape[:2]
     if (events.height, events.width) != (map_h, map_w):
         raise ValueError(
-            f"rectify map is {map_w}x{map_h} but the events come from a {events.width}x{events.height} sensor"
+            f"rectify map is {map_h}x{map_w} but the events come from a {events.height}x{events.width} sensor"
         )
     height = map_h if height is None else height
     width = map_w if width is None else width
@@ -100,6 +100,6 @@ def rectify_events(
         t, p = events.t[inside], events.p[inside]
     else:
         t, p = events.t, events.p
-    return Events._trusted(
+    return Events.unchecked(
         x.astype(np.uint16), y.astype(np.uint16), t, p, height, width, dropped_outside=dropped
     )

@@ -140,9 +140,9 @@ def _inside(events: Events, height: int, width: int) -> Events:
     keep = (events.x < width) & (events.y < height)
     dropped = int(len(events) - keep.sum())
     if dropped:
-        warnings.warn(f"dropped {dropped} events outside the {width}x{height} output", stacklevel=3)
+        warnings.warn(f"dropped {dropped} events outside the {height}x{width} output", stacklevel=3)
     inside = events.masked(keep)
-    return Events._trusted(inside.x, inside.y, inside.t, inside.p, height, width, dropped)
+    return Events.unchecked(inside.x, inside.y, inside.t, inside.p, height, width, dropped)
 
 
 @numba.njit(cache=True, nogil=True)
