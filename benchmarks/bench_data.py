@@ -135,7 +135,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
         t = int(sequence.timestamps[index])
         for _ in range(repeats):
             start = time.perf_counter()
-            raw = [sequence.readers[c].read_newest(config.num_events, t) for c in cameras]
+            raw = [sequence.source.sources[c].read_newest(config.num_events, t) for c in cameras]
             stages["h5 read + decompress"].append(time.perf_counter() - start)
             start = time.perf_counter()
             lo = max(int(e.t[0]) for e in raw)
@@ -143,7 +143,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
             clipped = [e.time_window(lo, hi) for e in raw]
             stages["clip"].append(time.perf_counter() - start)
             start = time.perf_counter()
-            rectified = [sequence.lookups[c].apply(e) for c, e in zip(cameras, clipped)]
+            rectified = [sequence.source.lookups[c].apply(e) for c, e in zip(cameras, clipped)]
             stages["rectify"].append(time.perf_counter() - start)
             start = time.perf_counter()
             for e, m in zip(clipped, maps):

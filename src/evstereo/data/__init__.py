@@ -1,6 +1,7 @@
 """The DSEC data pipeline: splits, sequences, stereo samples, augmentation, cache and loaders.
 
 Entry points: :class:`DsecStereo` (samples of one split; keys in :mod:`evstereo.data.dataset`),
+:class:`StereoEventSource` (two cameras' events to network input, for any event source),
 :class:`DataConfig` / :class:`RepresentationConfig` (its configuration), :func:`make_loader`,
 :func:`preprocess` (what ``evstereo preprocess`` runs). See ``docs/data.md``.
 """
@@ -19,13 +20,16 @@ from evstereo.data.errors import CacheError, DatasetError, SequenceError, Skippe
 from evstereo.data.loader import make_loader
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import (
+    CAMERAS,
     FrameRepresentation,
     camera_representation,
     decode_mes,
     encode_mes,
     expand_mes_codes,
+    network_tensors,
 )
 from evstereo.data.sequence import LATE_TOLERANCE_US, DsecSequence
+from evstereo.data.source import StereoEventSource, choose_rectification
 from evstereo.data.splits import (
     CITY_GROUPS,
     DEFAULT_NIGHT_SEQUENCES,
@@ -45,6 +49,7 @@ from evstereo.data.transforms import augment, crop, pad_frame, random_crop_origi
 
 __all__ = [
     "CACHE_FORMAT_VERSION",
+    "CAMERAS",
     "CITY_GROUPS",
     "DEFAULT_NIGHT_SEQUENCES",
     "DSEC_TRAIN_SEQUENCES",
@@ -66,10 +71,12 @@ __all__ = [
     "RepresentationConfig",
     "SequenceError",
     "SkippedSequenceWarning",
+    "StereoEventSource",
     "ablation_split",
     "augment",
     "cache_key",
     "camera_representation",
+    "choose_rectification",
     "city_of",
     "crop",
     "decode_mes",
@@ -79,6 +86,7 @@ __all__ = [
     "is_night",
     "load_data_config",
     "make_loader",
+    "network_tensors",
     "open_split",
     "pad_frame",
     "parse_split",

@@ -57,8 +57,7 @@ from evstereo.data.cache import RepresentationCache
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import DatasetError
-from evstereo.data.representation import FrameRepresentation, decode_mes, expand_mes_codes
-from evstereo.data.sequence import CAMERAS
+from evstereo.data.representation import CAMERAS, FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
 
 logger = logging.getLogger(__name__)
@@ -172,13 +171,7 @@ class DsecStereo(Dataset):
     def __getitem__(self, index: int) -> dict:
         number, frame = self.locate(index)
         sequence = self.sequences[number]
-        representation = self.frame_representation(index)
-        maps = {
-            "left_code": representation.left_code,
-            "right_code": representation.right_code,
-            "left_motion": representation.left_motion,
-            "right_motion": representation.right_motion,
-        }
+        maps = self.frame_representation(index).maps()
         if self.has_ground_truth:
             maps["disparity"] = sequence.disparity(frame)
         if self.augment:
@@ -186,16 +179,11 @@ class DsecStereo(Dataset):
                 maps, self.config.crop, self.config.vflip_probability, self.augmentation_generator(index)
             )
         tensors, padding = pad_frame(maps, self.config.pad_multiple)
-        num_channels = self.config.representation.num_channels
         if self.compact_mes:
             sample = {f"{side}_mes_code": tensors[f"{side}_code"].unsqueeze(0) for side in CAMERAS}
+            sample |= {f"{side}_motion": tensors[f"{side}_motion"].unsqueeze(0) for side in CAMERAS}
         else:
-            sample = {
-                f"{side}_mes": torch.from_numpy(decode_mes(tensors[f"{side}_code"].numpy(), num_channels))
-                for side in CAMERAS
-            }
-        sample["left_motion"] = tensors["left_motion"].unsqueeze(0)
-        sample["right_motion"] = tensors["right_motion"].unsqueeze(0)
+            sample = network_tensors(tensors, self.config.representation.num_channels)
         if self.has_ground_truth:
             disparity = tensors["disparity"].unsqueeze(0)
             sample["disparity"] = disparity

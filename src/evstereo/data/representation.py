@@ -11,6 +11,7 @@ stack is expanded only at the end, by :func:`decode_mes`; the cache stores the c
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numba
@@ -19,6 +20,8 @@ import torch
 
 from evstereo.data.config import RepresentationConfig
 from evstereo.events import Events, mes_and_motion
+
+CAMERAS = ("left", "right")
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,15 @@ class FrameRepresentation:
     left_events: int
     right_events: int
 
+    def maps(self) -> dict[str, np.ndarray]:
+        """The four maps by name: ``left_code``, ``right_code``, ``left_motion``, ``right_motion``."""
+        return {
+            "left_code": self.left_code,
+            "right_code": self.right_code,
+            "left_motion": self.left_motion,
+            "right_motion": self.right_motion,
+        }
+
 
 def camera_representation(
     events: Events, height: int, width: int, config: RepresentationConfig
@@ -46,6 +58,27 @@ def camera_representation(
     """MES code int8 (H, W) and motion map float32 (H, W) of one camera's rectified window."""
     mes, motion = mes_and_motion(events, height, width, config.num_channels, None, config.tau_us)
     return encode_mes(mes), motion[0]
+
+
+def network_tensors(maps: Mapping, num_channels: int) -> dict[str, torch.Tensor]:
+    """The network's input tensors of one frame from its MES codes and motion maps.
+
+    Args:
+        maps: ``left_code``, ``right_code`` int8 (H, W) and ``left_motion``, ``right_motion``
+            float32 (H, W), numpy arrays or CPU tensors (other keys are ignored).
+        num_channels: L.
+
+    Returns:
+        ``left_mes``, ``right_mes`` float32 (L, H, W) and ``left_motion``, ``right_motion`` float32
+        (1, H, W), on the CPU.
+    """
+    tensors = {}
+    for side in CAMERAS:
+        code = np.asarray(maps[f"{side}_code"])
+        tensors[f"{side}_mes"] = torch.from_numpy(decode_mes(code, num_channels))
+    for side in CAMERAS:
+        tensors[f"{side}_motion"] = torch.as_tensor(maps[f"{side}_motion"]).unsqueeze(0)
+    return tensors
 
 
 def encode_mes(mes: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""One sequence folder of a DSEC-layout tree: frames, ground truth, event windows, representations.
+"""One sequence folder of a DSEC-layout tree: its stereo event source, frames and ground truth.
 
 Layout of ``ROOT/<train|test>/<name>/`` (DSEC as the Concentration Net code arranges it, and the
 synthetic generator's output)::
@@ -35,12 +35,11 @@ from evstereo.calibration import CalibrationError, StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.errors import SequenceError
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.representation import FrameRepresentation, camera_representation
-from evstereo.data.windows import stereo_windows
+from evstereo.data.representation import CAMERAS, FrameRepresentation
+from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import DisparityFileError, read_disparity_png
 from evstereo.events import DsecEventReader, EventFileError, Events, EventsError, load_rectify_map
 
-CAMERAS = ("left", "right")
 LATE_TOLERANCE_US = 100_000
 # What reading a damaged event file raises: the core's EventFileError (an OSError), EventsError for
 # impossible values, and h5py's KeyError for a damaged object header.
@@ -58,12 +57,14 @@ class DsecSequence:
 
     Attributes:
         name, split_dir, directory: where it is.
+        source: the :class:`~evstereo.data.source.StereoEventSource` of its two event files and
+            rectify maps; its read errors are :class:`SequenceError` naming the sequence and file.
         height, width: the rectified frame size (from the rectify maps).
         timestamps: int64 (N,) the frames' timestamps, µs, increasing.
         file_indices: int64 (N,) their DSEC file indices.
         has_ground_truth: whether :meth:`disparity` can be called.
         frames_without_events: frames listed with no event before them (see the module docstring).
-        common_range: (first, last) µs, the time both cameras recorded.
+        common_range: (first, last) µs, the time both cameras recorded (the source's).
         fingerprint: a digest of the inputs (event files, rectify maps, frames), to tell a cache
             built from other files.
 
@@ -85,13 +86,15 @@ class DsecSequence:
                 f"rectify map has shape {maps['right'].shape}, the left one {maps['left'].shape}",
             )
         self.height, self.width = (int(v) for v in maps["left"].shape[:2])
-        self.lookups = {camera: RectifyLookup(maps[camera]) for camera in CAMERAS}
         self.readers = {
-            camera: DsecEventReader(self._camera_dir(camera) / "events.h5", self.height, self.width)
+            camera: _CheckedReader(
+                DsecEventReader(self._camera_dir(camera) / "events.h5", self.height, self.width), name
+            )
             for camera in CAMERAS
         }
         ranges = {camera: self._event_range(camera) for camera in CAMERAS}
-        self.common_range = self._overlap(ranges)
+        self.source = self._stereo_source(maps)
+        self.common_range = self.source.common_range
         timestamps, file_indices, gt_paths, frames_file = self._frames()
         self.fingerprint = _fingerprint(self.readers, ranges, maps, timestamps, file_indices)
         has_events = timestamps > self.common_range[0]
@@ -129,27 +132,17 @@ class DsecSequence:
 
     # -- events --------------------------------------------------------------------------------
     def windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
-        """The rectified left and right event windows before ``timestamp_us`` (see :func:`stereo_windows`)."""
-        left, right = stereo_windows(
-            _CheckedReader(self, "left"),
-            _CheckedReader(self, "right"),
-            timestamp_us,
-            config,
-            self.common_range,
-        )
-        return self.lookups["left"].apply(left), self.lookups["right"].apply(right)
+        """The rectified event windows before ``timestamp_us``: ``self.source.windows`` (kept for
+        callers that have not moved to :attr:`source` yet)."""
+        return self.source.windows(timestamp_us, config)
 
     def representation(self, index: int, config: RepresentationConfig) -> FrameRepresentation:
         """MES codes and motion maps of frame ``index``, built from the event files."""
-        left, right = self.windows(int(self.timestamps[index]), config)
-        left_code, left_motion = camera_representation(left, self.height, self.width, config)
-        right_code, right_motion = camera_representation(right, self.height, self.width, config)
-        return FrameRepresentation(left_code, right_code, left_motion, right_motion, len(left), len(right))
+        return self.source.representation(int(self.timestamps[index]), config)
 
     def close(self) -> None:
         """Close the event files (they reopen on the next read)."""
-        for reader in self.readers.values():
-            reader.close()
+        self.source.close()
 
     # -- calibration ---------------------------------------------------------------------------
     @property
@@ -167,18 +160,15 @@ class DsecSequence:
     def _error(self, path: Path, problem: str) -> SequenceError:
         return SequenceError.about(self.name, path, problem)
 
-    def _read(self, camera: str, method: str, *args) -> Events:
-        reader = self.readers[camera]
+    def _stereo_source(self, maps: dict) -> StereoEventSource:
+        readers = [self.readers[camera] for camera in CAMERAS]
+        lookups = [RectifyLookup(maps[camera]) for camera in CAMERAS]
         try:
-            return getattr(reader, method)(*args)
-        except _EVENT_FILE_ERRORS as exc:
-            raise self._event_file_error(reader.path, exc) from exc
-
-    def _event_file_error(self, path: Path, exc: Exception) -> SequenceError:
-        if isinstance(exc, (EventFileError, EventsError)):
-            return self._error(path, str(exc))
-        detail = exc.args[0] if exc.args else exc
-        return self._error(path, f"damaged HDF5 file ({detail})")
+            return StereoEventSource(*readers, *lookups, rectification="rectify_map.h5 of each camera")
+        except SequenceError:
+            raise
+        except ValueError as exc:  # the cameras' recordings do not overlap
+            raise self._error(self.readers["right"].path, str(exc)) from exc
 
     def _camera_dir(self, camera: str) -> Path:
         return self.directory / "events" / camera
@@ -192,26 +182,10 @@ class DsecSequence:
 
     def _event_range(self, camera: str) -> tuple[int, int]:
         reader = self.readers[camera]
-        try:
-            first_last = reader.time_range()
-            count = len(reader)
-        except _EVENT_FILE_ERRORS as exc:
-            raise self._event_file_error(reader.path, exc) from exc
-        if count == 0:
+        first_last = reader.time_range()
+        if len(reader) == 0:
             raise self._error(reader.path, "the file holds no events")
         return first_last
-
-    def _overlap(self, ranges: dict) -> tuple[int, int]:
-        first = max(ranges[c][0] for c in CAMERAS)
-        last = min(ranges[c][1] for c in CAMERAS)
-        if first > last:
-            (l0, l1), (r0, r1) = ranges["left"], ranges["right"]
-            raise self._error(
-                self.readers["right"].path,
-                f"the right events [{r0}, {r1}] us do not overlap the left events [{l0}, {l1}] us "
-                f"of {self.readers['left'].path}",
-            )
-        return first, last
 
     def _frames(self) -> tuple[np.ndarray, np.ndarray, list[Path] | None, Path]:
         """Timestamps, file indices, ground-truth PNGs (or None) and the file that listed the frames."""
@@ -290,16 +264,42 @@ class DsecSequence:
 
 
 class _CheckedReader:
-    """One camera's reader whose errors become :class:`SequenceError` naming the sequence and file."""
+    """An :class:`~evstereo.events.EventSource` over one camera's reader whose read errors become
+    :class:`SequenceError` naming the sequence and the file."""
 
-    def __init__(self, sequence: DsecSequence, camera: str):
-        self.sequence, self.camera = sequence, camera
+    def __init__(self, reader: DsecEventReader, sequence: str):
+        self.reader, self.sequence = reader, sequence
+        self.name, self.path = reader.name, reader.path
+        self.height, self.width = reader.height, reader.width
+
+    def _checked(self, read, *args):
+        try:
+            return read(*args)
+        except _EVENT_FILE_ERRORS as exc:
+            if isinstance(exc, (EventFileError, EventsError)):
+                problem = str(exc)
+            else:  # h5py's KeyError for a damaged object header
+                problem = f"damaged HDF5 file ({exc.args[0] if exc.args else exc})"
+            raise SequenceError.about(self.sequence, self.path, problem) from exc
+
+    def __len__(self) -> int:
+        return self._checked(len, self.reader)
+
+    @property
+    def t_offset(self) -> int:
+        return self._checked(getattr, self.reader, "t_offset")
+
+    def time_range(self) -> tuple[int, int]:
+        return self._checked(self.reader.time_range)
 
     def read_newest(self, count: int, before_us: int) -> Events:
-        return self.sequence._read(self.camera, "read_newest", count, before_us)
+        return self._checked(self.reader.read_newest, count, before_us)
 
     def read_window(self, t0_us: int, t1_us: int) -> Events:
-        return self.sequence._read(self.camera, "read_window", t0_us, t1_us)
+        return self._checked(self.reader.read_window, t0_us, t1_us)
+
+    def close(self) -> None:
+        self.reader.close()
 
 
 def _read_timestamps(path: Path, sequence: str) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Event core: the :class:`Events` container, file I/O, rectification and representations."""
+"""Event core: the :class:`Events` container, event sources, file I/O, rectification and representations."""
 
 from evstereo.events.container import Events, EventsError, concatenate
 from evstereo.events.dsec_h5 import (
@@ -27,6 +27,12 @@ from evstereo.events.representations import (
     motion_confidence,
     newest_event_index,
 )
+from evstereo.events.source import (
+    EventSource,
+    InMemoryEventSource,
+    common_time_range,
+    open_event_source,
+)
 
 __all__ = [
     "DSEC_HEIGHT",
@@ -34,10 +40,13 @@ __all__ = [
     "DsecEventReader",
     "EventFileError",
     "EventFileSummary",
+    "EventSource",
     "Events",
     "EventsError",
+    "InMemoryEventSource",
     "RawFormatError",
     "check_ms_to_idx",
+    "common_time_range",
     "compute_ms_to_idx",
     "concatenate",
     "event_count_images",
@@ -47,6 +56,7 @@ __all__ = [
     "mixed_density_stack",
     "motion_confidence",
     "newest_event_index",
+    "open_event_source",
     "read_events",
     "read_evt2",
     "read_npz",

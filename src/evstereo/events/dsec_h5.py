@@ -37,8 +37,8 @@ try:
 except ImportError:  # pragma: no cover - exercised in a subprocess test
     hdf5plugin = None
 
-DSEC_HEIGHT = 480
-DSEC_WIDTH = 640
+#: The sensor size of DSEC's event cameras (H x W), the one place the package says it.
+DSEC_HEIGHT, DSEC_WIDTH = 480, 640
 REQUIRED_KEYS = ("events/x", "events/y", "events/t", "events/p", "ms_to_idx", "t_offset")
 #: Buckets of ``ms_to_idx`` compared with the timestamps when a file is opened.
 INDEX_SAMPLES = 16
@@ -119,7 +119,7 @@ class DsecEventReader:
 
     Args:
         path: the ``events.h5``.
-        height, width: the sensor size (DSEC: 480 x 640); events outside are dropped and counted.
+        height, width: the sensor size (default DSEC's); events outside are dropped and counted.
     """
 
     def __init__(self, path: str | os.PathLike, height: int = DSEC_HEIGHT, width: int = DSEC_WIDTH):
@@ -235,6 +235,11 @@ class DsecEventReader:
             pass
 
     # -- metadata ------------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """The file, as error messages name it (the :class:`~evstereo.events.EventSource` protocol)."""
+        return str(self.path)
+
     @property
     def t_offset(self) -> int:
         self._open()

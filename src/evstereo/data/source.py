@@ -1,0 +1,222 @@
+"""``StereoEventSource``: the one way from two cameras' events to the network's input.
+
+A stereo source is two :class:`~evstereo.events.EventSource` objects (left and right camera), the
+rectification of each (:class:`~evstereo.data.rectification.RectifyLookup`) and the time range both
+cameras recorded. For a timestamp and a :class:`~evstereo.data.config.RepresentationConfig` it gives
+the rectified event windows (:meth:`~StereoEventSource.windows`), their compact representation
+(:meth:`~StereoEventSource.representation`, what the data set augments and the cache stores) and the
+model's input batch (:meth:`~StereoEventSource.network_input`). The data set's sequences
+(:class:`~evstereo.data.sequence.DsecSequence`), ``predict`` and the demo's baselines all read
+events through it, so they see the same windows.
+
+Building one reads the two time ranges and nothing else (the rectification tables are built by
+the caller, once per camera). A source whose events grow (a stream appending packets to an
+:class:`~evstereo.events.InMemoryEventSource` per camera) builds a new ``StereoEventSource`` over
+the same buffers and lookups when it wants the grown time range; the windows and the network
+input are then computed exactly as for a recording.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from evstereo.calibration import StereoCalibration
+from evstereo.data.config import RepresentationConfig
+from evstereo.data.rectification import RectifyLookup
+from evstereo.data.representation import CAMERAS, FrameRepresentation, camera_representation, network_tensors
+from evstereo.events import (
+    Events,
+    EventSource,
+    common_time_range,
+    identity_rectify_map,
+    load_rectify_map,
+    open_event_source,
+    rectify_map_from_calibration,
+)
+
+AS_RECTIFIED = "none (events taken as rectified)"
+
+
+class StereoEventSource:
+    """Two cameras' events, rectified, over the time both recorded.
+
+    Args:
+        left, right: the cameras' raw (unrectified) events; both of one sensor size.
+        left_lookup, right_lookup: their rectification (raw sensor size -> one rectified size);
+            ``None``: the events are taken as rectified.
+        rectification: where the rectification came from, in words (for reports).
+
+    Attributes:
+        sources, lookups: ``{"left": ..., "right": ...}``: the event sources and rectifications.
+        height, width: the rectified image size (H x W), the size of every representation.
+        common_range: (first, last) µs, the time both cameras recorded.
+        rectification: as given.
+
+    Raises:
+        ValueError: sensors of different sizes, a rectification that does not fit its sensor, a
+            source without events, or sources that do not overlap in time (naming the source).
+    """
+
+    def __init__(
+        self,
+        left: EventSource,
+        right: EventSource,
+        left_lookup: RectifyLookup | None = None,
+        right_lookup: RectifyLookup | None = None,
+        rectification: str = AS_RECTIFIED,
+    ):
+        if (left.height, left.width) != (right.height, right.width):
+            raise ValueError(
+                f"left sensor is {left.height}x{left.width}, right is {right.height}x{right.width}"
+            )
+        self.sources = {"left": left, "right": right}
+        given = {"left": left_lookup, "right": right_lookup}
+        self.lookups = {
+            camera: lookup
+            if lookup is not None
+            else RectifyLookup(identity_rectify_map(self.sources[camera].height, self.sources[camera].width))
+            for camera, lookup in given.items()
+        }
+        for camera in CAMERAS:
+            source, lookup = self.sources[camera], self.lookups[camera]
+            if (lookup.raw_height, lookup.raw_width) != (source.height, source.width):
+                raise ValueError(
+                    f"{source.name}: sensor is {source.height}x{source.width}, its rectify map "
+                    f"{lookup.raw_height}x{lookup.raw_width}"
+                )
+        sizes = {camera: (lookup.height, lookup.width) for camera, lookup in self.lookups.items()}
+        if sizes["left"] != sizes["right"]:
+            raise ValueError(
+                f"the rectified images differ in size: left {sizes['left'][0]}x{sizes['left'][1]}, "
+                f"right {sizes['right'][0]}x{sizes['right'][1]}"
+            )
+        self.height, self.width = sizes["left"]
+        self.rectification = rectification
+        self.common_range = common_time_range(left, right)
+
+    @classmethod
+    def from_files(
+        cls,
+        left_path: str | os.PathLike,
+        right_path: str | os.PathLike,
+        rectify_maps: tuple[str | os.PathLike, str | os.PathLike] | None = None,
+        calibration: StereoCalibration | None = None,
+        sensor_size: tuple[int, int] | None = None,
+    ) -> StereoEventSource:
+        """A stereo source over two event files of one kind (DSEC ``events.h5``, ``.raw``, ``.npz``).
+
+        Rectification, in this order of preference: ``rectify_maps`` given; a ``rectify_map.h5``
+        beside each DSEC ``events.h5``; maps computed from ``calibration``; otherwise none (the
+        events are taken as rectified). ``sensor_size`` (H, W) is for files that do not say it;
+        it defaults to the rectify maps' size, then to the files' own.
+        """
+        paths = (Path(left_path), Path(right_path))
+        if paths[0].suffix.lower() != paths[1].suffix.lower():
+            raise ValueError(f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}")
+        maps, how = choose_rectification(paths, rectify_maps, calibration)
+        if sensor_size is None and maps is not None:
+            sensor_size = maps[0].shape[:2]
+        height, width = sensor_size if sensor_size is not None else (None, None)
+        left, right = (open_event_source(path, height, width) for path in paths)
+        lookups = (None, None) if maps is None else tuple(RectifyLookup(m) for m in maps)
+        return cls(left, right, *lookups, rectification=how)
+
+    def __repr__(self) -> str:
+        names = ", ".join(source.name for source in self.sources.values())
+        return f"StereoEventSource({names}, {self.height}x{self.width}, t={list(self.common_range)} us)"
+
+    def window_inside(self, timestamp_us: int, config: RepresentationConfig) -> bool:
+        """Whether the window of a frame at ``timestamp_us`` lies inside :attr:`common_range`.
+
+        A time window ``[t - window_us, t)`` must start at or after the first shared event; a count
+        window (the newest events before ``t``) needs a shared event before ``t``. Either must end
+        by the last shared event (``t <= last + 1``): later frames would show stale events.
+        """
+        first, last = self.common_range
+        start = timestamp_us - config.window_us if config.window == "time" else timestamp_us - 1
+        return first <= start and timestamp_us <= last + 1
+
+    def windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
+        """The rectified left and right event windows before ``timestamp_us``.
+
+        ``"count"``: the newest ``num_events`` events of each camera before the timestamp, both
+        then clipped to the time span both windows cover. ``"time"``: ``[t - window_us, t)``
+        clipped to :attr:`common_range`. Both are empty when a camera has no event before ``t``.
+        """
+        left, right = self.sources["left"], self.sources["right"]
+        if config.window == "count":
+            left_events = left.read_newest(config.num_events, timestamp_us)
+            right_events = right.read_newest(config.num_events, timestamp_us)
+            if len(left_events) and len(right_events):
+                start = max(int(left_events.t[0]), int(right_events.t[0]))
+                stop = min(int(left_events.t[-1]), int(right_events.t[-1])) + 1
+            else:
+                start = stop = 0
+            left_events = left_events.time_window(start, stop)
+            right_events = right_events.time_window(start, stop)
+        else:
+            start = max(timestamp_us - config.window_us, self.common_range[0])
+            stop = min(timestamp_us, self.common_range[1] + 1)
+            left_events, right_events = left.read_window(start, stop), right.read_window(start, stop)
+        return self.lookups["left"].apply(left_events), self.lookups["right"].apply(right_events)
+
+    def representation(self, timestamp_us: int, config: RepresentationConfig) -> FrameRepresentation:
+        """MES codes and motion maps (H, W) of both cameras' windows before ``timestamp_us``."""
+        windows = self.windows(timestamp_us, config)
+        (left_code, left_motion), (right_code, right_motion) = (
+            camera_representation(events, self.height, self.width, config) for events in windows
+        )
+        return FrameRepresentation(
+            left_code, right_code, left_motion, right_motion, len(windows[0]), len(windows[1])
+        )
+
+    def network_input(
+        self, timestamp_us: int, config: RepresentationConfig, device: torch.device | str = "cpu"
+    ) -> dict[str, torch.Tensor]:
+        """The model's input for the frame at ``timestamp_us``, a batch of one on ``device``:
+        ``left_mes``, ``right_mes`` float32 (1, L, H, W) and ``left_motion``, ``right_motion``
+        float32 (1, 1, H, W), exactly the data set's sample of that frame (unpadded, unaugmented)."""
+        tensors = network_tensors(self.representation(timestamp_us, config).maps(), config.num_channels)
+        return {key: value[None].to(device) for key, value in tensors.items()}
+
+    def close(self) -> None:
+        """Close the sources that hold files (they reopen on the next read)."""
+        for source in self.sources.values():
+            close = getattr(source, "close", None)
+            if close is not None:
+                close()
+
+
+def _beside_maps(paths: tuple[Path, Path]) -> tuple[Path, Path] | None:
+    beside = tuple(p.parent / "rectify_map.h5" for p in paths)
+    if all(p.suffix.lower() in (".h5", ".hdf5") and b.is_file() for p, b in zip(paths, beside)):
+        return beside
+    return None
+
+
+def choose_rectification(
+    paths: tuple[Path, Path],
+    rectify_maps: tuple[str | os.PathLike, str | os.PathLike] | None,
+    calibration: StereoCalibration | None,
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+    """The two rectify maps float32 (H, W, 2) for the event files ``paths`` (None: events taken as
+    rectified) and where they came from, in the order of :meth:`StereoEventSource.from_files`."""
+    if rectify_maps is not None:
+        return (load_rectify_map(rectify_maps[0]), load_rectify_map(rectify_maps[1])), "given rectify maps"
+    beside = _beside_maps(paths)
+    if beside is not None:
+        return (
+            load_rectify_map(beside[0]),
+            load_rectify_map(beside[1]),
+        ), "rectify_map.h5 beside each events.h5"
+    if calibration is not None:
+        maps = (
+            rectify_map_from_calibration(calibration.left),
+            rectify_map_from_calibration(calibration.right),
+        )
+        return maps, f"maps computed from {calibration.source}"
+    return None, AS_RECTIFIED
