@@ -10,6 +10,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
@@ -133,3 +134,59 @@ def result_panels(
         error = np.where(valid, np.abs(prediction - target), np.nan)
         panels.append(Panel("|error| (black: no ground truth)", error, ERROR_CMAP, 0.0, max_error, "px"))
     return panels
+
+
+class FrameArrays(Protocol):
+    """One predicted frame, as the figures read it (:class:`evstereo.engine.inference.FramePrediction`).
+
+    ``left_mes`` (L, H, W); ``disparity``, ``left_motion`` (H, W); ``eaa_left`` (H, W) or None;
+    ``target``, ``valid`` (H, W) or None (no ground truth).
+    """
+
+    sequence: str
+    timestamp_us: int
+    left_mes: np.ndarray
+    left_motion: np.ndarray
+    eaa_left: np.ndarray | None
+    disparity: np.ndarray
+    target: np.ndarray | None
+    valid: np.ndarray | None
+
+
+def newest_polarity_image(mes: np.ndarray) -> np.ndarray:
+    """(2, H, W) OFF / ON indicator of the newest event per pixel, from MES channel 0 (L, H, W)."""
+    return np.stack([(mes[0] < 0), (mes[0] > 0)]).astype(np.float32)
+
+
+def frame_figure(frame: FrameArrays, path: str | os.PathLike, max_disparity: float) -> Path:
+    """Write the paper Fig. 4 panels of one frame to ``path``."""
+    panels = result_panels(
+        newest_polarity_image(frame.left_mes),
+        frame.eaa_left,
+        frame.left_motion,
+        frame.disparity,
+        frame.target,
+        frame.valid,
+        max_disparity,
+    )
+    return save_panels(path, panels, columns=3, title=f"{frame.sequence} @ {frame.timestamp_us} us")
+
+
+def network_input_figure(frame: FrameArrays, path: str | os.PathLike) -> Path:
+    """What the network sees of one frame (left view), written to ``path``.
+
+    Up to four MES channels of ``frame.left_mes`` (L, H, W) (the first, the last and two between),
+    the motion map ``frame.left_motion`` (H, W) and, when the model has one, E_EAA (H, W).
+    """
+    mes = frame.left_mes
+    levels = sorted({0, mes.shape[0] // 3, (2 * mes.shape[0]) // 3, mes.shape[0] - 1})
+    panels = [
+        Panel(f"MES channel {level} (newest N_e/{2**level} events)", mes[level], "bwr", -1.0, 1.0, "polarity")
+        for level in levels
+    ]
+    panels.append(Panel("motion confidence map M", frame.left_motion, "gray", 0.0, 1.0, "confidence"))
+    if frame.eaa_left is not None:
+        panels.append(Panel("E_EAA = sum_l W_l * MES_l", frame.eaa_left, "bwr", -1.0, 1.0, "E_EAA"))
+    return save_panels(
+        path, panels, columns=3, title=f"network input, {frame.sequence} @ {frame.timestamp_us} us"
+    )

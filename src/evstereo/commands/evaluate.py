@@ -1,9 +1,15 @@
-"""``evstereo evaluate CHECKPOINT --data ROOT --split NAME [--out DIR] [--figures N]``."""
+"""``evstereo evaluate CHECKPOINT --data ROOT --split NAME [--out DIR] [--figures N] [--set KEY=VALUE]``.
+
+``--set`` changes the checkpoint's data config for this evaluation, for example
+``--set data.representation.num_events=1000000`` for a sensor of another resolution than the one
+trained on (``predict --num-events`` does the same for recordings).
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from evstereo.commands import add_override_option
 from evstereo.engine.evaluate import evaluate_checkpoint
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"
@@ -34,10 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--cache-dir", help="representation cache to read (default: the one of the training config)"
     )
+    add_override_option(
+        parser,
+        "change the checkpoint's data config, e.g. --set data.representation.num_events=1000000 (repeatable)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    overrides = {} if args.cache_dir is None else {"cache_dir": args.cache_dir}
     content = evaluate_checkpoint(
         args.checkpoint,
         args.data,
@@ -48,8 +57,9 @@ def run(args: argparse.Namespace) -> int:
         args.batch_size,
         args.workers,
         args.inference,
-        overrides,
+        args.overrides,
         force=args.force,
+        cache_dir=args.cache_dir,
     )
     print(content["markdown"])
     if args.out:

@@ -1,4 +1,7 @@
-"""``evaluate``: metrics of a checkpoint on a split, as JSON, markdown tables and Fig. 4-style panels."""
+"""``evaluate``: metrics of a checkpoint on a split, as JSON, markdown tables and Fig. 4-style panels.
+
+The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.engine.report`.
+"""
 
 from __future__ import annotations
 
@@ -7,58 +10,23 @@ import dataclasses
 import os
 from pathlib import Path
 
-import numpy as np
-
+from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
+from evstereo.data.config import data_relative
+from evstereo.engine.config import check_input_channels
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import FramePrediction, evaluate_model
 from evstereo.engine.loading import load_trained_model
 from evstereo.engine.report import consistency_summary, disparity_summary, evaluation_markdown
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.output_folder import OutputFolder
-from evstereo.viz import Panel, result_panels, save_panels
+from evstereo.viz import frame_figure, network_input_figure
+
+# network_input_figure is imported from here by engine/demo.py until it imports it from evstereo.viz.
+__all__ = ["EVALUATE_OUTPUTS", "check_counts", "evaluate_checkpoint", "frame_figure", "network_input_figure"]
 
 #: What ``evaluate --out`` writes into its folder (and ``force`` replaces).
 EVALUATE_OUTPUTS = ("metrics.json", "report.md", "figures/*.png")
-
-
-def newest_polarity_image(mes: np.ndarray) -> np.ndarray:
-    """(2, H, W) OFF / ON indicator of the newest event per pixel, from MES channel 0 (L, H, W)."""
-    return np.stack([(mes[0] < 0), (mes[0] > 0)]).astype(np.float32)
-
-
-def frame_figure(frame: FramePrediction, path: Path, max_disparity: float) -> Path:
-    """Write the paper Fig. 4 panels of one frame to ``path``."""
-    panels = result_panels(
-        newest_polarity_image(frame.left_mes),
-        frame.eaa_left,
-        frame.left_motion,
-        frame.disparity,
-        frame.target,
-        frame.valid,
-        max_disparity,
-    )
-    return save_panels(path, panels, columns=3, title=f"{frame.sequence} @ {frame.timestamp_us} us")
-
-
-def network_input_figure(frame: FramePrediction, path: Path) -> Path:
-    """What the network sees of one frame (left view), written to ``path``.
-
-    Up to four MES channels of ``frame.left_mes`` (L, H, W) (the first, the last and two between),
-    the motion map ``frame.left_motion`` (H, W) and, when the model has one, E_EAA (H, W).
-    """
-    mes = frame.left_mes
-    levels = sorted({0, mes.shape[0] // 3, (2 * mes.shape[0]) // 3, mes.shape[0] - 1})
-    panels = [
-        Panel(f"MES channel {level} (newest N_e/{2**level} events)", mes[level], "bwr", -1.0, 1.0, "polarity")
-        for level in levels
-    ]
-    panels.append(Panel("motion confidence map M", frame.left_motion, "gray", 0.0, 1.0, "confidence"))
-    if frame.eaa_left is not None:
-        panels.append(Panel("E_EAA = sum_l W_l * MES_l", frame.eaa_left, "bwr", -1.0, 1.0, "E_EAA"))
-    return save_panels(
-        path, panels, columns=3, title=f"network input, {frame.sequence} @ {frame.timestamp_us} us"
-    )
 
 
 def check_counts(**values: tuple[int, int]) -> None:
@@ -78,10 +46,16 @@ def evaluate_checkpoint(
     batch_size: int = 1,
     num_workers: int = 0,
     inference: str | None = None,
-    data_overrides: dict | None = None,
+    data_overrides: list[str] | tuple[str, ...] = (),
     force: bool = False,
+    cache_dir: str | os.PathLike | None = None,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
+
+    ``data_overrides`` are ``key=value`` changes to the checkpoint's data config (a ``data.``
+    prefix is accepted), such as ``representation.num_events=100000`` to evaluate on a sensor of
+    another resolution; the representation must keep the network's number of channels.
+    ``cache_dir`` replaces the representation cache of the training config.
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
     PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts) and ``figures/*.png`` (the first
@@ -94,7 +68,13 @@ def evaluate_checkpoint(
     device = resolve_device(device)
     output = None if out_dir is None else OutputFolder(out_dir, EVALUATE_OUTPUTS, force, "evstereo evaluate")
     model, config, _ = load_trained_model(checkpoint, device, inference)
-    data_config = dataclasses.replace(config.data, root=os.fspath(data_root), **(data_overrides or {}))
+    data_config = apply_overrides(config.data, data_relative(data_overrides))
+    data_config = dataclasses.replace(
+        data_config,
+        root=os.fspath(data_root),
+        cache_dir=data_config.cache_dir if cache_dir is None else os.fspath(cache_dir),
+    )
+    check_input_channels(config.model, data_config.representation)
     dataset = DsecStereo.from_config(data_config, split, augment=False)
     if not dataset.has_ground_truth:
         raise ValueError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
