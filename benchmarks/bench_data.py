@@ -158,7 +158,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
             start = time.perf_counter()
             frame = {"left_code": reps[0][0], "right_code": reps[1][0], "left_motion": reps[0][1]}
             frame |= {"right_motion": reps[1][1], "disparity": disparity}
-            tensors, _ = pad_frame(augment(frame, dataset.config.crop, 0.5), dataset.config.pad_multiple)
+            tensors, _ = pad_frame(augment(frame, dataset.config.crop, 0.5), dataset.config.pad_multiple or 1)
             for side in cameras:
                 decode_mes(tensors[f"{side}_code"].numpy(), config.num_channels)
             stages["crop + flip + pad + expand MES"].append(time.perf_counter() - start)

@@ -48,7 +48,7 @@ def median_step_time(
         if "left_mes_code" in batch:
             batch = expand_mes_batch(batch, model.config.num_channels)
         with autocast(device, amp):
-            loss, _ = compute_loss(model(batch), batch, loss_config)
+            loss, _ = compute_loss(model(batch), batch, loss_config, model.config.max_disparity)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -66,7 +66,7 @@ def train_throughput(config, steps: int, workers: int) -> dict:
         train_set, batch_size=config.train.batch_size, shuffle=True, num_workers=workers, drop_last=True
     )
     model = create_model(config.model).train()
-    loss_config = dataclasses.replace(config.loss, max_disparity=model.config.max_disparity)
+    loss_config = config.loss
     cpu = torch.device("cpu")
     loaded = median_step_time(
         model, itertools.chain.from_iterable(itertools.repeat(loader)), steps, loss_config, cpu, "off"
@@ -103,7 +103,7 @@ def gpu_throughput(steps: int) -> list[str]:
     model = create_model("paper").to(device).train()
     b, h, w = 4, 432, 576
     batch = random_batch(b, h, w, max_disparity=150.0, device=device)
-    loss_config = LossConfig(max_disparity=model.config.max_disparity)
+    loss_config = LossConfig()
     lines = []
     for amp in ("off", "bf16"):
         torch.cuda.reset_peak_memory_stats()

@@ -157,10 +157,10 @@ def model_run(spec: dict):
 
     model.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
-    loss_config = LossConfig(max_disparity=model.config.max_disparity)
+    loss_config = LossConfig()
 
     def step():
-        total, _ = compute_loss(model(batch), batch, loss_config)
+        total, _ = compute_loss(model(batch), batch, loss_config, model.config.max_disparity)
         optimizer.zero_grad()
         total.backward()
         optimizer.step()

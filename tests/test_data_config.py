@@ -12,7 +12,8 @@ from evstereo.data import DEFAULT_NIGHT_SEQUENCES, DataConfig, RepresentationCon
 def test_defaults_are_the_dsec_configuration():
     config = DataConfig()
     assert config.representation == RepresentationConfig(10, "count", 5_000_000, 50_000, 50_000.0)
-    assert config.crop == (432, 576) and config.vflip_probability == 0.5 and config.pad_multiple == 24
+    assert config.crop == (432, 576) and config.vflip_probability == 0.5
+    assert config.pad_multiple is None  # the model's multiple in an experiment (engine.config.resolve)
     assert config.night_sequences == DEFAULT_NIGHT_SEQUENCES
     assert config.role_splits == ("ablation_train", "ablation_val", "test")
 

@@ -30,6 +30,7 @@ from test_data_helpers import (
 
 REPRESENTATION = {"num_channels": 5, "num_events": 8_000, "tau_us": 20_000.0}
 CROP = (24, 40)
+PAD = 24  # what an experiment pads to: the model's size multiple (engine.config.resolve)
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +41,7 @@ def tree(tmp_path_factory):
 def dataset(tree, split="train", augment=False, **options):
     options.setdefault("representation", REPRESENTATION)
     options.setdefault("crop", CROP)
+    options.setdefault("pad_multiple", PAD)
     return DsecStereo(tree, split, augment, **options)
 
 
@@ -191,7 +193,9 @@ def test_sequence_calibration_is_read_from_the_sequence_folder(tree, shared_data
 
 def test_compact_samples_expand_to_the_same_batch(tree):
     plain = dataset(tree, augment=True)
-    compact = DsecStereo(tree, "train", True, True, representation=REPRESENTATION, crop=CROP)
+    compact = DsecStereo(
+        tree, "train", True, True, representation=REPRESENTATION, crop=CROP, pad_multiple=PAD
+    )
     plain.augmentation_seed = compact.augmentation_seed = 0
     indices = [0, 5, 13]
     sample = compact[5]

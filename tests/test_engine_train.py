@@ -109,9 +109,9 @@ def test_non_finite_loss_stops_naming_the_step_and_keeps_the_last_checkpoint(
     original = trainer_module.compute_loss
     calls = {"n": 0}
 
-    def loss_turning_nan(outputs, batch, config):
+    def loss_turning_nan(outputs, batch, config, max_disparity):
         calls["n"] += 1
-        total, parts = original(outputs, batch, config)
+        total, parts = original(outputs, batch, config, max_disparity)
         return (total * float("nan") if calls["n"] == 5 else total), parts
 
     monkeypatch.setattr(trainer_module, "compute_loss", loss_turning_nan)

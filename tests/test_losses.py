@@ -137,8 +137,8 @@ def fake_outputs_and_batch(seed=0):
 
 def test_compute_loss_adds_the_weighted_census_term_and_reports_the_parts():
     outputs, batch = fake_outputs_and_batch()
-    config = LossConfig(census_weight=0.5, max_disparity=48)
-    total, parts = compute_loss(outputs, batch, config)
+    config = LossConfig(census_weight=0.5)
+    total, parts = compute_loss(outputs, batch, config, 48)
     expected_keys = {"total", "disparity", "census"}
     expected_keys |= {"disparity_1_12", "disparity_1_6", "disparity_1_3", "disparity_1_2", "disparity_full"}
     assert set(parts) == expected_keys
@@ -154,20 +154,22 @@ def test_compute_loss_adds_the_weighted_census_term_and_reports_the_parts():
 
 def test_compute_loss_without_census_and_with_the_disparity_mask():
     outputs, batch = fake_outputs_and_batch()
-    total, parts = compute_loss(outputs, batch, LossConfig(census_weight=0.0))
+    total, parts = compute_loss(outputs, batch, LossConfig(census_weight=0.0), 48)
     assert "census" not in parts
     torch.testing.assert_close(total, parts["disparity"])
     # Ground truth at or above max_disparity is not supervised.
     batch["disparity"] = batch["disparity"] + 100
-    _, parts = compute_loss(outputs, batch, LossConfig(census_weight=0.0, max_disparity=50))
+    _, parts = compute_loss(outputs, batch, LossConfig(census_weight=0.0), 50)
     assert parts["disparity"].item() == 0.0
+    with pytest.raises(ValueError, match="max_disparity must be > 0"):
+        compute_loss(outputs, batch, LossConfig(), 0.0)
 
 
 def test_compute_loss_needs_training_outputs():
     outputs, batch = fake_outputs_and_batch()
     del outputs["pyramid"]
     with pytest.raises(KeyError, match="training mode"):
-        compute_loss(outputs, batch, LossConfig())
+        compute_loss(outputs, batch, LossConfig(), 48)
 
 
 @pytest.mark.parametrize(
@@ -178,7 +180,6 @@ def test_compute_loss_needs_training_outputs():
         ("census_sign_constant", 0.0),
         ("charbonnier_eps", 0.0),
         ("pyramid_weights", (1.0, 1.0)),
-        ("max_disparity", 0.0),
     ],
 )
 def test_loss_config_rejects_bad_values_naming_the_field(field, value):

@@ -83,9 +83,9 @@ def test_every_parameter_receives_a_finite_gradient(variant):
     torch.manual_seed(0)
     model = create_model("small", **VARIANTS[variant]).train()
     batch = small_batch()
-    loss_config = LossConfig(census_weight=0.1, max_disparity=48)
+    loss_config = LossConfig(census_weight=0.1)
 
-    total, _ = compute_loss(model(batch), batch, loss_config)
+    total, _ = compute_loss(model(batch), batch, loss_config, 48)
     total.backward()
     for name, p in model.named_parameters():
         assert p.grad is not None, f"{name} got no gradient"
@@ -94,7 +94,7 @@ def test_every_parameter_receives_a_finite_gradient(variant):
     # Off the initial values (zero-initialised gates open), every parameter is on an active path.
     model.zero_grad()
     perturb_parameters(model)
-    total, _ = compute_loss(model(batch), batch, loss_config)
+    total, _ = compute_loss(model(batch), batch, loss_config, 48)
     assert torch.isfinite(total)
     total.backward()
     silent = [name for name, p in model.named_parameters() if not p.grad.abs().sum() > 0]
@@ -125,8 +125,8 @@ def test_the_census_loss_sends_a_gradient_into_the_eaa_weights():
     model = create_model("small").train()
     batch = small_batch()
     outputs = model(batch)
-    only_census = LossConfig(census_weight=1.0, pyramid_weights=(0.0, 0.0, 0.0, 0.0, 0.0), max_disparity=48)
-    total, parts = compute_loss(outputs, batch, only_census)
+    only_census = LossConfig(census_weight=1.0, pyramid_weights=(0.0, 0.0, 0.0, 0.0, 0.0))
+    total, parts = compute_loss(outputs, batch, only_census, 48)
     torch.testing.assert_close(total, parts["census"])
     total.backward()
     eaa_grads = {name: p.grad for name, p in model.eaa.named_parameters()}
@@ -148,7 +148,7 @@ def test_disparities_stay_float32_under_bfloat16_autocast():
     batch = small_batch(1, 24, 48)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = model(batch)
-        total, _ = compute_loss(out, batch, LossConfig(max_disparity=48))
+        total, _ = compute_loss(out, batch, LossConfig(), 48)
     assert out["disparity"].dtype == torch.float32
     assert all(p.dtype == torch.float32 for p in out["pyramid"])
     assert torch.isfinite(total)

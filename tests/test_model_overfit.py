@@ -48,10 +48,10 @@ def test_small_model_overfits_one_stereo_pair():
     batch = shifted_event_pair()
     model = create_model("small").train()
     optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
-    config = LossConfig(max_disparity=model.config.max_disparity)
+    config = LossConfig()
     losses = []
     for _ in range(40):
-        total, parts = compute_loss(model(batch), batch, config)
+        total, parts = compute_loss(model(batch), batch, config, model.config.max_disparity)
         optimizer.zero_grad()
         total.backward()
         optimizer.step()

@@ -2,13 +2,21 @@
 
 Every configuration object of the package is a dataclass whose fields all have defaults and whose
 types are ``bool``, ``int``, ``float``, ``str``, ``None``-able versions of those, tuples / lists of
-them, or another such dataclass. :func:`from_dict` checks names and types and says which key is wrong.
+them, or another such dataclass. :func:`from_dict` checks names and types and says which key is wrong;
+:func:`load_yaml` is the one loader of YAML files (the experiment and data configs use it).
 
-Example::
-
-    cfg = from_dict(TrainConfig, yaml.safe_load(open("configs/demo.yaml")))
-    cfg = apply_overrides(cfg, ["optim.lr=1e-3", "model.use_mga=false"])
-    save_yaml(cfg, "run/config.yaml")
+>>> from dataclasses import dataclass
+>>> @dataclass(frozen=True)
+... class Optim:
+...     lr: float = 1e-3
+...     betas: tuple[float, float] = (0.9, 0.999)
+>>> config = from_dict(Optim, {"lr": "5e-4"})  # YAML reads 5e-4 as a string
+>>> apply_overrides(config, ["betas=[0.5, 0.9]"])
+Optim(lr=0.0005, betas=(0.5, 0.9))
+>>> from_dict(Optim, {"learning_rate": 1}, "optim")
+Traceback (most recent call last):
+...
+evstereo.config.ConfigError: unknown config key 'optim.learning_rate'; known keys: betas, lr
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ import math
 import os
 import types
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -171,17 +180,43 @@ def apply_overrides(config: T, overrides: list[str] | tuple[str, ...]) -> T:
     return from_dict(type(config), data)
 
 
-def load_yaml(cls: type[T], path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> T:
-    """Read ``path`` into dataclass ``cls`` and apply ``overrides``; errors name the file."""
+def read_yaml(path: str | os.PathLike) -> dict:
+    """The mapping a YAML file holds (``{}`` for an empty file).
+
+    Raises:
+        ConfigError: naming the file: missing, not YAML, or not a mapping at the top level.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        document = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+    if not isinstance(document, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(document).__name__}")
+    return document
+
+
+def load_yaml(
+    cls: type[T],
+    path: str | os.PathLike,
+    overrides: list[str] | tuple[str, ...] = (),
+    build: Callable[[dict], T] | None = None,
+) -> T:
+    """The package's one YAML config loader: read ``path`` into dataclass ``cls`` and apply ``overrides``.
+
+    Args:
+        build: turns the file's mapping into the config instead of ``from_dict(cls, mapping)`` (to
+            read one section of the file, or a config saved by an earlier version).
+
+    Raises:
+        ConfigError: naming the file and the offending key.
+    """
+    document = read_yaml(path)
     try:
-        return apply_overrides(from_dict(cls, data), overrides)
+        config = build(document) if build is not None else from_dict(cls, document)
+        return apply_overrides(config, overrides)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
 

@@ -1,32 +1,23 @@
-# The CPU demo: the `small` EV-MGDispNet on the synthetic `demo` preset (192x144, disparities 2-40 px).
+# The CPU demo: the `small` EV-MGDispNet on the synthetic `demo` preset (144x192 H x W, disparities
+# 2-40 px). Only what differs from the defaults (the paper's DSEC recipe) is listed.
 # `evstereo demo` trains it for a time budget (10 minutes on CPU); to train it by hand:
 #   evstereo synth --preset demo --out data/demo
 #   evstereo train configs/demo.yaml --set train.time_budget_s=600 --out runs/demo
 name: demo
-seed: 0
 model:
   preset: small
-loss:
-  census_weight: 0.1
 data:
   root: data/demo
   train_split: train
   val_split: ""
-  test_split: test
-  crop: null  # whole 192x144 frames: crops of them cut objects and learn slower (docs/demo.md)
-  vflip_probability: 0.5
+  crop: null  # whole frames: crops of them cut objects and learn slower (docs/demo.md)
   num_workers: 1
   representation:
-    num_channels: 10
-    window: count
     num_events: 30000
-    tau_us: 50000.0
 optim:
   lr: 6.0e-3
   warmup_epochs: 1.0
+  offset_lr_factor: 1.0  # the recipe docs/demo.md measured; DSEC trains offsets at 0.1x
 train:
-  epochs: 100
   batch_size: 2
-  device: auto
-  log_every_steps: 10
   val_every_epochs: 0

@@ -15,9 +15,10 @@ Defaults and where they come from:
   M > 0.9), the motion of the previous ground-truth period (100 ms at DSEC's 10 Hz: M = 0.14) and
   anything older than about 250 ms (M < 0.01), which the coarse MES channels already carry.
 * ``crop = (432, 576)`` and ``vflip_probability = 0.5``: the Concentration Net training config.
-* ``pad_multiple = 24``: the multiple EV-MGDispNet pads its input to (its pyramid lies at 1/3, 1/6
-  and 1/12), so the model never pads again; 480x640 becomes 480x648, the size the Concentration
-  Net test config uses.
+* ``pad_multiple = None``: in an experiment, the multiple the model pads its input to
+  (``EVMGDispNet.size_multiple``, 24: its pyramid lies at 1/3, 1/6 and 1/12), filled in by
+  :func:`evstereo.engine.config.resolve`, so the model never pads again; 480x640 becomes 480x648,
+  the size the Concentration Net test config uses. A data set built alone does not pad.
 * Night sequences: the DSEC night recordings named in paper section "Dataset Selection".
 """
 
@@ -25,12 +26,9 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
-import yaml
-
-from evstereo.config import ConfigError, apply_overrides, from_dict
+from evstereo.config import ConfigError, from_dict, load_yaml
 from evstereo.data.splits import DEFAULT_NIGHT_SEQUENCES
 
 MAX_CHANNELS = 127  # the cache stores "how many channels" in one int8 per pixel
@@ -97,7 +95,8 @@ class DataConfig:
         representation: the event representation.
         crop: random crop (height, width) for training; ``None`` trains on whole frames.
         vflip_probability: probability of flipping both views upside down in training.
-        pad_multiple: frames are padded at the bottom and right to multiples of this (1: never).
+        pad_multiple: frames are padded at the bottom and right to multiples of this (1 or
+            ``None``: never; an experiment sets it to the model's multiple).
         cache_dir: where ``evstereo preprocess`` writes and the data set reads cached
             representations; ``""``: no cache, always build on the fly.
         num_workers: DataLoader workers (and ``evstereo preprocess`` processes).
@@ -115,7 +114,7 @@ class DataConfig:
     representation: RepresentationConfig = field(default_factory=RepresentationConfig)
     crop: tuple[int, int] | None = (432, 576)
     vflip_probability: float = 0.5
-    pad_multiple: int = 24
+    pad_multiple: int | None = None
     cache_dir: str = ""
     num_workers: int = 2
     skip_bad_sequences: bool = False
@@ -128,7 +127,7 @@ class DataConfig:
             raise ConfigError(f"data.crop must be two positive integers or null, got {self.crop}")
         if not 0.0 <= self.vflip_probability <= 1.0:
             raise ConfigError(f"data.vflip_probability must be in [0, 1], got {self.vflip_probability}")
-        if self.pad_multiple < 1:
+        if self.pad_multiple is not None and self.pad_multiple < 1:
             raise ConfigError(f"data.pad_multiple must be >= 1, got {self.pad_multiple}")
         if self.num_workers < 0:
             raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
@@ -155,19 +154,15 @@ def load_data_config(path: str | os.PathLike, overrides: list[str] | tuple[str, 
     Raises:
         ConfigError: naming the file and the offending key.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    try:
-        document = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
-    if not isinstance(document, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level")
-    section = document["data"] if "data" in document else document
-    where = "data" if "data" in document else ""
-    relative = [item[len("data.") :] if item.startswith("data.") else item for item in overrides]
-    try:
-        return apply_overrides(from_dict(DataConfig, section, where), relative)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+    return load_yaml(DataConfig, path, data_relative(overrides), build=_data_section)
+
+
+def data_relative(overrides: list[str] | tuple[str, ...]) -> list[str]:
+    """``key=value`` overrides relative to a data config: a leading ``data.`` is dropped."""
+    return [item[len("data.") :] if item.startswith("data.") else item for item in overrides]
+
+
+def _data_section(document: dict) -> DataConfig:
+    if "data" in document:
+        return from_dict(DataConfig, document["data"], "data")
+    return from_dict(DataConfig, document)

@@ -27,7 +27,7 @@ moving it to the GPU) into the keys above.
 ``disparity`` and ``valid`` are present exactly when the split has ground truth (every training
 split; test splits of synthetic trees) — DSEC's test split has none, and then the keys are absent
 (:attr:`DsecStereo.has_ground_truth` says which). ``H, W`` is the crop size in training with
-``augment=True`` and the frame size otherwise, each padded to ``pad_multiple``; padded pixels hold no
+``augment=True`` and the frame size otherwise, each padded to ``pad_multiple`` (when set); padded pixels hold no
 events, no motion and no valid ground truth.
 
 Augmentation draws from torch's global generator (seeded per DataLoader worker by PyTorch), or,
@@ -178,7 +178,7 @@ class DsecStereo(Dataset):
             maps = augment(
                 maps, self.config.crop, self.config.vflip_probability, self.augmentation_generator(index)
             )
-        tensors, padding = pad_frame(maps, self.config.pad_multiple)
+        tensors, padding = pad_frame(maps, self.config.pad_multiple or 1)
         if self.compact_mes:
             sample = {f"{side}_mes_code": tensors[f"{side}_code"].unsqueeze(0) for side in CAMERAS}
             sample |= {f"{side}_motion": tensors[f"{side}_motion"].unsqueeze(0) for side in CAMERAS}

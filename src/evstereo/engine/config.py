@@ -1,29 +1,64 @@
 """The experiment configuration: model, loss, data, optimiser and training run, one YAML file.
 
-Example (``configs/demo.yaml``)::
+A file lists only what differs from the defaults (which are the paper's DSEC recipe); for example
+the packaged ``configs/tiny.yaml`` reads, without its comments:
 
-    name: demo
-    seed: 0
-    model: {preset: small}
-    data: {root: data/demo, crop: [96, 128], representation: {num_events: 60000}}
-    optim: {lr: 1.0e-3}
-    train: {epochs: 30, batch_size: 4}
+>>> from importlib import resources
+>>> text = resources.files("evstereo").joinpath("configs/tiny.yaml").read_text()
+>>> for line in text.splitlines():
+...     if line and not line.startswith("#"):
+...         print(line)
+name: tiny
+model:
+  preset: small
+data:
+  root: data/tiny
+  crop: null
+  num_workers: 0
+  representation:
+    num_events: 2000
+optim:
+  lr: 1.0e-3
+  warmup_epochs: 0.5
+train:
+  epochs: 2
+  batch_size: 1
+  device: cpu
+  log_every_steps: 1
+  progress: false
 
 Every section is a typed dataclass (:mod:`evstereo.config`): unknown keys and wrong types are errors
-that name the key, and ``--set optim.lr=2e-4`` style overrides apply on top. The resolved config is
-saved beside every checkpoint.
+that name the key, and ``--set optim.lr=2e-4`` style overrides apply on top. :func:`resolve` fills
+in what the sections derive from each other, each from its one owner: the model preset's fields,
+``model.num_channels`` from ``data.representation.num_channels`` and ``data.pad_multiple`` from the
+model (``EVMGDispNet.size_multiple``). The disparity range is ``model.max_disparity`` alone. The
+resolved config is saved beside every checkpoint; :func:`saved_experiment` reads such a config
+written by an earlier version.
+
+>>> config = resolve(load_experiment(resources.files("evstereo").joinpath("configs/tiny.yaml")))
+>>> config.model.max_disparity, config.model.num_channels, config.data.pad_multiple
+(48, 10, 24)
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import Literal
 
-from evstereo.config import ConfigError, load_yaml
-from evstereo.data import DataConfig
+from evstereo.config import ConfigError, from_dict, load_yaml
+from evstereo.data import DataConfig, RepresentationConfig
 from evstereo.losses import LossConfig
-from evstereo.models import ModelConfig
+from evstereo.models import EVMGDispNet, ModelConfig
+
+#: Settings that are gone, and what replaces them.
+REMOVED_SETTINGS = {
+    ("loss", "max_disparity"): "the supervised disparity range is the model's: set model.max_disparity",
+}
+#: Settings added since the first release, with the value that reproduces a run saved before them.
+ADDED_SETTINGS = {("optim", "offset_lr_factor"): 1.0, ("train", "sync_batchnorm"): False}
 
 
 @dataclass(frozen=True)
@@ -36,6 +71,11 @@ class OptimConfig:
         warmup_epochs: linear warm-up length (paper: 3); fractions allowed.
         min_lr_ratio: the learning rate at the end of the cosine, as a fraction of ``lr``.
         grad_clip: clip the global gradient norm to this value; ``None``: no clipping.
+        offset_lr_factor: the learning rate of the layers that predict sampling offsets (the
+            offset/mask convolutions of the deformable convolutions, MGA's sampling-offset
+            projections), as a fraction of ``lr``: 0.1, as AANet and the Concentration Net code
+            train their deformable convolutions and Deformable DETR its sampling offsets
+            (``EVMGDispNet.offset_parameters``). 1.0: one learning rate for every parameter.
     """
 
     lr: float = 5e-4
@@ -44,6 +84,7 @@ class OptimConfig:
     warmup_epochs: float = 3.0
     min_lr_ratio: float = 0.0
     grad_clip: float | None = None
+    offset_lr_factor: float = 0.1
 
     def __post_init__(self) -> None:
         if not self.lr > 0:
@@ -58,6 +99,8 @@ class OptimConfig:
             raise ConfigError(f"optim.weight_decay must be >= 0, got {self.weight_decay}")
         if not 0.0 <= self.min_lr_ratio <= 1.0:
             raise ConfigError(f"optim.min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
+        if not self.offset_lr_factor > 0:
+            raise ConfigError(f"optim.offset_lr_factor must be > 0, got {self.offset_lr_factor}")
 
 
 @dataclass(frozen=True)
@@ -80,6 +123,9 @@ class TrainConfig:
         keep_epoch_checkpoints: keep ``epoch_NNN.pt`` of every epoch besides ``last.pt`` / ``best.pt``.
         val_batch_size: batch size of validation.
         progress: show a progress bar.
+        sync_batchnorm: with several processes, batch normalisation over the whole batch of
+            every process (SyncBatchNorm, as the Concentration Net code trains on 4 GPUs) instead
+            of each process's share; no effect in one process.
     """
 
     epochs: int = 100
@@ -94,6 +140,7 @@ class TrainConfig:
     keep_epoch_checkpoints: bool = False
     val_batch_size: int = 1
     progress: bool = True
+    sync_batchnorm: bool = True
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "log_every_steps", "val_batch_size"):
@@ -123,6 +170,93 @@ class ExperimentConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
+def experiment_from_dict(data: dict | None) -> ExperimentConfig:
+    """An :class:`ExperimentConfig` from a plain dict (a YAML file's content).
+
+    Raises:
+        ConfigError: naming the key: unknown, of the wrong type, or a removed setting (with what
+            replaces it).
+    """
+    data = data or {}
+    _refuse_removed(
+        (section, name) for section, values in data.items() if isinstance(values, dict) for name in values
+    )
+    return from_dict(ExperimentConfig, data)
+
+
+def _refuse_removed(keys) -> None:
+    for key in keys:
+        if key in REMOVED_SETTINGS:
+            raise ConfigError(f"{'.'.join(key)} is no longer a setting: {REMOVED_SETTINGS[key]}")
+
+
+def saved_experiment(data: dict) -> ExperimentConfig:
+    """The config of a checkpoint or run folder, as this version reads it.
+
+    A config saved by an earlier version may hold removed settings (dropped when they hold what
+    replaces them: ``loss.max_disparity`` was always the model's) and lack added ones (set to the
+    value that reproduces the saved run, :data:`ADDED_SETTINGS`).
+
+    Raises:
+        ConfigError: naming the key, for anything else that does not fit.
+    """
+    data = copy.deepcopy(data)
+    removed = {}
+    for section, name in REMOVED_SETTINGS:
+        if isinstance(data.get(section), dict) and name in data[section]:
+            removed[(section, name)] = data[section].pop(name)
+    for (section, name), value in ADDED_SETTINGS.items():
+        values = data.setdefault(section, {})
+        if isinstance(values, dict):
+            values.setdefault(name, value)
+    config = from_dict(ExperimentConfig, data)
+    saved_range = removed.get(("loss", "max_disparity"))
+    if saved_range is not None and saved_range != config.model.resolved().max_disparity:
+        raise ConfigError(
+            f"loss.max_disparity={saved_range} differs from model.max_disparity="
+            f"{config.model.resolved().max_disparity}; {REMOVED_SETTINGS[('loss', 'max_disparity')]}"
+        )
+    return config
+
+
 def load_experiment(path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
     """Read an experiment YAML and apply ``key=value`` overrides; errors name the file and key."""
-    return load_yaml(ExperimentConfig, path, overrides)
+    _refuse_removed(tuple(item.split("=", 1)[0].strip().split(".")) for item in overrides)
+    return load_yaml(ExperimentConfig, path, overrides, build=experiment_from_dict)
+
+
+def check_input_channels(model: ModelConfig, representation: RepresentationConfig) -> None:
+    """Raise :class:`ConfigError` when the MES has another number of channels than the network takes."""
+    if model.num_channels is not None and model.num_channels != representation.num_channels:
+        raise ConfigError(
+            f"model.num_channels={model.num_channels} but data.representation.num_channels="
+            f"{representation.num_channels}: the network takes the MES it was built for (set only the "
+            "representation's)"
+        )
+
+
+def check_pad_multiple(pad_multiple: int) -> None:
+    """Raise :class:`ConfigError` unless the data set's padding leaves the model nothing to pad (or is 1)."""
+    multiple = EVMGDispNet.size_multiple
+    if pad_multiple != 1 and pad_multiple % multiple:
+        raise ConfigError(
+            f"data.pad_multiple={pad_multiple} is not a multiple of the model's {multiple} (the model would "
+            "pad again): leave it unset, or 1 to let the model pad"
+        )
+
+
+def resolve(config: ExperimentConfig) -> ExperimentConfig:
+    """The config with everything derived filled in (see the module docstring); what a run saves.
+
+    Raises:
+        ConfigError: ``model.num_channels`` set to other than ``data.representation.num_channels``,
+            or a ``data.pad_multiple`` that is not a multiple of the model's.
+    """
+    check_input_channels(config.model, config.data.representation)
+    model = dataclasses.replace(config.model, num_channels=config.data.representation.num_channels).resolved()
+    pad_multiple = config.data.pad_multiple
+    if pad_multiple is None:
+        pad_multiple = EVMGDispNet.size_multiple
+    check_pad_multiple(pad_multiple)
+    data = dataclasses.replace(config.data, pad_multiple=pad_multiple)
+    return dataclasses.replace(config, model=model, data=data)

@@ -7,9 +7,9 @@ import os
 
 import torch
 
-from evstereo.config import ConfigError, from_dict
+from evstereo.config import ConfigError
 from evstereo.engine.checkpoint import CheckpointError, load_checkpoint, load_model_weights
-from evstereo.engine.config import ExperimentConfig
+from evstereo.engine.config import ExperimentConfig, saved_experiment
 from evstereo.models import create_model
 
 
@@ -29,7 +29,7 @@ def load_trained_model(
     """
     state = load_checkpoint(path)
     try:
-        config = from_dict(ExperimentConfig, state["config"])
+        config = saved_experiment(state["config"])
     except ConfigError as exc:
         raise CheckpointError(
             f"{path}: its config does not fit this evstereo version "

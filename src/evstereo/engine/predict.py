@@ -37,6 +37,7 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
+from evstereo.engine.config import check_input_channels
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.loading import load_trained_model
 from evstereo.io_utils import atomic_output, atomic_write_text
@@ -142,8 +143,7 @@ def predict_recording(
     output = OutputFolder(out_dir, PREDICT_OUTPUTS, force, "evstereo predict")
     model, config, _ = load_trained_model(checkpoint, torch_device, inference)
     rep = dataclasses.replace(config.data.representation, **(representation or {}))
-    if rep.num_channels != config.model.num_channels:
-        raise ValueError(f"the model takes {config.model.num_channels} MES channels, not {rep.num_channels}")
+    check_input_channels(config.model, rep)
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
     source = StereoEventSource.from_files(left_path, right_path, rectify_maps, calibration, sensor_size)
     try:

@@ -1,7 +1,7 @@
 """``submit``: a DSEC disparity benchmark submission, validated before it is zipped.
 
 Layout of the zip: ``<sequence>/<file_index:06d>.png`` for every row of every test sequence's csv,
-480x640 uint16 PNGs holding ``round(disparity * 256)``. On a tree holding DSEC's official test
+uint16 PNGs of DSEC's 480x640 (H x W) holding ``round(disparity * 256)``. On a tree holding DSEC's official test
 sequences all 12 must be present; on any other tree (a synthetic one) every test sequence found
 is written and validated the same way, and the result says it is not an official submission.
 """
@@ -24,9 +24,10 @@ from evstereo.disparity_io import write_disparity_png
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import predict_frames
 from evstereo.engine.loading import load_trained_model
+from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
 from evstereo.io_utils import atomic_output, check_output_path
 
-DSEC_SHAPE = (480, 640)
+DSEC_SHAPE = (DSEC_HEIGHT, DSEC_WIDTH)
 
 
 class SubmissionError(ValueError):

@@ -30,7 +30,7 @@ from evstereo.engine.checkpoint import (
     restore_rng_states,
     save_checkpoint,
 )
-from evstereo.engine.config import ExperimentConfig
+from evstereo.engine.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.engine.distributed import (
     DistInfo,
     any_true,
@@ -42,9 +42,10 @@ from evstereo.engine.distributed import (
 from evstereo.engine.inference import autocast, evaluate_model, to_device
 from evstereo.engine.run_dir import RunDirectory, read_metrics
 from evstereo.engine.schedule import warmup_cosine_factor
+from evstereo.engine.sync_batchnorm import convert_sync_batchnorm
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.losses import compute_loss
-from evstereo.models import create_model
+from evstereo.models import EVMGDispNet, create_model
 
 #: With a time budget (and no max_steps) the speed is measured over steps 5 to 25 of the run, and
 #: this share of the remaining time is planned for (validation and checkpoints take the rest).
@@ -86,16 +87,17 @@ class _ListSampler(Sampler):
         return len(self.indices)
 
 
-def resolve(config: ExperimentConfig) -> ExperimentConfig:
-    """The config with the model preset filled in and the loss's disparity range tied to the model."""
-    model = config.model.resolved()
-    loss = dataclasses.replace(config.loss, max_disparity=model.max_disparity)
-    if model.num_channels != config.data.representation.num_channels:
-        raise ConfigError(
-            f"model.num_channels={model.num_channels} but data.representation.num_channels="
-            f"{config.data.representation.num_channels}: the network input must match the MES"
-        )
-    return dataclasses.replace(config, model=model, loss=loss)
+def parameter_groups(model: EVMGDispNet, optim: OptimConfig) -> list[dict]:
+    """The optimizer's parameter groups: every parameter at ``optim.lr``, but those of
+    :meth:`EVMGDispNet.offset_parameters` at ``optim.offset_lr_factor`` times it (one group when
+    the factor is 1). The schedule scales every group alike."""
+    offsets = model.offset_parameters() if optim.offset_lr_factor != 1.0 else []
+    offset_ids = {id(p) for p in offsets}
+    base = [p for p in model.parameters() if id(p) not in offset_ids]
+    groups = [{"params": base, "lr": optim.lr}]
+    if offsets:
+        groups.append({"params": offsets, "lr": optim.lr * optim.offset_lr_factor})
+    return groups
 
 
 def _with_data_root(config: ExperimentConfig, data_root: str | os.PathLike | None) -> ExperimentConfig:
@@ -141,7 +143,7 @@ def prepare_run(
     paths = RunDirectory(run_dir, writer=False)
     _check_run_folder(paths, resume)
     if resume:
-        saved = _with_data_root(load_yaml(ExperimentConfig, paths.config), data_root)
+        saved = _with_data_root(load_yaml(ExperimentConfig, paths.config, build=saved_experiment), data_root)
         if config is not None:
             differences = diff(to_dict(saved), to_dict(resolve(_with_data_root(config, data_root))))
             if differences:
@@ -215,6 +217,8 @@ class _Trainer:
         # With a time budget and no max_steps the schedule's length is estimated from the measured speed.
         self.fit_schedule_to_budget = train_cfg.time_budget_s is not None and train_cfg.max_steps is None
         model = create_model(config.model).to(self.device)
+        if info.enabled and train_cfg.sync_batchnorm:
+            model = convert_sync_batchnorm(model)
         self.model = model
         self.ddp = (
             DistributedDataParallel(
@@ -225,7 +229,7 @@ class _Trainer:
         )
         optim = config.optim
         self.optimizer = torch.optim.Adam(
-            model.parameters(), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay
+            parameter_groups(model, optim), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay
         )
         self.warmup_steps = round(optim.warmup_epochs * self.steps_per_epoch)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -258,6 +262,7 @@ class _Trainer:
         """Continue from last.pt; only ``data.root`` may differ from the config it was written with."""
         last = self.paths.last
         state = load_checkpoint(last)
+        state["config"] = to_dict(saved_experiment(state["config"]))
         check_config(state, to_dict(self.config), last, ignore=("data.root",))
         load_model_weights(self.model, state, last)
         self.optimizer.load_state_dict(state["optimizer"])
@@ -376,7 +381,7 @@ class _Trainer:
         batch = expand_mes_batch(to_device(batch, self.device), self.config.model.num_channels)
         with autocast(self.device, self.config.train.amp if self.use_amp else "off"):
             outputs = self.ddp(batch)
-            loss, parts = compute_loss(outputs, batch, self.config.loss)
+            loss, parts = compute_loss(outputs, batch, self.config.loss, self.config.model.max_disparity)
         if any_true(not bool(torch.isfinite(loss.detach()).all()), self.info):
             last = self.paths.last if self.paths.last.is_file() else None
             raise TrainingDiverged(

@@ -60,7 +60,11 @@ def blosc_zstd():
 
 
 def compute_ms_to_idx(t_rel: np.ndarray) -> np.ndarray:
-    """``ms_to_idx`` for sorted relative timestamps ``t_rel`` (N,): uint64 (K,), K = t_last // 1000 + 1."""
+    """``ms_to_idx`` for sorted relative timestamps ``t_rel`` (N,): uint64 (K,), K = t_last // 1000 + 1.
+
+    >>> compute_ms_to_idx(np.array([10, 990, 1000, 1500, 3200])).tolist()  # the module's example
+    [0, 2, 4, 4]
+    """
     if len(t_rel) == 0:
         return np.zeros(0, np.uint64)
     num_ms = int(t_rel[-1]) // 1000 + 1

@@ -75,8 +75,8 @@ def read_events(
 ) -> Events:
     """Read the events of ``path`` (optionally only ``t0_us <= t < t1_us``), any supported format.
 
-    The sensor size defaults to 480 x 640 for DSEC files, to the header for ``.raw`` and to the file's
-    entries for ``.npz``.
+    The sensor size (H x W) defaults to DSEC's for DSEC files, to the header for ``.raw`` and to the
+    file's entries for ``.npz``.
     """
     path = Path(path)
     kind = _kind(path)

@@ -1,9 +1,15 @@
 """Training losses of EV-MGDispNet (paper Eq. 19-23), outside the model.
 
-:func:`compute_loss` takes the model's training outputs, the batch and a :class:`LossConfig`::
+:func:`compute_loss` takes the model's training outputs, the batch, a :class:`LossConfig` and the
+model's disparity range:
 
-    total, parts = compute_loss(model(batch), batch, LossConfig(max_disparity=48))
-    total.backward()
+>>> from evstereo.models import create_model, random_batch
+>>> model = create_model("small").train()
+>>> batch = random_batch(1, 24, 48)
+>>> total, parts = compute_loss(model(batch), batch, LossConfig(), model.config.max_disparity)
+>>> total.backward()
+>>> sorted(parts)
+['census', 'disparity', 'disparity_1_12', 'disparity_1_2', 'disparity_1_3', 'disparity_1_6', 'disparity_full', 'total']
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ class LossConfig:
     describes). ``census_sign_constant`` is ``c`` of the smooth sign ``d / sqrt(d^2 + c)``;
     ``charbonnier_eps`` the ``epsilon`` of Eq. 19. ``pyramid_weights`` weigh the five predictions
     coarse to fine (1/12, 1/6, 1/3, 1/2, full). Pixels are supervised where the ground truth is valid
-    and ``0 < d < max_disparity``; set ``max_disparity`` to the model's.
+    and ``0 < d < max_disparity``, the model's range (``ModelConfig.max_disparity``), which
+    :func:`compute_loss` takes from its caller: it is not a loss setting.
     """
 
     census_weight: float = 0.1
@@ -36,7 +43,6 @@ class LossConfig:
     census_sign_constant: float = 0.1
     charbonnier_eps: float = 1e-3
     pyramid_weights: tuple[float, float, float, float, float] = (1 / 3, 2 / 3, 1.0, 1.0, 1.0)
-    max_disparity: float = 192.0
 
     def __post_init__(self):
         self.pyramid_weights = tuple(self.pyramid_weights)
@@ -56,8 +62,6 @@ class LossConfig:
             raise ConfigError(
                 f"pyramid_weights: must be {len(PART_NAMES)} non-negative numbers, got {self.pyramid_weights!r}"
             )
-        if self.max_disparity <= 0:
-            raise ConfigError(f"max_disparity: must be > 0, got {self.max_disparity!r}")
 
 
 def supervision_mask(batch: dict[str, torch.Tensor], max_disparity: float) -> torch.Tensor:
@@ -67,7 +71,7 @@ def supervision_mask(batch: dict[str, torch.Tensor], max_disparity: float) -> to
 
 
 def compute_loss(
-    outputs: dict, batch: dict[str, torch.Tensor], config: LossConfig
+    outputs: dict, batch: dict[str, torch.Tensor], config: LossConfig, max_disparity: float
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. 23: weighted smooth-L1 over the pyramid plus ``census_weight`` times the census loss.
 
@@ -75,6 +79,7 @@ def compute_loss(
         outputs: the model's training outputs: ``pyramid``, ``pyramid_strides``, ``eaa_left``, ``eaa_right``.
         batch: with ``disparity`` (B, 1, H, W) float pixels and ``valid`` (B, 1, H, W) bool.
         config: weights and constants.
+        max_disparity: the model's disparity range; ground truth at or above it is not supervised.
 
     Returns:
         The total (0-dim, differentiable) and, for logging, detached 0-dim tensors: ``total``, ``disparity``
@@ -83,7 +88,9 @@ def compute_loss(
     """
     if "pyramid" not in outputs:
         raise KeyError("outputs have no 'pyramid': call the model in training mode (model.train())")
-    mask = supervision_mask(batch, config.max_disparity)
+    if not max_disparity > 0:
+        raise ValueError(f"max_disparity must be > 0, got {max_disparity!r}")
+    mask = supervision_mask(batch, max_disparity)
     disparity_term, errors = pyramid_loss(
         outputs["pyramid"], outputs["pyramid_strides"], batch["disparity"], mask, config.pyramid_weights
     )

@@ -172,11 +172,12 @@ def summarize(images: list[ImageErrors]) -> dict[str, DisparityErrors]:
 class MetricsTable:
     """Collects :class:`ImageErrors` and summarizes them by any grouping of sequence names.
 
-    Example::
-
-        table = MetricsTable()
-        table.add(image_errors(pred, gt, valid, "thun_01_a", 123))
-        table.grouped(city_of)  # {"Thun": {"pooled": ..., "per_image_mean": ...}, ...}
+    >>> target, valid = torch.full((2, 3), 4.0), torch.ones(2, 3, dtype=torch.bool)
+    >>> table = MetricsTable()
+    >>> table.add(image_errors(target + 1, target, valid, "thun_01_a", 0))
+    >>> table.add(image_errors(target, target, valid, "zurich_city_01_a", 100_000))
+    >>> {city: s["pooled"].mae for city, s in table.grouped(lambda name: name.split("_")[0]).items()}
+    {'thun': 1.0, 'zurich': 0.0}
     """
 
     def __init__(self) -> None:

@@ -1,9 +1,12 @@
 """EV-MGDispNet (Jiang et al., IEEE TIM 2024) in plain PyTorch.
 
-Build it by name with :func:`create_model`::
+Build it by name with :func:`create_model`; it reads ``left_mes``, ``right_mes`` (B, L, H, W) and
+``left_motion``, ``right_motion`` (B, 1, H, W) from a batch dict:
 
-    model = create_model("small", use_mga=False)
-    outputs = model({"left_mes": ..., "right_mes": ..., "left_motion": ..., "right_motion": ...})
+>>> model = create_model("small", use_mga=False).eval()
+>>> outputs = model(random_batch(1, 30, 40))  # any size: padded inside, cropped back
+>>> outputs["disparity"].shape
+torch.Size([1, 1, 30, 40])
 """
 
 from __future__ import annotations

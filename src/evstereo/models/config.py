@@ -5,10 +5,9 @@ the preset named by ``preset``, so ``{"preset": "small", "use_mga": False}`` rea
 small model without MGA. :meth:`ModelConfig.resolved` fills the ``None`` fields in; the model
 always keeps a resolved copy.
 
-Example::
-
-    config = ModelConfig(preset="small", use_mga=False).resolved()
-    config.max_disparity  # 48
+>>> config = ModelConfig(preset="small", use_mga=False).resolved()
+>>> config.max_disparity, config.use_mga, config.mga_layers
+(48, False, 1)
 """
 
 from __future__ import annotations
@@ -30,10 +29,15 @@ class ModelConfig:
     Ablations of the paper's Table 2: ``use_eaa`` (the event frame from the same UNet without
     motion-map modulation when false), ``use_mga`` (FPN features straight to the cost volume when
     false); the census loss is a loss setting (``LossConfig.census_weight``).
+
+    ``max_disparity`` is the one disparity range of a run: the cost volume's size, the range the
+    loss supervises (``0 < d < max_disparity``) and the colour scale of pictures. ``num_channels`` is
+    the MES depth L the network takes; in an experiment config it comes from
+    ``data.representation.num_channels`` (leave it unset there).
     """
 
     preset: str = "paper"
-    num_channels: int = 10
+    num_channels: int | None = None
     use_eaa: bool = True
     use_mga: bool = True
     inference: Literal["soft", "wta"] = "soft"
@@ -76,6 +80,7 @@ class ModelConfig:
 #: 48 px maximum disparity is DSEC's 192 px scaled to a 160 px wide image.
 PRESETS: dict[str, dict[str, object]] = {
     "paper": dict(
+        num_channels=10,
         max_disparity=192,
         eaa_channels=32,
         eaa_spade_hidden=32,
@@ -93,6 +98,7 @@ PRESETS: dict[str, dict[str, object]] = {
         refinement_channels=32,
     ),
     "small": dict(
+        num_channels=10,
         max_disparity=48,
         eaa_channels=4,
         eaa_spade_hidden=4,

@@ -12,7 +12,8 @@ from evstereo.models.cost import correlation_pyramid
 from evstereo.models.disparity import ESTIMATORS, soft_argmax
 from evstereo.models.eaa import EdgeAwareAggregation
 from evstereo.models.features import FeatureExtractor
-from evstereo.models.mga import MotionGuidedAttention
+from evstereo.models.mga import MotionGuidedAttention, MultiScaleDeformableAttention
+from evstereo.models.ops import ModulatedDeformConv2d
 from evstereo.models.refinement import StereoDRNetRefinement
 from evstereo.padding import apply_padding, padding_for, unpad
 
@@ -80,6 +81,18 @@ class EVMGDispNet(nn.Module):
             StereoDRNetRefinement(1, config.refinement_channels) for _ in range(2)
         )
         self.to(memory_format=CHANNELS_LAST)
+
+    def offset_parameters(self) -> list[nn.Parameter]:
+        """The parameters that predict where to sample: the offset/mask convolution of every
+        deformable convolution and the sampling-offset projection of every MGA attention layer
+        (the layers AANet and Deformable DETR train at a tenth of the learning rate)."""
+        parameters = []
+        for module in self.modules():
+            if isinstance(module, ModulatedDeformConv2d):
+                parameters += list(module.offset_mask.parameters())
+            elif isinstance(module, MultiScaleDeformableAttention):
+                parameters += list(module.sampling_offsets.parameters())
+        return parameters
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         left_mes, right_mes = batch["left_mes"], batch["right_mes"]
