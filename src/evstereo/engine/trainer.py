@@ -10,10 +10,11 @@ uninterrupted one and ends with the same weights.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -62,6 +63,16 @@ class ValidationFailed(ValueError):
     """Validation could not run (damaged validation data, say); the training state was saved first."""
 
 
+class StopReason(str, enum.Enum):
+    """Why :func:`train` returned (a run that fails raises instead)."""
+
+    FINISHED = "finished"  # the schedule's last step (epochs or max_steps)
+    TIME_BUDGET = "time budget"  # train.time_budget_s spent; last.pt saved
+
+    def __str__(self) -> str:
+        return self.value
+
+
 @dataclass
 class TrainResult:
     """What a finished (or stopped) run did."""
@@ -70,8 +81,22 @@ class TrainResult:
     steps: int
     epochs_completed: int
     best_val_mae: float
-    stopped_because: str
+    stopped_because: StopReason
     train_seconds: float
+
+
+@dataclass
+class _RunClock:
+    """Wall time of this run (without the parts before a resume) and the window of the next log record."""
+
+    first_step: int
+    start: float = field(default_factory=time.perf_counter)
+    window_start: float = field(default_factory=time.perf_counter)
+    window_samples: int = 0
+    calibration_start: float = 0.0
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
 
 
 class _ListSampler(Sampler):
@@ -291,6 +316,25 @@ class _Trainer:
         )
 
     def run(self, resume: bool) -> TrainResult:
+        self._start(resume)
+        clock = _RunClock(first_step=self.step)
+        stopped = StopReason.FINISHED
+        with self._progress_bar() as bar:
+            while self.step < self.total_steps:
+                stopped = self._train_batches(bar, clock)
+                if stopped is StopReason.TIME_BUDGET:
+                    self._checkpoint(self.paths.last)
+                    break
+                if self.batch_in_epoch >= self.steps_per_epoch:
+                    self._end_epoch()
+                elif self.step >= self.total_steps:
+                    self._save_with_validation(self.epoch)
+        return TrainResult(
+            self.paths.root, self.step, self.epoch, self.best_val_mae, stopped, clock.elapsed()
+        )
+
+    def _start(self, resume: bool) -> None:
+        """Open the run folder, restore ``last.pt`` when resuming, finish a validation left pending."""
         has_checkpoint = resume and self.paths.last.is_file()
         if self.info.is_main:
             self.paths.open()
@@ -302,74 +346,74 @@ class _Trainer:
         barrier(self.info)
         if self.validation_pending is not None:
             self._finish_pending_validation(self.validation_pending)
-        train_cfg = self.config.train
-        start = time.perf_counter()
-        stopped = "finished"
-        bar = tqdm(
+
+    def _progress_bar(self) -> tqdm:
+        return tqdm(
             total=self.total_steps,
             initial=self.step,
-            disable=not (train_cfg.progress and self.info.is_main),
+            disable=not (self.config.train.progress and self.info.is_main),
             desc=f"train {self.config.name}",
             unit="step",
             dynamic_ncols=True,
         )
-        window_start, window_samples = time.perf_counter(), 0
-        first_step = self.step
-        calibration_start = 0.0
-        try:
-            while self.step < self.total_steps:
-                for batch in self._loader():
-                    loss, parts = self._train_step(batch)
-                    self.step += 1
-                    self.batch_in_epoch += 1
-                    window_samples += self.config.train.batch_size
-                    lr = self.optimizer.param_groups[0]["lr"]
-                    bar.update(1)
-                    bar.set_postfix(loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
-                    if self.step % train_cfg.log_every_steps == 0 or self.step == self.total_steps:
-                        elapsed = time.perf_counter() - window_start
-                        self.paths.log(
-                            {
-                                "kind": "train",
-                                "step": self.step,
-                                "epoch": self.epoch,
-                                "lr": lr,
-                                "loss": loss,
-                                **parts,
-                                "samples_per_s": window_samples / max(elapsed, 1e-9),
-                                "time_s": time.perf_counter() - start,
-                            }
-                        )
-                        window_start, window_samples = time.perf_counter(), 0
-                    if train_cfg.checkpoint_every_steps and self.step % train_cfg.checkpoint_every_steps == 0:
-                        self._checkpoint(self.paths.last)
-                    elapsed = time.perf_counter() - start
-                    done = self.step - first_step
-                    if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS:
-                        calibration_start = elapsed
-                    if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS + BUDGET_CALIBRATION_STEPS:
-                        step_seconds = (elapsed - calibration_start) / BUDGET_CALIBRATION_STEPS
-                        self._fit_schedule(elapsed, step_seconds, train_cfg.time_budget_s)
-                        bar.total = self.total_steps
-                        bar.refresh()
-                    out_of_time = train_cfg.time_budget_s is not None and elapsed >= train_cfg.time_budget_s
-                    if any_true(out_of_time, self.info):
-                        stopped = "time budget"
-                        break
-                    if self.step >= self.total_steps:
-                        break
-                if stopped == "time budget":
-                    self._checkpoint(self.paths.last)
-                    break
-                if self.batch_in_epoch >= self.steps_per_epoch:
-                    self._end_epoch()
-                elif self.step >= self.total_steps:
-                    self._save_with_validation(self.epoch)
-        finally:
-            bar.close()
-        return TrainResult(
-            self.paths.root, self.step, self.epoch, self.best_val_mae, stopped, time.perf_counter() - start
+
+    def _train_batches(self, bar: tqdm, clock: _RunClock) -> StopReason:
+        """The rest of this epoch's batches, up to the end of the schedule or of the time budget."""
+        for batch in self._loader():
+            loss, parts = self._train_step(batch)
+            self.step += 1
+            self.batch_in_epoch += 1
+            clock.window_samples += self.config.train.batch_size
+            lr = self.optimizer.param_groups[0]["lr"]
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
+            self._log_step(loss, parts, lr, clock)
+            self._save_if_due()
+            if self._budget_spent(clock, bar):
+                return StopReason.TIME_BUDGET
+            if self.step >= self.total_steps:
+                break
+        return StopReason.FINISHED
+
+    def _log_step(self, loss: float, parts: dict, lr: float, clock: _RunClock) -> None:
+        """A ``train`` record every ``log_every_steps`` steps and at the last step."""
+        if self.step % self.config.train.log_every_steps and self.step != self.total_steps:
+            return
+        window = time.perf_counter() - clock.window_start
+        self.paths.log(
+            {
+                "kind": "train",
+                "step": self.step,
+                "epoch": self.epoch,
+                "lr": lr,
+                "loss": loss,
+                **parts,
+                "samples_per_s": clock.window_samples / max(window, 1e-9),
+                "time_s": clock.elapsed(),
+            }
         )
+        clock.window_start, clock.window_samples = time.perf_counter(), 0
+
+    def _save_if_due(self) -> None:
+        """``last.pt`` every ``checkpoint_every_steps`` steps (when set)."""
+        every = self.config.train.checkpoint_every_steps
+        if every and self.step % every == 0:
+            self._checkpoint(self.paths.last)
+
+    def _budget_spent(self, clock: _RunClock, bar: tqdm) -> bool:
+        """Whether the time budget is spent (on any process); fits the schedule to it once the
+        speed is measured (steps 5 to 25 of this run)."""
+        budget = self.config.train.time_budget_s
+        elapsed = clock.elapsed()
+        done = self.step - clock.first_step
+        if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS:
+            clock.calibration_start = elapsed
+        if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS + BUDGET_CALIBRATION_STEPS:
+            step_seconds = (elapsed - clock.calibration_start) / BUDGET_CALIBRATION_STEPS
+            self._fit_schedule(elapsed, step_seconds, budget)
+            bar.total = self.total_steps
+            bar.refresh()
+        return any_true(budget is not None and elapsed >= budget, self.info)
 
     def _fit_schedule(self, elapsed: float, step_seconds: float, budget_s: float) -> None:
         """Set the schedule's length to the steps that fit the rest of the time budget at the measured speed."""
