@@ -42,7 +42,7 @@ def test_splits_and_groups_of_the_synthetic_tree(tree):
 
 @pytest.mark.parametrize("split", ["train", "test"])
 def test_samples_of_the_synthetic_tree(tree, split):
-    data = DsecStereo(tree, split)
+    data = DsecStereo(tree, split, pad_multiple=24)  # as an experiment pads (the model's multiple)
     assert data.has_ground_truth  # the synthetic test sequences have ground truth too
     sample = data[0]
     assert sample["left_mes"].shape == (10, 48, 72) and sample["left_mes"].dtype == torch.float32

@@ -61,6 +61,6 @@ def read_disparity_png(path: str | os.PathLike, expected_shape: tuple[int, int] 
         )
     if expected_shape is not None and raw.shape != tuple(expected_shape):
         raise DisparityFileError(
-            f"{path}: size {raw.shape[1]}x{raw.shape[0]}, expected {expected_shape[1]}x{expected_shape[0]}"
+            f"{path}: size {raw.shape[0]}x{raw.shape[1]}, expected {expected_shape[0]}x{expected_shape[1]}"
         )
     return raw.astype(np.float32) / np.float32(DISPARITY_SCALE)
