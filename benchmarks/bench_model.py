@@ -9,6 +9,9 @@ Parts (``--parts``, comma-separated, all by default):
   gathers, BatchNorm / LayerNorm, activations, softmax, interpolation, pooling or elementwise work.
 - ``paper``: eval forward (batch 1, 480x640, ``torch.inference_mode``) of ``paper`` and of ``paper``
   without MGA, the time of each stage, and a large float32 matmul for the machine's reference rate.
+- ``mga_depth``: the MGA of ``configs/dsec.yaml`` (6 encoder layers, FFN 1024, Deformable DETR's
+  sizes) against the ``paper`` preset's (1 layer, FFN 256): eval forward at 480x640 as ``paper``,
+  the MGA stage's time, FLOPs and parameters.
 - ``small``: ``small`` eval forward (batch 1, 144x192) and a training step (batch 4, 96x128:
   forward, loss, backward, Adam step), with and without MGA.
 - ``attention``: multi-scale deformable attention at the MGA shapes of a 480x640 input (six levels
@@ -23,7 +26,7 @@ time, which contention inflates less). Peak memory comes from a fresh subprocess
 its peak resident set size (``VmHWM``) minus its resident size just before the run (inputs and
 model already built), i.e. what the computation itself allocates.
 
-    python benchmarks/bench_model.py [--parts params,flops,paper,small,attention] [--repeats 3]
+    python benchmarks/bench_model.py [--parts params,flops,paper,mga_depth,small,attention] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -338,6 +341,34 @@ def part_paper(repeats: int, threads: int | None) -> None:
     print(f"MGA adds {100 * (ratio - 1):.0f} % to the forward time ({100 * (cpu_ratio - 1):.0f} % CPU time)")
 
 
+#: The MGA of configs/dsec.yaml (the GPU-scale choice of docs/model.md).
+DSEC_MGA = {"mga_layers": 6, "mga_ffn_channels": 1024}
+
+
+def part_mga_depth(repeats: int, threads: int | None) -> None:
+    h, w = PAPER_SIZE
+    print(f"\n## MGA depth and width: paper eval forward, batch 1, {h}x{w} {load()}")
+    spec = dict(preset="paper", batch=1, height=h, width=w, mode="eval")
+    configs = {
+        "paper (MGA 1 x FFN 256)": dict(spec, overrides={}),
+        "dsec.yaml (MGA 6 x FFN 1024)": dict(spec, overrides=DSEC_MGA),
+    }
+    result = in_subprocess("model_times", threads, configs=configs, repeats=repeats)
+    for label, config in configs.items():
+        overrides = config["overrides"]
+        stage = result["stages"][label]["mga"]
+        mga_flops = flops_per_module("paper", 1, h, w, **overrides)["mga"]
+        params = count_parameters(create_model("paper", **overrides).mga)
+        print(
+            f"  {label:30s} {summary(result['times'][label])}; MGA stage {stage:.2f} s, "
+            f"{mga_flops / 1e9:.1f} GFLOP, {params / 1e6:.3f} M parameters {load()}"
+        )
+    labels = list(configs)
+    ratio = median_ratio(result["times"][labels[1]], result["times"][labels[0]])
+    cpu_ratio = median_ratio(result["times"][labels[1]], result["times"][labels[0]], "cpu")
+    print(f"  forward time x{ratio:.2f} ({cpu_ratio:.2f} in CPU time)")
+
+
 def part_small(repeats: int, threads: int | None) -> None:
     h, w = DEMO_EVAL_SIZE
     b, th, tw = DEMO_TRAIN
@@ -391,7 +422,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--parts", default="params,flops,paper,small,attention")
+    parser.add_argument("--parts", default="params,flops,paper,mga_depth,small,attention")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
@@ -407,7 +438,7 @@ def main() -> int:
     print(machine_description())
     print("[load N]: the 1-minute load average of this shared machine when a figure was printed")
     parts = args.parts.split(",")
-    unknown = set(parts) - {"params", "flops", "paper", "small", "attention"}
+    unknown = set(parts) - {"params", "flops", "paper", "mga_depth", "small", "attention"}
     if unknown:
         parser.error(f"unknown parts: {', '.join(sorted(unknown))}")
     if "params" in parts:
@@ -416,6 +447,8 @@ def main() -> int:
         part_flops()
     if "paper" in parts:
         part_paper(args.repeats, args.threads)
+    if "mga_depth" in parts:
+        part_mga_depth(args.repeats, args.threads)
     if "small" in parts:
         part_small(args.repeats, args.threads)
     if "attention" in parts:
