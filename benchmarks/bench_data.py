@@ -135,7 +135,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
         t = int(sequence.timestamps[index])
         for _ in range(repeats):
             start = time.perf_counter()
-            raw = [sequence.readers[c].read_newest(config.num_events, t) for c in cameras]
+            raw = [sequence.source.sources[c].read_newest(config.num_events, t) for c in cameras]
             stages["h5 read + decompress"].append(time.perf_counter() - start)
             start = time.perf_counter()
             lo = max(int(e.t[0]) for e in raw)
@@ -143,7 +143,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
             clipped = [e.time_window(lo, hi) for e in raw]
             stages["clip"].append(time.perf_counter() - start)
             start = time.perf_counter()
-            rectified = [sequence.lookups[c].apply(e) for c, e in zip(cameras, clipped)]
+            rectified = [sequence.source.lookups[c].apply(e) for c, e in zip(cameras, clipped)]
             stages["rectify"].append(time.perf_counter() - start)
             start = time.perf_counter()
             for e, m in zip(clipped, maps):
@@ -158,7 +158,7 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
             start = time.perf_counter()
             frame = {"left_code": reps[0][0], "right_code": reps[1][0], "left_motion": reps[0][1]}
             frame |= {"right_motion": reps[1][1], "disparity": disparity}
-            tensors, _ = pad_frame(augment(frame, dataset.config.crop, 0.5), dataset.config.pad_multiple)
+            tensors, _ = pad_frame(augment(frame, dataset.config.crop, 0.5), dataset.config.pad_multiple or 1)
             for side in cameras:
                 decode_mes(tensors[f"{side}_code"].numpy(), config.num_channels)
             stages["crop + flip + pad + expand MES"].append(time.perf_counter() - start)

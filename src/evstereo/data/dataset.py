@@ -27,7 +27,7 @@ moving it to the GPU) into the keys above.
 ``disparity`` and ``valid`` are present exactly when the split has ground truth (every training
 split; test splits of synthetic trees) — DSEC's test split has none, and then the keys are absent
 (:attr:`DsecStereo.has_ground_truth` says which). ``H, W`` is the crop size in training with
-``augment=True`` and the frame size otherwise, each padded to ``pad_multiple``; padded pixels hold no
+``augment=True`` and the frame size otherwise, each padded to ``pad_multiple`` (when set); padded pixels hold no
 events, no motion and no valid ground truth.
 
 Augmentation draws from torch's global generator (seeded per DataLoader worker by PyTorch), or,
@@ -57,8 +57,7 @@ from evstereo.data.cache import RepresentationCache
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import DatasetError
-from evstereo.data.representation import FrameRepresentation, decode_mes, expand_mes_codes
-from evstereo.data.sequence import CAMERAS
+from evstereo.data.representation import CAMERAS, FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
 
 logger = logging.getLogger(__name__)
@@ -172,30 +171,19 @@ class DsecStereo(Dataset):
     def __getitem__(self, index: int) -> dict:
         number, frame = self.locate(index)
         sequence = self.sequences[number]
-        representation = self.frame_representation(index)
-        maps = {
-            "left_code": representation.left_code,
-            "right_code": representation.right_code,
-            "left_motion": representation.left_motion,
-            "right_motion": representation.right_motion,
-        }
+        maps = self.frame_representation(index).maps()
         if self.has_ground_truth:
             maps["disparity"] = sequence.disparity(frame)
         if self.augment:
             maps = augment(
                 maps, self.config.crop, self.config.vflip_probability, self.augmentation_generator(index)
             )
-        tensors, padding = pad_frame(maps, self.config.pad_multiple)
-        num_channels = self.config.representation.num_channels
+        tensors, padding = pad_frame(maps, self.config.pad_multiple or 1)
         if self.compact_mes:
             sample = {f"{side}_mes_code": tensors[f"{side}_code"].unsqueeze(0) for side in CAMERAS}
+            sample |= {f"{side}_motion": tensors[f"{side}_motion"].unsqueeze(0) for side in CAMERAS}
         else:
-            sample = {
-                f"{side}_mes": torch.from_numpy(decode_mes(tensors[f"{side}_code"].numpy(), num_channels))
-                for side in CAMERAS
-            }
-        sample["left_motion"] = tensors["left_motion"].unsqueeze(0)
-        sample["right_motion"] = tensors["right_motion"].unsqueeze(0)
+            sample = network_tensors(tensors, self.config.representation.num_channels)
         if self.has_ground_truth:
             disparity = tensors["disparity"].unsqueeze(0)
             sample["disparity"] = disparity
@@ -217,7 +205,7 @@ class DsecStereo(Dataset):
         action = "kept with empty windows" if self.sequences[0].split_dir == "test" else "skipped"
         lines = [
             f"split {self.split!r} of {self.config.root}: {len(self.sequences)} sequences, {len(self)} frames "
-            f"of {self.width}x{self.height}, ground truth: {'yes' if self.has_ground_truth else 'no'}",
+            f"of {self.height}x{self.width}, ground truth: {'yes' if self.has_ground_truth else 'no'}",
             f"frames with no events before them: {without} ({action})",
         ]
         if self._cache is not None:

@@ -82,7 +82,7 @@ def _count_images(dataset: DsecStereo, index: int) -> tuple[np.ndarray, np.ndarr
     """Per-polarity event counts (2, H, W) of the left and right windows the network sees."""
     number, frame = dataset.locate(index)
     sequence = dataset.sequences[number]
-    left, right = sequence.windows(int(sequence.timestamps[frame]), dataset.config.representation)
+    left, right = sequence.source.windows(int(sequence.timestamps[frame]), dataset.config.representation)
     height, width = dataset.height, dataset.width
     return event_count_images(left, height, width), event_count_images(right, height, width)
 

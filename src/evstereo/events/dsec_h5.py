@@ -37,8 +37,8 @@ try:
 except ImportError:  # pragma: no cover - exercised in a subprocess test
     hdf5plugin = None
 
-DSEC_HEIGHT = 480
-DSEC_WIDTH = 640
+#: The sensor size of DSEC's event cameras (H x W), the one place the package says it.
+DSEC_HEIGHT, DSEC_WIDTH = 480, 640
 REQUIRED_KEYS = ("events/x", "events/y", "events/t", "events/p", "ms_to_idx", "t_offset")
 #: Buckets of ``ms_to_idx`` compared with the timestamps when a file is opened.
 INDEX_SAMPLES = 16
@@ -60,7 +60,11 @@ def blosc_zstd():
 
 
 def compute_ms_to_idx(t_rel: np.ndarray) -> np.ndarray:
-    """``ms_to_idx`` for sorted relative timestamps ``t_rel`` (N,): uint64 (K,), K = t_last // 1000 + 1."""
+    """``ms_to_idx`` for sorted relative timestamps ``t_rel`` (N,): uint64 (K,), K = t_last // 1000 + 1.
+
+    >>> compute_ms_to_idx(np.array([10, 990, 1000, 1500, 3200])).tolist()  # the module's example
+    [0, 2, 4, 4]
+    """
     if len(t_rel) == 0:
         return np.zeros(0, np.uint64)
     num_ms = int(t_rel[-1]) // 1000 + 1
@@ -119,7 +123,7 @@ class DsecEventReader:
 
     Args:
         path: the ``events.h5``.
-        height, width: the sensor size (DSEC: 480 x 640); events outside are dropped and counted.
+        height, width: the sensor size (default DSEC's); events outside are dropped and counted.
     """
 
     def __init__(self, path: str | os.PathLike, height: int = DSEC_HEIGHT, width: int = DSEC_WIDTH):
@@ -235,6 +239,11 @@ class DsecEventReader:
             pass
 
     # -- metadata ------------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """The file, as error messages name it (the :class:`~evstereo.events.EventSource` protocol)."""
+        return str(self.path)
+
     @property
     def t_offset(self) -> int:
         self._open()

@@ -49,7 +49,7 @@ class EventFileSummary:
             f"events      {self.num_events:,}",
             f"time        [{self.t_first_us}, {self.t_last_us}] us",
             f"duration    {self.duration_us / 1000:.1f} ms",
-            f"resolution  {self.width}x{self.height}",
+            f"resolution  {self.height}x{self.width} (H x W)",
             f"event rate  {self.rate_mev_s:.3f} Mev/s",
             f"ON events   {on}",
         ]
@@ -75,8 +75,8 @@ def read_events(
 ) -> Events:
     """Read the events of ``path`` (optionally only ``t0_us <= t < t1_us``), any supported format.
 
-    The sensor size defaults to 480 x 640 for DSEC files, to the header for ``.raw`` and to the file's
-    entries for ``.npz``.
+    The sensor size (H x W) defaults to DSEC's for DSEC files, to the header for ``.raw`` and to the
+    file's entries for ``.npz``.
     """
     path = Path(path)
     kind = _kind(path)

@@ -157,7 +157,7 @@ class EventSimulator:
         shifted = events.t + np.rint(sigma * self._rng.standard_normal(len(events))).astype(TIME_DTYPE)
         shifted = np.clip(shifted, self._t_start_us + 1, int(t_end_us))
         order = np.argsort(shifted, kind="stable")
-        return Events._trusted(
+        return Events.unchecked(
             events.x[order], events.y[order], shifted[order], events.p[order], self.height, self.width
         )
 
@@ -169,7 +169,7 @@ class EventSimulator:
     def _events(self, pixels: np.ndarray, times: np.ndarray, polarities: np.ndarray) -> Events:
         order = np.argsort(times, kind="stable")
         pixels = pixels[order]
-        return Events._trusted(
+        return Events.unchecked(
             (pixels % self.width).astype(COORD_DTYPE),
             (pixels // self.width).astype(COORD_DTYPE),
             times[order],

@@ -76,7 +76,7 @@ def merge_events(parts: list[Events]) -> Events:
     """Events of one sensor from several sources, sorted by time (stable: ties keep source order)."""
     joined = [np.concatenate([getattr(e, f) for e in parts]) for f in "xytp"]
     order = np.argsort(joined[2], kind="stable")
-    return Events._trusted(*(a[order] for a in joined), parts[0].height, parts[0].width)
+    return Events.unchecked(*(a[order] for a in joined), parts[0].height, parts[0].width)
 
 
 def simulate_sequence(
