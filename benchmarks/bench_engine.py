@@ -9,6 +9,18 @@ float32 and bfloat16 autocast, on random inputs (the GPU's speed, not the disk's
     python benchmarks/bench_engine.py [--data DIR] [--steps 30] [--workers 1]
 
 The demo data set is generated into --data when absent (about a minute).
+
+``--compare REV`` times the training step of this checkout against git revision ``REV`` instead:
+``REV`` is exported with ``git archive`` into a temporary folder and each round runs one process
+per revision, alternately (the order flips every round), each importing its own ``evstereo``.
+Each process builds ``_Trainer`` from its revision's ``configs/demo.yaml`` (so the same seed, the
+same initial weights and the same batches; see ``train_step_worker.py``), takes the first ``--batches`` batches of its loader
+into memory and times ``--steps`` calls of ``_Trainer._train_step`` after a warm-up, with
+``--threads`` torch threads (also passed as ``EVSTEREO_NUM_THREADS``). The first step's loss parts
+and gradients of the two revisions are compared. It prints every round, the medians, the median
+of the per-round ratios, the machine and the load average:
+
+    python benchmarks/bench_engine.py --compare cd86e8d [--rounds 5] [--steps 10] [--threads 1]
 """
 
 from __future__ import annotations
@@ -16,7 +28,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -115,6 +132,100 @@ def gpu_throughput(steps: int) -> list[str]:
     return lines
 
 
+def export_revision(revision: str, folder: Path) -> str:
+    """``git archive`` of ``revision`` unpacked into ``folder``; returns the commit's short hash."""
+    repo = Path(__file__).resolve().parent.parent
+    commit = subprocess.run(
+        ["git", "-C", str(repo), "rev-parse", "--short", revision], check=True, capture_output=True, text=True
+    ).stdout.strip()
+    archive = subprocess.run(["git", "-C", str(repo), "archive", commit], check=True, capture_output=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
+    return commit
+
+
+def run_compare_worker(src: Path, args, first_step: Path) -> dict:
+    spec = {
+        "src": str(src),
+        "data": str(args.data.resolve()),
+        "steps": args.steps,
+        "batches": args.batches,
+        "threads": args.threads,
+        "first_step": str(first_step),
+    }
+    env = {**os.environ, "EVSTEREO_NUM_THREADS": str(args.threads), "PYTHONPATH": str(src / "src")}
+    worker = Path(__file__).with_name("train_step_worker.py")
+    done = subprocess.run(
+        [sys.executable, str(worker), json.dumps(spec)], env=env, capture_output=True, text=True
+    )
+    if done.returncode:
+        raise RuntimeError(f"the worker for {src} failed:\n{done.stderr[-3000:]}")
+    line = next(line for line in done.stdout.splitlines() if line.startswith("RESULT "))
+    return json.loads(line.removeprefix("RESULT "))
+
+
+def first_step_differences(baseline: Path, candidate: Path) -> tuple[float, float, str]:
+    """Largest relative difference of the first step's loss, and of any parameter's gradient (and its name)."""
+    a, b = torch.load(baseline), torch.load(candidate)
+    loss = abs(a["loss"] - b["loss"]) / max(abs(a["loss"]), 1e-12)
+    if a["grads"].keys() != b["grads"].keys():
+        raise RuntimeError("the two revisions' models have different parameters")
+    worst, worst_name = 0.0, ""
+    for name, grad in a["grads"].items():
+        scale = float(grad.abs().max())
+        difference = float((grad - b["grads"][name]).abs().max()) / max(scale, 1e-12)
+        if difference > worst:
+            worst, worst_name = difference, name
+    return loss, worst, worst_name
+
+
+def compare(args) -> None:
+    print(machine_description())
+    if not (args.data / "meta.yaml").is_file():
+        print(f"generating the demo data set into {args.data} ...")
+        generate("demo", args.data, progress=False)
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "baseline").mkdir()
+        commit = export_revision(args.compare, tmp / "baseline")
+        sources = {f"baseline {commit}": tmp / "baseline", "this checkout": here}
+        print(
+            f"demo training step (small, whole 144x192 frames, batch 2), {args.threads} thread(s), "
+            f"{args.steps} steps per process after {WARMUP_STEPS} warm-up, {args.rounds} rounds; "
+            f"load average {os.getloadavg()[0]:.2f}"
+        )
+        results = {name: [] for name in sources}
+        ratios, cpu_ratios = [], []
+        for round_index in range(args.rounds):
+            order = list(sources) if round_index % 2 == 0 else list(sources)[::-1]
+            for name in order:
+                first_step = tmp / f"first_step_{list(sources).index(name)}.pt"
+                results[name].append(run_compare_worker(sources[name], args, first_step))
+            base, cand = (results[name][-1] for name in sources)
+            ratios.append(base["s_per_step"] / cand["s_per_step"])
+            cpu_ratios.append(base["cpu_s_per_step"] / cand["cpu_s_per_step"])
+            print(
+                f"round {round_index + 1}: baseline {base['s_per_step'] * 1e3:.0f} ms "
+                f"(CPU {base['cpu_s_per_step'] * 1e3:.0f}), this checkout {cand['s_per_step'] * 1e3:.0f} ms "
+                f"(CPU {cand['cpu_s_per_step'] * 1e3:.0f}): x{ratios[-1]:.2f}; load {os.getloadavg()[0]:.2f}"
+            )
+        loss, grad, grad_name = first_step_differences(tmp / "first_step_0.pt", tmp / "first_step_1.pt")
+    for name in sources:
+        wall = statistics.median(r["s_per_step"] for r in results[name])
+        cpu = statistics.median(r["cpu_s_per_step"] for r in results[name])
+        print(
+            f"{name}: median {wall * 1e3:.0f} ms per step = {1 / wall:.2f} steps/s (CPU {cpu * 1e3:.0f} ms)"
+        )
+    print(
+        f"speed-up, median of the per-round ratios: x{statistics.median(ratios):.2f} wall, "
+        f"x{statistics.median(cpu_ratios):.2f} CPU time; load average {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"first step: loss differs by {loss:.1e} (relative), gradients by at most {grad:.1e} of the "
+        f"parameter's largest gradient ({grad_name})"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/demo"), help="the demo data set")
@@ -123,7 +234,15 @@ def main() -> None:
         "--workers", type=int, default=None, help="DataLoader workers (default: the demo config's)"
     )
     parser.add_argument("--eval-frames", type=int, default=30)
+    parser.add_argument("--compare", metavar="REV", help="time the training step against git revision REV")
+    parser.add_argument("--rounds", type=int, default=5, help="--compare: processes per revision")
+    parser.add_argument("--batches", type=int, default=4, help="--compare: resident batches cycled through")
+    parser.add_argument("--threads", type=int, default=1, help="--compare: torch threads in both revisions")
     args = parser.parse_args()
+    if args.compare:
+        args.steps = 10 if args.steps == parser.get_default("steps") else args.steps
+        compare(args)
+        return
     print(machine_description())
     if not (args.data / "meta.yaml").is_file():
         print(f"generating the demo data set into {args.data} ...")

@@ -163,11 +163,17 @@ def random_attention_inputs(seed=0, spatial_shapes=((3, 4), (2, 3), (1, 2)), hea
     return value, list(spatial_shapes), locations, weights
 
 
-@pytest.mark.parametrize("queries_per_chunk", [1, 3, 4096])
-def test_ms_deform_attn_matches_explicit_loops_values_and_gradients(queries_per_chunk):
+ATTENTION_PATHS = [
+    dict(implementation="compiled"),
+    *(dict(implementation="pytorch", queries_per_chunk=chunk) for chunk in (1, 3, 4096)),
+]
+
+
+@pytest.mark.parametrize("path", ATTENTION_PATHS)
+def test_ms_deform_attn_matches_explicit_loops_values_and_gradients(path):
     value, shapes, locations, weights = random_attention_inputs()
     inputs = [t.requires_grad_() for t in (value, locations, weights)]
-    fast = ms_deform_attn(inputs[0], shapes, inputs[1], inputs[2], queries_per_chunk=queries_per_chunk)
+    fast = ms_deform_attn(inputs[0], shapes, inputs[1], inputs[2], **path)
     slow = ms_deform_attn_reference(inputs[0], shapes, inputs[1], inputs[2])
     torch.testing.assert_close(fast, slow, rtol=0, atol=1e-8)
     upstream = torch.randn_like(fast)
@@ -177,22 +183,47 @@ def test_ms_deform_attn_matches_explicit_loops_values_and_gradients(queries_per_
         torch.testing.assert_close(a, b, rtol=0, atol=1e-8, msg=f"gradient of {name}")
 
 
-def test_ms_deform_attn_passes_gradcheck():
+@pytest.mark.parametrize(
+    "path", [dict(implementation="compiled"), dict(queries_per_chunk=4, implementation="pytorch")]
+)
+def test_ms_deform_attn_passes_gradcheck(path):
     value, shapes, locations, weights = random_attention_inputs(seed=3)
     inputs = [t.requires_grad_() for t in (value, locations, weights)]
-    assert torch.autograd.gradcheck(
-        lambda v, loc, w: ms_deform_attn(v, shapes, loc, w, queries_per_chunk=4), inputs
-    )
+    assert torch.autograd.gradcheck(lambda v, loc, w: ms_deform_attn(v, shapes, loc, w, **path), inputs)
 
 
-def test_ms_deform_attn_computes_half_precision_in_float32():
+@pytest.mark.parametrize("implementation", ["compiled", "pytorch"])
+def test_ms_deform_attn_computes_half_precision_in_float32(implementation):
     value, shapes, locations, weights = (
         t.float() if torch.is_tensor(t) else t for t in random_attention_inputs()
     )
-    reference = ms_deform_attn(value, shapes, locations, weights)
-    out = ms_deform_attn(value.bfloat16(), shapes, locations.bfloat16(), weights.bfloat16())
+    reference = ms_deform_attn(value, shapes, locations, weights, implementation=implementation)
+    halves = (value.bfloat16(), shapes, locations.bfloat16(), weights.bfloat16())
+    out = ms_deform_attn(*halves, implementation=implementation)
     assert out.dtype == torch.bfloat16
     torch.testing.assert_close(out.float(), reference, rtol=0.05, atol=0.05)
+
+
+def test_ms_deform_attn_compiled_kernels_accept_strided_locations_and_keep_torch_threads():
+    value, shapes, locations, weights = (
+        t.float() if torch.is_tensor(t) else t for t in random_attention_inputs(seed=6)
+    )
+    strided = locations.permute(5, 0, 1, 2, 3, 4).contiguous().permute(1, 2, 3, 4, 5, 0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        out = ms_deform_attn(value, shapes, strided, weights, implementation="compiled")
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(threads)
+    reference = ms_deform_attn(value, shapes, locations, weights, implementation="pytorch")
+    torch.testing.assert_close(out, reference, rtol=1e-5, atol=1e-5)
+
+
+def test_ms_deform_attn_names_a_bad_implementation():
+    value, shapes, locations, weights = random_attention_inputs()
+    with pytest.raises(ValueError, match="implementation must be one of"):
+        ms_deform_attn(value, shapes, locations, weights, implementation="cuda")
 
 
 def test_ms_deform_attn_rejects_inconsistent_shapes():
@@ -203,14 +234,19 @@ def test_ms_deform_attn_rejects_inconsistent_shapes():
         ms_deform_attn(value, shapes[:2], locations, weights)
 
 
-def test_ms_deform_attn_gradient_of_one_input_alone_matches():
+@pytest.mark.parametrize("implementation", ["compiled", "pytorch"])
+def test_ms_deform_attn_gradient_of_one_input_alone_matches(implementation):
     value, shapes, locations, weights = random_attention_inputs(seed=4)
     inputs = [t.clone().requires_grad_() for t in (value, locations, weights)]
     upstream = torch.randn(2, 5, 6, dtype=torch.float64)
-    all_grads = torch.autograd.grad(ms_deform_attn(inputs[0], shapes, inputs[1], inputs[2]), inputs, upstream)
+
+    def attend(v, loc, w):
+        return ms_deform_attn(v, shapes, loc, w, implementation=implementation)
+
+    all_grads = torch.autograd.grad(attend(*inputs), inputs, upstream)
     for i in range(3):
         args = [t.detach().requires_grad_(j == i) for j, t in enumerate(inputs)]
-        (alone,) = torch.autograd.grad(ms_deform_attn(args[0], shapes, args[1], args[2]), [args[i]], upstream)
+        (alone,) = torch.autograd.grad(attend(*args), [args[i]], upstream)
         torch.testing.assert_close(alone, all_grads[i], rtol=0, atol=1e-12)
 
 

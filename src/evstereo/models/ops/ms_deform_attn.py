@@ -1,4 +1,9 @@
-"""Multi-scale deformable attention (Deformable DETR), in plain PyTorch.
+"""Multi-scale deformable attention (Deformable DETR): compiled CPU kernels and a plain-PyTorch path.
+
+On the CPU (eager mode) the work goes to the numba kernels of :mod:`ms_deform_attn_cpu`: one loop
+over the samples of each (item, head) plane, forward and backward, without temporaries. Elsewhere
+(CUDA, tracing, ``torch.compile``) it takes the PyTorch path described next; both are tested
+against an explicit loop.
 
 Each query, in each head, reads ``P`` points on each of ``L`` feature levels by bilinear interpolation
 and sums them with its attention weights. The straightforward formulation (one ``grid_sample`` per
@@ -18,12 +23,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+
+from evstereo.models.ops import ms_deform_attn_cpu
 
 #: Queries handled at once: keeps the per-chunk index and weight tensors (``chunk * M * L * P * 4``
 #: entries) within the CPU caches without too many calls.
 DEFAULT_QUERIES_PER_CHUNK = 4096
+IMPLEMENTATIONS = ("auto", "compiled", "pytorch")
 _BILINEAR, _ZEROS = 0, 0  # grid_sampler_2d_backward's interpolation and padding codes
 
 
@@ -33,6 +42,7 @@ def ms_deform_attn(
     sampling_locations: torch.Tensor,
     attention_weights: torch.Tensor,
     queries_per_chunk: int = DEFAULT_QUERIES_PER_CHUNK,
+    implementation: str = "auto",
 ) -> torch.Tensor:
     """Sum, per query and head, of bilinear samples of ``value`` weighted by ``attention_weights``.
 
@@ -44,7 +54,10 @@ def ms_deform_attn(
             ``(0, 0)`` is the top-left corner of the top-left pixel, pixel centres lie at
             ``((i + 0.5) / W_l, (j + 0.5) / H_l)``. Points outside read zeros.
         attention_weights: (N, Lq, M, L, P).
-        queries_per_chunk: queries per gather call (memory / speed trade-off only).
+        queries_per_chunk: queries per gather call of the PyTorch path (memory / speed trade-off only).
+        implementation: ``"compiled"`` (numba kernels, CPU only), ``"pytorch"`` (gathers and
+            ``grid_sample`` backward, any device, traceable) or ``"auto"``: compiled for eager CPU
+            calls, PyTorch on other devices and while tracing, scripting or compiling.
 
     Returns:
         (N, Lq, M * Dh), heads concatenated, in ``value``'s dtype; differentiable in ``value``,
@@ -65,7 +78,23 @@ def ms_deform_attn(
         )
     if queries_per_chunk < 1:
         raise ValueError(f"queries_per_chunk must be >= 1, got {queries_per_chunk}")
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(
+            f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
+        )
+    if implementation == "auto":
+        implementation = "compiled" if _compiled_kernels_apply(value) else "pytorch"
+    elif implementation == "compiled" and value.device.type != "cpu":
+        raise ValueError(f"the compiled implementation runs on the CPU only, not on {value.device}")
     compute_dtype = torch.float32 if value.dtype in (torch.float16, torch.bfloat16) else value.dtype
+    if implementation == "compiled":
+        out = _CompiledDeformableAttention.apply(
+            value.to(compute_dtype).contiguous(),
+            spatial_shapes,
+            sampling_locations.to(compute_dtype),
+            attention_weights.to(compute_dtype),
+        )
+        return out.view(n, num_queries, heads * head_dim).to(value.dtype)
     layout = _Layout(
         spatial_shapes, heads, points, num_queries, queries_per_chunk, value.device, compute_dtype
     )
@@ -76,6 +105,34 @@ def ms_deform_attn(
         layout,
     )
     return out.view(n, num_queries, heads * head_dim).to(value.dtype)
+
+
+def _compiled_kernels_apply(value: torch.Tensor) -> bool:
+    """The numba kernels serve eager CPU calls; CUDA, tracing and compilation take the PyTorch path."""
+    return (
+        value.device.type == "cpu"
+        and not torch.jit.is_tracing()
+        and not torch.jit.is_scripting()
+        and not torch.compiler.is_compiling()
+    )
+
+
+class _CompiledDeformableAttention(torch.autograd.Function):
+    """The numba kernels (:mod:`ms_deform_attn_cpu`) as an autograd function: -> (N, Lq, M, Dh)."""
+
+    @staticmethod
+    def forward(ctx, value, spatial_shapes, locations, weights):
+        shapes = torch.tensor(spatial_shapes, dtype=torch.long).numpy()
+        starts = np.concatenate(([0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]))
+        ctx.save_for_backward(value, locations, weights)
+        ctx.levels = shapes, starts
+        return ms_deform_attn_cpu.forward(value, shapes, starts, locations, weights)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        value, locations, weights = ctx.saved_tensors
+        grads = ms_deform_attn_cpu.backward(value, *ctx.levels, locations, weights, grad_out.contiguous())
+        return grads[0], None, grads[1], grads[2]
 
 
 def _bordered_table(value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int]]) -> torch.Tensor:

@@ -1,0 +1,161 @@
+"""Compiled CPU kernels of multi-scale deformable attention (numba), forward and backward.
+
+One loop nest per (item, head) plane: every query of the plane reads its ``L * P`` bilinear samples
+straight from the channel-last value rows and accumulates them with its attention weight; nothing
+per sample is materialised. The backward pass walks the same samples once, scattering the value
+gradient into the plane's rows (no two planes share a row, so planes run in parallel without
+conflicts) and reading the four corner rows for the gradients of the weights and locations.
+
+Conventions are :func:`evstereo.models.ops.ms_deform_attn`'s: locations ``(x, y)`` normalised to
+[0, 1] (pixel ``i`` of a level of width ``W`` is centred at ``(i + 0.5) / W``), zeros outside a
+level, and the gradient of a sample exactly on a pixel boundary taken from the cell it falls in
+(``floor``), as ``grid_sample`` and autograd through an explicit bilinear formula do.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import numba
+import numpy as np
+import torch
+
+
+def forward(value, level_shapes, level_starts, locations, weights):
+    """(N, S, M, Dh), (L, 2) int64, (L,) int64, (N, Q, M, L, P, 2), (N, Q, M, L, P) -> (N, Q, M, Dh)."""
+    n, q, heads = weights.shape[:3]
+    out = torch.empty((n, q, heads, value.shape[-1]), dtype=value.dtype)
+    with _torch_thread_count():
+        _forward_kernel(
+            value.detach().numpy(),
+            level_shapes,
+            level_starts,
+            locations.detach().numpy(),
+            weights.detach().numpy(),
+            out.numpy(),
+        )
+    return out
+
+
+def backward(value, level_shapes, level_starts, locations, weights, grad_out):
+    """The gradients of :func:`forward` for ``grad_out`` (N, Q, M, Dh): value, locations, weights."""
+    grad_value = torch.zeros_like(value, memory_format=torch.contiguous_format)
+    grad_locations = torch.empty(locations.shape, dtype=locations.dtype)
+    grad_weights = torch.empty(weights.shape, dtype=weights.dtype)
+    with _torch_thread_count():
+        _backward_kernel(
+            value.detach().numpy(),
+            level_shapes,
+            level_starts,
+            locations.detach().numpy(),
+            weights.detach().numpy(),
+            grad_out.detach().numpy(),
+            grad_value.numpy(),
+            grad_locations.numpy(),
+            grad_weights.numpy(),
+        )
+    return grad_value, grad_locations, grad_weights
+
+
+@contextlib.contextmanager
+def _torch_thread_count():
+    """Run numba's parallel loops on torch's thread count, and leave torch's as it was.
+
+    With the OpenMP threading layer numba and torch share one runtime: a parallel launch sets its
+    thread count to numba's, which would otherwise silently change torch's.
+    """
+    threads = torch.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell(coordinate, size):
+    """Pixel coordinate of a normalised one: (index of the cell's low corner, position in the cell)."""
+    pixel = coordinate * size - 0.5
+    low = math.floor(pixel)
+    return np.int64(low), pixel - low
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _forward_kernel(value, level_shapes, level_starts, locations, weights, out):
+    n, q, heads, levels, points = weights.shape
+    head_dim = value.shape[3]
+    for plane in numba.prange(n * heads):
+        b = plane // heads
+        m = plane % heads
+        acc = np.empty(head_dim, value.dtype)
+        for query in range(q):
+            acc[:] = 0
+            for level in range(levels):
+                height = level_shapes[level, 0]
+                width = level_shapes[level, 1]
+                start = level_starts[level]
+                for point in range(points):
+                    weight = weights[b, query, m, level, point]
+                    x0, fx = _cell(locations[b, query, m, level, point, 0], width)
+                    y0, fy = _cell(locations[b, query, m, level, point, 1], height)
+                    for dy in range(2):
+                        y = y0 + dy
+                        if y < 0 or y >= height:
+                            continue
+                        wy = weight * (fy if dy else 1 - fy)
+                        for dx in range(2):
+                            x = x0 + dx
+                            if x < 0 or x >= width:
+                                continue
+                            corner = wy * (fx if dx else 1 - fx)
+                            row = start + y * width + x
+                            for c in range(head_dim):
+                                acc[c] += corner * value[b, row, m, c]
+            out[b, query, m, :] = acc
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _backward_kernel(
+    value, level_shapes, level_starts, locations, weights, grad_out, grad_value, grad_locations, grad_weights
+):
+    n, q, heads, levels, points = weights.shape
+    head_dim = value.shape[3]
+    for plane in numba.prange(n * heads):
+        b = plane // heads
+        m = plane % heads
+        grad = np.empty(head_dim, value.dtype)
+        dots = np.empty(4, value.dtype)  # <corner row, grad> for corners (y0,x0), (y0,x1), (y1,x0), (y1,x1)
+        for query in range(q):
+            grad[:] = grad_out[b, query, m, :]
+            for level in range(levels):
+                height = level_shapes[level, 0]
+                width = level_shapes[level, 1]
+                start = level_starts[level]
+                for point in range(points):
+                    weight = weights[b, query, m, level, point]
+                    x0, fx = _cell(locations[b, query, m, level, point, 0], width)
+                    y0, fy = _cell(locations[b, query, m, level, point, 1], height)
+                    for dy in range(2):
+                        y = y0 + dy
+                        wy = fy if dy else 1 - fy
+                        for dx in range(2):
+                            x = x0 + dx
+                            dot = 0.0
+                            if 0 <= y < height and 0 <= x < width:
+                                corner = weight * wy * (fx if dx else 1 - fx)
+                                row = start + y * width + x
+                                for c in range(head_dim):
+                                    dot += value[b, row, m, c] * grad[c]
+                                    grad_value[b, row, m, c] += corner * grad[c]
+                            dots[2 * dy + dx] = dot
+                    grad_weights[b, query, m, level, point] = (1 - fy) * (
+                        (1 - fx) * dots[0] + fx * dots[1]
+                    ) + fy * ((1 - fx) * dots[2] + fx * dots[3])
+                    grad_locations[b, query, m, level, point, 0] = (
+                        weight * width * ((1 - fy) * (dots[1] - dots[0]) + fy * (dots[3] - dots[2]))
+                    )
+                    grad_locations[b, query, m, level, point, 1] = (
+                        weight * height * ((1 - fx) * (dots[2] - dots[0]) + fx * (dots[3] - dots[1]))
+                    )
