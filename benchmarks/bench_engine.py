@@ -163,19 +163,27 @@ def run_compare_worker(src: Path, args, first_step: Path) -> dict:
     return json.loads(line.removeprefix("RESULT "))
 
 
-def first_step_differences(baseline: Path, candidate: Path) -> tuple[float, float, str]:
-    """Largest relative difference of the first step's loss, and of any parameter's gradient (and its name)."""
+def first_step_differences(baseline: Path, candidate: Path) -> tuple[float, float, float, str]:
+    """How far the candidate's first step is from the baseline's, relative to the baseline's.
+
+    Returns the loss's relative difference, that of the whole gradient (all parameters, L2), and
+    the largest per-parameter one (L2) with its parameter's name; parameters whose gradient is
+    float noise in exact arithmetic (below 1e-6 of the largest parameter's norm, e.g. the bias
+    of a convolution that a BatchNorm follows) are left out of the last.
+    """
     a, b = torch.load(baseline), torch.load(candidate)
-    loss = abs(a["loss"] - b["loss"]) / max(abs(a["loss"]), 1e-12)
     if a["grads"].keys() != b["grads"].keys():
         raise RuntimeError("the two revisions' models have different parameters")
+    loss = abs(a["loss"] - b["loss"]) / max(abs(a["loss"]), 1e-12)
+    norms = {name: float(grad.norm()) for name, grad in a["grads"].items()}
+    differences = {name: float((grad - b["grads"][name]).norm()) for name, grad in a["grads"].items()}
+    total = sum(d * d for d in differences.values()) ** 0.5 / sum(n * n for n in norms.values()) ** 0.5
+    floor = 1e-6 * max(norms.values())
     worst, worst_name = 0.0, ""
-    for name, grad in a["grads"].items():
-        scale = float(grad.abs().max())
-        difference = float((grad - b["grads"][name]).abs().max()) / max(scale, 1e-12)
-        if difference > worst:
-            worst, worst_name = difference, name
-    return loss, worst, worst_name
+    for name, norm in norms.items():
+        if norm > floor and differences[name] / norm > worst:
+            worst, worst_name = differences[name] / norm, name
+    return loss, total, worst, worst_name
 
 
 def compare(args) -> None:
@@ -209,7 +217,9 @@ def compare(args) -> None:
                 f"(CPU {base['cpu_s_per_step'] * 1e3:.0f}), this checkout {cand['s_per_step'] * 1e3:.0f} ms "
                 f"(CPU {cand['cpu_s_per_step'] * 1e3:.0f}): x{ratios[-1]:.2f}; load {os.getloadavg()[0]:.2f}"
             )
-        loss, grad, grad_name = first_step_differences(tmp / "first_step_0.pt", tmp / "first_step_1.pt")
+        loss, grad, worst, worst_name = first_step_differences(
+            tmp / "first_step_0.pt", tmp / "first_step_1.pt"
+        )
     for name in sources:
         wall = statistics.median(r["s_per_step"] for r in results[name])
         cpu = statistics.median(r["cpu_s_per_step"] for r in results[name])
@@ -221,8 +231,9 @@ def compare(args) -> None:
         f"x{statistics.median(cpu_ratios):.2f} CPU time; load average {os.getloadavg()[0]:.2f}"
     )
     print(
-        f"first step: loss differs by {loss:.1e} (relative), gradients by at most {grad:.1e} of the "
-        f"parameter's largest gradient ({grad_name})"
+        f"first step, this checkout against the baseline: loss differs by {loss:.1e} (relative), the "
+        f"gradient by {grad:.1e} (relative L2 over all parameters), at most {worst:.1e} for one "
+        f"parameter ({worst_name})"
     )
 
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from evstereo.models.mga import reference_points
 from evstereo.models.ops import ModulatedDeformConv2d, modulated_deform_conv2d, ms_deform_attn
 
 
@@ -266,3 +267,26 @@ def test_deform_conv_computes_half_precision_in_float32():
     out = modulated_deform_conv2d(*halves, **op_kwargs(case))
     assert out.dtype == torch.bfloat16
     torch.testing.assert_close(out.float(), reference, rtol=0.05, atol=0.3)
+
+
+def test_ms_deform_attn_paths_agree_on_samples_at_pixel_centres():
+    """At initialisation every sample lies on a pixel centre, where bilinear sampling has a kink:
+    both paths must pick the same cell (grid_sample's arithmetic), or their location gradients differ."""
+    shapes = [(12, 16), (6, 8), (3, 4)]
+    heads, levels, points, head_dim = 4, len(shapes), 2, 8
+    gen = torch.Generator().manual_seed(7)
+    references = torch.cat([reference_points(h, w) for h, w in shapes])
+    queries = references.shape[0]
+    pixels = torch.randint(-2, 3, (1, queries, heads, levels, points, 2), generator=gen).float()
+    per_pixel = torch.tensor([[1 / w, 1 / h] for h, w in shapes]).view(1, 1, 1, levels, 1, 2)
+    locations = (references.view(1, queries, 1, 1, 1, 2) + pixels * per_pixel).expand(2, -1, -1, -1, -1, -1)
+    value = torch.randn(2, sum(h * w for h, w in shapes), heads, head_dim, generator=gen)
+    weights = torch.rand(2, queries, heads, levels, points, generator=gen)
+    upstream = torch.randn(2, queries, heads * head_dim, generator=gen)
+    results = []
+    for implementation in ("compiled", "pytorch"):
+        inputs = [t.clone().requires_grad_() for t in (value, locations, weights)]
+        out = ms_deform_attn(inputs[0], shapes, inputs[1], inputs[2], implementation=implementation)
+        results.append([out, *torch.autograd.grad(out, inputs, upstream)])
+    for name, a, b in zip(("output", "value", "locations", "weights"), *results):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5 * float(b.detach().abs().max()), msg=name)

@@ -15,7 +15,6 @@ level, and the gradient of a sample exactly on a pixel boundary taken from the c
 from __future__ import annotations
 
 import contextlib
-import math
 
 import numba
 import numpy as np
@@ -74,11 +73,22 @@ def _torch_thread_count():
             torch.set_num_threads(threads)
 
 
+# Constants as float32: exact in both float32 and float64, and they keep float32 arithmetic float32.
+_ZERO, _HALF, _ONE, _TWO = (np.float32(v) for v in (0.0, 0.5, 1.0, 2.0))
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _cell(coordinate, size):
-    """Pixel coordinate of a normalised one: (index of the cell's low corner, position in the cell)."""
-    pixel = coordinate * size - 0.5
-    low = math.floor(pixel)
+    """Pixel coordinate of a normalised one: (index of the cell's low corner, position in the cell).
+
+    The arithmetic is ``grid_sample``'s, operation for operation (``g = 2 x - 1``, then
+    ``(g + 1) * size / 2 - 1/2``), in the input's precision: a sample that lies on a pixel
+    boundary (at initialisation every sample lies on a pixel centre) falls in the same cell, and
+    gets the same one-sided gradient, as with ``grid_sample``.
+    """
+    grid = coordinate * _TWO - _ONE
+    pixel = (grid + _ONE) * (np.float32(size) * _HALF) - _HALF
+    low = np.floor(pixel)
     return np.int64(low), pixel - low
 
 
@@ -91,7 +101,7 @@ def _forward_kernel(value, level_shapes, level_starts, locations, weights, out):
         m = plane % heads
         acc = np.empty(head_dim, value.dtype)
         for query in range(q):
-            acc[:] = 0
+            acc[:] = _ZERO
             for level in range(levels):
                 height = level_shapes[level, 0]
                 width = level_shapes[level, 1]
@@ -104,12 +114,12 @@ def _forward_kernel(value, level_shapes, level_starts, locations, weights, out):
                         y = y0 + dy
                         if y < 0 or y >= height:
                             continue
-                        wy = weight * (fy if dy else 1 - fy)
+                        wy = weight * (fy if dy else _ONE - fy)
                         for dx in range(2):
                             x = x0 + dx
                             if x < 0 or x >= width:
                                 continue
-                            corner = wy * (fx if dx else 1 - fx)
+                            corner = wy * (fx if dx else _ONE - fx)
                             row = start + y * width + x
                             for c in range(head_dim):
                                 acc[c] += corner * value[b, row, m, c]
@@ -139,12 +149,12 @@ def _backward_kernel(
                     y0, fy = _cell(locations[b, query, m, level, point, 1], height)
                     for dy in range(2):
                         y = y0 + dy
-                        wy = fy if dy else 1 - fy
+                        wy = fy if dy else _ONE - fy
                         for dx in range(2):
                             x = x0 + dx
                             dot = 0.0
                             if 0 <= y < height and 0 <= x < width:
-                                corner = weight * wy * (fx if dx else 1 - fx)
+                                corner = weight * wy * (fx if dx else _ONE - fx)
                                 row = start + y * width + x
                                 for c in range(head_dim):
                                     dot += value[b, row, m, c] * grad[c]
