@@ -82,7 +82,7 @@ def ranged_functions():
 
 
 def make_step(model, batch, loss_config, amp: str):
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, weight_decay=1e-4)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, weight_decay=1e-4, fused=True)
     device = torch.device("cpu")
 
     def step():

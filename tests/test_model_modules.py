@@ -8,11 +8,16 @@ import pytest
 import torch
 
 from evstereo.models.aggregation import AdaptiveAggregation
-from evstereo.models.cost import correlation_volume
+from evstereo.models.cost import correlation_volume, sliced_correlation_volume
 from evstereo.models.disparity import soft_argmax, winner_take_all
 from evstereo.models.eaa import EdgeAwareAggregation
 from evstereo.models.features import FeatureExtractor
-from evstereo.models.mga import MotionGuidedAttention, reference_points, sine_position_embedding
+from evstereo.models.mga import (
+    MotionGuidedAttention,
+    reference_points,
+    sine_position_embedding,
+    softmax_last_dim,
+)
 from evstereo.models.refinement import StereoDRNetRefinement
 from evstereo.models.warp import warp_right_to_left
 
@@ -119,6 +124,33 @@ def test_correlation_volume_is_eq16():
         for x in range(7):
             expected = (left[..., x] * right[..., x - d]).mean(1) if x >= d else torch.zeros(2, 4)
             torch.testing.assert_close(volume[:, d, :, x], expected)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_correlation_kernels_match_the_sliced_formulation_values_and_gradients(channels_last):
+    gen = torch.Generator().manual_seed(1)
+    left, right = (torch.randn(2, 5, 3, 6, generator=gen, dtype=torch.float64) for _ in range(2))
+    if channels_last:
+        left, right = (x.contiguous(memory_format=torch.channels_last) for x in (left, right))
+    inputs = [x.requires_grad_() for x in (left, right)]
+    upstream = torch.randn(2, 8, 3, 6, generator=gen, dtype=torch.float64)  # 8 candidates > width 6
+    fast = correlation_volume(*inputs, 8)
+    slow = sliced_correlation_volume(*inputs, 8)
+    torch.testing.assert_close(fast, slow, rtol=0, atol=1e-12)
+    for a, b in zip(torch.autograd.grad(fast, inputs, upstream), torch.autograd.grad(slow, inputs, upstream)):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-12)
+
+
+def test_softmax_last_dim_is_softmax_values_and_gradients():
+    gen = torch.Generator().manual_seed(2)
+    x = (
+        torch.randn(3, 4, 12, generator=gen, dtype=torch.float64) * 30
+    ).requires_grad_()  # exp would overflow
+    upstream = torch.randn(3, 4, 12, generator=gen, dtype=torch.float64)
+    fast, slow = softmax_last_dim(x), x.softmax(-1)
+    torch.testing.assert_close(fast, slow, rtol=0, atol=1e-14)
+    (fast_grad,), (slow_grad,) = (torch.autograd.grad(y, [x], upstream) for y in (fast, slow))
+    torch.testing.assert_close(fast_grad, slow_grad, rtol=0, atol=1e-14)
 
 
 def test_adaptive_aggregation_keeps_the_three_shapes():

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from evstereo.models.ops import ms_deform_attn_cpu
+from evstereo.models.ops.compiled import kernels_apply
 
 #: Queries handled at once: keeps the per-chunk index and weight tensors (``chunk * M * L * P * 4``
 #: entries) within the CPU caches without too many calls.
@@ -82,39 +83,20 @@ def ms_deform_attn(
         raise ValueError(
             f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
         )
-    if implementation == "auto":
-        implementation = "compiled" if _compiled_kernels_apply(value) else "pytorch"
-    elif implementation == "compiled" and value.device.type != "cpu":
-        raise ValueError(f"the compiled implementation runs on the CPU only, not on {value.device}")
     compute_dtype = torch.float32 if value.dtype in (torch.float16, torch.bfloat16) else value.dtype
+    inputs = [t.to(compute_dtype) for t in (value, sampling_locations, attention_weights)]
+    if implementation == "auto":
+        implementation = "compiled" if kernels_apply(*inputs) else "pytorch"
+    elif implementation == "compiled" and not kernels_apply(*inputs):
+        raise ValueError(f"the compiled implementation takes eager CPU tensors, not {value.device} ones")
     if implementation == "compiled":
-        out = _CompiledDeformableAttention.apply(
-            value.to(compute_dtype).contiguous(),
-            spatial_shapes,
-            sampling_locations.to(compute_dtype),
-            attention_weights.to(compute_dtype),
+        out = _CompiledDeformableAttention.apply(inputs[0].contiguous(), spatial_shapes, *inputs[1:])
+    else:
+        layout = _Layout(
+            spatial_shapes, heads, points, num_queries, queries_per_chunk, value.device, compute_dtype
         )
-        return out.view(n, num_queries, heads * head_dim).to(value.dtype)
-    layout = _Layout(
-        spatial_shapes, heads, points, num_queries, queries_per_chunk, value.device, compute_dtype
-    )
-    out = _DeformableAttention.apply(
-        value.to(compute_dtype),
-        sampling_locations.to(compute_dtype),
-        attention_weights.to(compute_dtype),
-        layout,
-    )
+        out = _DeformableAttention.apply(*inputs, layout)
     return out.view(n, num_queries, heads * head_dim).to(value.dtype)
-
-
-def _compiled_kernels_apply(value: torch.Tensor) -> bool:
-    """The numba kernels serve eager CPU calls; CUDA, tracing and compilation take the PyTorch path."""
-    return (
-        value.device.type == "cpu"
-        and not torch.jit.is_tracing()
-        and not torch.jit.is_scripting()
-        and not torch.compiler.is_compiling()
-    )
 
 
 class _CompiledDeformableAttention(torch.autograd.Function):

@@ -14,18 +14,18 @@ level, and the gradient of a sample exactly on a pixel boundary taken from the c
 
 from __future__ import annotations
 
-import contextlib
-
 import numba
 import numpy as np
 import torch
+
+from evstereo.models.ops.compiled import torch_threads
 
 
 def forward(value, level_shapes, level_starts, locations, weights):
     """(N, S, M, Dh), (L, 2) int64, (L,) int64, (N, Q, M, L, P, 2), (N, Q, M, L, P) -> (N, Q, M, Dh)."""
     n, q, heads = weights.shape[:3]
     out = torch.empty((n, q, heads, value.shape[-1]), dtype=value.dtype)
-    with _torch_thread_count():
+    with torch_threads():
         _forward_kernel(
             value.detach().numpy(),
             level_shapes,
@@ -42,7 +42,7 @@ def backward(value, level_shapes, level_starts, locations, weights, grad_out):
     grad_value = torch.zeros_like(value, memory_format=torch.contiguous_format)
     grad_locations = torch.empty(locations.shape, dtype=locations.dtype)
     grad_weights = torch.empty(weights.shape, dtype=weights.dtype)
-    with _torch_thread_count():
+    with torch_threads():
         _backward_kernel(
             value.detach().numpy(),
             level_shapes,
@@ -55,22 +55,6 @@ def backward(value, level_shapes, level_starts, locations, weights, grad_out):
             grad_weights.numpy(),
         )
     return grad_value, grad_locations, grad_weights
-
-
-@contextlib.contextmanager
-def _torch_thread_count():
-    """Run numba's parallel loops on torch's thread count, and leave torch's as it was.
-
-    With the OpenMP threading layer numba and torch share one runtime: a parallel launch sets its
-    thread count to numba's, which would otherwise silently change torch's.
-    """
-    threads = torch.get_num_threads()
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    try:
-        yield
-    finally:
-        if torch.get_num_threads() != threads:
-            torch.set_num_threads(threads)
 
 
 # Constants as float32: exact in both float32 and float64, and they keep float32 arithmetic float32.

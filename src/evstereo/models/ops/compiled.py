@@ -1,0 +1,41 @@
+"""What the compiled (numba) CPU kernels of the model share: when they apply, and their threads.
+
+The kernels serve eager calls on CPU tensors of float32 or float64; CUDA tensors, other dtypes and
+calls made while tracing, scripting or ``torch.compile``-ing take the PyTorch formulation beside
+each kernel (which is also what the tests compare the kernels against).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numba
+import torch
+
+DTYPES = (torch.float32, torch.float64)
+
+
+def kernels_apply(*tensors: torch.Tensor) -> bool:
+    """True when the compiled kernels can take these tensors (CPU, float32/64, eager mode)."""
+    return (
+        all(t.device.type == "cpu" and t.dtype in DTYPES for t in tensors)
+        and not torch.jit.is_tracing()
+        and not torch.jit.is_scripting()
+        and not torch.compiler.is_compiling()
+    )
+
+
+@contextlib.contextmanager
+def torch_threads():
+    """Run numba's parallel loops on torch's thread count, and leave torch's as it was.
+
+    With the OpenMP threading layer numba and torch share one runtime: a parallel launch sets its
+    thread count to numba's, which would otherwise silently change torch's.
+    """
+    threads = torch.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
