@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
 from evstereo.losses import LossConfig, compute_loss
 from evstereo.models import create_model, random_batch
+from evstereo.models.ops import compiled
 
 VARIANTS = {
     "full": {},
@@ -163,3 +166,42 @@ def test_random_batch_follows_the_input_contract_and_its_seed():
     assert batch["valid"].dtype == torch.bool and 0.4 < batch["valid"].float().mean() < 0.6
     again = random_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
     assert all(torch.equal(batch[k], again[k]) for k in batch)
+
+
+def test_compiled_cpu_kernels_leave_the_training_step_unchanged():
+    """Outputs, loss, gradients and BatchNorm statistics of one training step with the compiled
+    kernels (deformable attention, correlation, BatchNorm) equal those of the plain-PyTorch paths,
+    within float32 rounding (the model computes its disparities in float32 whatever its dtype)."""
+    torch.manual_seed(0)
+    model = create_model("small").train()
+    with torch.no_grad():  # offsets and weights off their initial values, so samples leave pixel centres
+        model.mga.layers[0].attention.sampling_offsets.weight.normal_(0, 0.3)
+        model.mga.layers[0].attention.attention_weights.weight.normal_(0, 0.3)
+    reference_model = copy.deepcopy(model)
+    batch = small_batch(2, 48, 72)
+    config = LossConfig(max_disparity=model.config.max_disparity)
+
+    def step(network):
+        outputs = network(batch)
+        loss, _ = compute_loss(outputs, batch, config)
+        loss.backward()
+        return [loss, outputs["disparity"], outputs["eaa_left"], *outputs["pyramid"]]
+
+    fast = step(model)
+    with compiled.disabled():
+        slow = step(reference_model)
+    for a, b in zip(fast, slow):
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4)
+    for (name, a), b in zip(model.named_buffers(), reference_model.buffers()):
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5, msg=name)
+    # float32 rounding alone moves these gradients: scaling one input by (1 + 1e-7) changes the whole
+    # gradient by about 2e-3 (relative L2) and single small parameters' by up to 5 %.
+    pairs = [
+        (name, a.grad, b.grad) for (name, a), b in zip(model.named_parameters(), reference_model.parameters())
+    ]
+    total = sum(float((a - b).norm()) ** 2 for _, a, b in pairs) ** 0.5
+    assert total < 1e-2 * sum(float(b.norm()) ** 2 for _, _, b in pairs) ** 0.5
+    largest = max(float(b.norm()) for _, _, b in pairs)
+    for name, a, b in pairs:
+        if float(b.norm()) > 1e-4 * largest:  # not float noise in exact arithmetic
+            assert float((a - b).norm()) < 0.2 * float(b.norm()), name

@@ -13,16 +13,29 @@ import numba
 import torch
 
 DTYPES = (torch.float32, torch.float64)
+_enabled = True
 
 
 def kernels_apply(*tensors: torch.Tensor) -> bool:
     """True when the compiled kernels can take these tensors (CPU, float32/64, eager mode)."""
     return (
-        all(t.device.type == "cpu" and t.dtype in DTYPES for t in tensors)
+        _enabled
+        and all(t.device.type == "cpu" and t.dtype in DTYPES for t in tensors)
         and not torch.jit.is_tracing()
         and not torch.jit.is_scripting()
         and not torch.compiler.is_compiling()
     )
+
+
+@contextlib.contextmanager
+def disabled():
+    """Within this block every operator takes its PyTorch formulation (tests, comparisons)."""
+    global _enabled
+    saved, _enabled = _enabled, False
+    try:
+        yield
+    finally:
+        _enabled = saved
 
 
 @contextlib.contextmanager
