@@ -9,6 +9,7 @@ PyTorch. Both are tested equal.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -51,32 +52,23 @@ def batch_norm_act(
 class _CompiledBatchNormAct(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, running_mean, running_var, momentum, eps, slope):
-        kernels = batch_norm_cpu
         channels = x.shape[1]
-        count = x.numel() // channels
-        width = kernels.tile_width(channels, count)
-        rows = kernels.rows(x, width)
-        shift = x.detach()[0, :, 0, 0].double()
-        sum1, sum2 = kernels.channel_sums(rows, kernels.tiled(shift, width, x.dtype), channels)
-        shifted_mean = torch.from_numpy(sum1) / count
-        var = (torch.from_numpy(sum2) / count - shifted_mean.square()).clamp_(min=0)
-        mean = shift + shifted_mean
-        inverse_std = (var + eps).rsqrt()
-        gamma = weight.detach().double() if weight is not None else torch.ones_like(mean)
-        beta = bias.detach().double() if bias is not None else torch.zeros_like(mean)
+        width = batch_norm_cpu.tile_width(channels, x.numel() // channels)
         out = torch.empty_like(x, memory_format=torch.channels_last)
-
-        def tile(values):
-            return kernels.tiled(values, width, x.dtype)
-
-        kernels.normalise(
-            rows, tile(mean), tile(gamma * inverse_std), tile(beta), slope, kernels.rows(out, width)
+        gamma = weight.detach().numpy() if weight is not None else np.ones(channels, np.float64)
+        beta = bias.detach().numpy() if bias is not None else np.zeros(channels, np.float64)
+        track = running_mean is not None
+        mean, inverse_std = batch_norm_cpu.forward(
+            batch_norm_cpu.rows(x, width),
+            batch_norm_cpu.rows(out, width),
+            gamma,
+            beta,
+            running_mean.numpy() if track else None,
+            running_var.numpy() if track else None,
+            momentum,
+            eps,
+            slope,
         )
-        if running_mean is not None:
-            with torch.no_grad():
-                running_mean.mul_(1 - momentum).add_(mean.to(running_mean.dtype), alpha=momentum)
-                unbiased = var * (count / (count - 1))
-                running_var.mul_(1 - momentum).add_(unbiased.to(running_var.dtype), alpha=momentum)
         # Without an activation the output is not needed (and later in-place ops may change it).
         ctx.save_for_backward(x, out if slope != 1 else None)
         ctx.constants = mean, inverse_std, gamma, width, slope
@@ -85,38 +77,20 @@ class _CompiledBatchNormAct(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad):
-        kernels = batch_norm_cpu
         x, out = ctx.saved_tensors
         out = x if out is None else out  # only its sign is read, and only when there is an activation
         mean, inverse_std, gamma, width, slope = ctx.constants
-        channels = x.shape[1]
-        count = x.numel() // channels
         grad = grad.contiguous(memory_format=torch.channels_last)
-
-        def tile(values):
-            return kernels.tiled(values, width, x.dtype)
-
-        x_rows, out_rows, grad_rows = (kernels.rows(t, width) for t in (x, out, grad))
-        sum_grad, sum_grad_x = (
-            torch.from_numpy(s)
-            for s in kernels.gradient_sums(grad_rows, out_rows, x_rows, tile(mean), slope, channels)
-        )
-        a = gamma * inverse_std
-        b = -a * inverse_std.square() * sum_grad_x / count
-        k = -a * sum_grad / count
         grad_x = torch.empty_like(x, memory_format=torch.channels_last)
-        kernels.input_gradient(
-            grad_rows,
-            out_rows,
-            x_rows,
-            tile(mean),
+        sum_grad, sum_grad_x = batch_norm_cpu.backward(
+            *(batch_norm_cpu.rows(t, width) for t in (grad, out, x)),
+            mean,
+            inverse_std,
+            gamma,
             slope,
-            tile(a),
-            tile(b),
-            tile(k),
-            kernels.rows(grad_x, width),
+            batch_norm_cpu.rows(grad_x, width),
         )
         weight_affine, bias_affine = ctx.affine
-        grad_weight = (inverse_std * sum_grad_x).to(x.dtype) if weight_affine else None
-        grad_bias = sum_grad.to(x.dtype) if bias_affine else None
+        grad_weight = torch.from_numpy(inverse_std * sum_grad_x).to(x.dtype) if weight_affine else None
+        grad_bias = torch.from_numpy(sum_grad).to(x.dtype) if bias_affine else None
         return grad_x, grad_weight, grad_bias, None, None, None, None, None
