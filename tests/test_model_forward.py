@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model, random_batch
+from evstereo.models import create_model, evmgdispnet, random_batch
 from evstereo.models.ops import compiled
 
 VARIANTS = {
@@ -168,17 +168,25 @@ def test_random_batch_follows_the_input_contract_and_its_seed():
     assert all(torch.equal(batch[k], again[k]) for k in batch)
 
 
-def test_compiled_cpu_kernels_leave_the_training_step_unchanged():
-    """Outputs, loss, gradients and BatchNorm statistics of one training step with the compiled
-    kernels (deformable attention, correlation, BatchNorm) equal those of the plain-PyTorch paths,
-    within float32 rounding (the model computes its disparities in float32 whatever its dtype)."""
+def soft_argmax_in_the_volume_dtype(volume):
+    probabilities = volume.softmax(dim=1)
+    candidates = torch.arange(volume.shape[1], dtype=volume.dtype).view(1, -1, 1, 1)
+    return (probabilities * candidates).sum(dim=1, keepdim=True)
+
+
+def test_compiled_cpu_kernels_leave_the_training_step_unchanged(monkeypatch):
+    """Outputs, loss, gradients and BatchNorm statistics of one float64 training step with the
+    compiled kernels (deformable attention, correlation, BatchNorm) equal those of the plain-PyTorch
+    paths. (In float32 the two differ by rounding only, but this network amplifies rounding: scaling
+    one input by 1 + 1e-7 already moves the gradient by 3e-3, relative L2.)"""
+    monkeypatch.setattr(evmgdispnet, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise
     torch.manual_seed(0)
-    model = create_model("small").train()
+    model = create_model("small").double().train()
     with torch.no_grad():  # offsets and weights off their initial values, so samples leave pixel centres
         model.mga.layers[0].attention.sampling_offsets.weight.normal_(0, 0.3)
         model.mga.layers[0].attention.attention_weights.weight.normal_(0, 0.3)
     reference_model = copy.deepcopy(model)
-    batch = small_batch(2, 48, 72)
+    batch = {k: v.double() if v.is_floating_point() else v for k, v in small_batch(2, 48, 72).items()}
     config = LossConfig(max_disparity=model.config.max_disparity)
 
     def step(network):
@@ -190,18 +198,10 @@ def test_compiled_cpu_kernels_leave_the_training_step_unchanged():
     fast = step(model)
     with compiled.disabled():
         slow = step(reference_model)
+    tolerance = dict(rtol=1e-9, atol=1e-9)
     for a, b in zip(fast, slow):
-        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4)
+        torch.testing.assert_close(a, b, **tolerance)
     for (name, a), b in zip(model.named_buffers(), reference_model.buffers()):
-        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5, msg=name)
-    # float32 rounding alone moves these gradients: scaling one input by (1 + 1e-7) changes the whole
-    # gradient by about 2e-3 (relative L2) and single small parameters' by up to 5 %.
-    pairs = [
-        (name, a.grad, b.grad) for (name, a), b in zip(model.named_parameters(), reference_model.parameters())
-    ]
-    total = sum(float((a - b).norm()) ** 2 for _, a, b in pairs) ** 0.5
-    assert total < 1e-2 * sum(float(b.norm()) ** 2 for _, _, b in pairs) ** 0.5
-    largest = max(float(b.norm()) for _, _, b in pairs)
-    for name, a, b in pairs:
-        if float(b.norm()) > 1e-4 * largest:  # not float noise in exact arithmetic
-            assert float((a - b).norm()) < 0.2 * float(b.norm()), name
+        torch.testing.assert_close(a, b, **tolerance, msg=name)
+    for (name, a), b in zip(model.named_parameters(), reference_model.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, **tolerance, msg=name)
