@@ -57,11 +57,15 @@ def backward(value, level_shapes, level_starts, locations, weights, grad_out):
     return grad_value, grad_locations, grad_weights
 
 
+#: Sums may be reordered and fused (vectorised dot products); the coordinates are not: they are
+#: computed in :func:`_cell`, compiled without these flags, so that they stay ``grid_sample``'s.
+FAST_SUMS = {"reassoc", "contract"}
+
 # Constants as float32: exact in both float32 and float64, and they keep float32 arithmetic float32.
 _ZERO, _HALF, _ONE, _TWO = (np.float32(v) for v in (0.0, 0.5, 1.0, 2.0))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _cell(coordinate, size):
     """Pixel coordinate of a normalised one: (index of the cell's low corner, position in the cell).
 
@@ -76,7 +80,7 @@ def _cell(coordinate, size):
     return np.int64(low), pixel - low
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=FAST_SUMS)
 def _forward_kernel(value, level_shapes, level_starts, locations, weights, out):
     n, q, heads, levels, points = weights.shape
     head_dim = value.shape[3]
@@ -110,7 +114,7 @@ def _forward_kernel(value, level_shapes, level_starts, locations, weights, out):
             out[b, query, m, :] = acc
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=FAST_SUMS)
 def _backward_kernel(
     value, level_shapes, level_starts, locations, weights, grad_out, grad_value, grad_locations, grad_weights
 ):
