@@ -143,24 +143,45 @@ def export_revision(revision: str, folder: Path) -> str:
     return commit
 
 
-def run_compare_worker(src: Path, args, first_step: Path) -> dict:
-    spec = {
-        "src": str(src),
-        "data": str(args.data.resolve()),
-        "steps": args.steps,
-        "batches": args.batches,
-        "threads": args.threads,
-        "first_step": str(first_step),
-    }
-    env = {**os.environ, "EVSTEREO_NUM_THREADS": str(args.threads), "PYTHONPATH": str(src / "src")}
-    worker = Path(__file__).with_name("train_step_worker.py")
-    done = subprocess.run(
-        [sys.executable, str(worker), json.dumps(spec)], env=env, capture_output=True, text=True
-    )
-    if done.returncode:
-        raise RuntimeError(f"the worker for {src} failed:\n{done.stderr[-3000:]}")
-    line = next(line for line in done.stdout.splitlines() if line.startswith("RESULT "))
-    return json.loads(line.removeprefix("RESULT "))
+class StepWorker:
+    """A ``train_step_worker.py`` process for the revision under ``src``, stepped on request."""
+
+    def __init__(self, src: Path, args, first_step: Path):
+        spec = {
+            "src": str(src),
+            "data": str(args.data.resolve()),
+            "batches": args.batches,
+            "threads": args.threads,
+            "first_step": str(first_step),
+        }
+        env = {**os.environ, "EVSTEREO_NUM_THREADS": str(args.threads), "PYTHONPATH": str(src / "src")}
+        worker = Path(__file__).with_name("train_step_worker.py")
+        self.src = src
+        self.process = subprocess.Popen(
+            [sys.executable, str(worker), json.dumps(spec)],
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self._expect("READY")
+
+    def _expect(self, prefix: str) -> str:
+        for line in self.process.stdout:
+            if line.startswith(prefix):
+                return line.removeprefix(prefix).strip()
+        raise RuntimeError(f"the worker for {self.src} stopped (exit code {self.process.wait()})")
+
+    def step(self) -> dict:
+        self.process.stdin.write("step\n")
+        self.process.stdin.flush()
+        return json.loads(self._expect("STEP"))
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.stdin.write("quit\n")
+            self.process.stdin.close()
+        self.process.wait()
 
 
 def first_step_differences(baseline: Path, candidate: Path) -> tuple[float, float, float, str]:
@@ -198,36 +219,48 @@ def compare(args) -> None:
         commit = export_revision(args.compare, tmp / "baseline")
         sources = {f"baseline {commit}": tmp / "baseline", "this checkout": here}
         print(
-            f"demo training step (small, whole 144x192 frames, batch 2), {args.threads} thread(s), "
-            f"{args.steps} steps per process after {WARMUP_STEPS} warm-up, {args.rounds} rounds; "
+            f"demo training step (small, whole 144x192 frames, batch 2), {args.threads} thread(s); "
+            f"{args.rounds} rounds of one process per revision, {args.steps} steps each after "
+            f"{WARMUP_STEPS} warm-up, the two processes stepping alternately; "
             f"load average {os.getloadavg()[0]:.2f}"
         )
-        results = {name: [] for name in sources}
+        times = {name: [] for name in sources}
         ratios, cpu_ratios = [], []
         for round_index in range(args.rounds):
-            order = list(sources) if round_index % 2 == 0 else list(sources)[::-1]
-            for name in order:
-                first_step = tmp / f"first_step_{list(sources).index(name)}.pt"
-                results[name].append(run_compare_worker(sources[name], args, first_step))
-            base, cand = (results[name][-1] for name in sources)
-            ratios.append(base["s_per_step"] / cand["s_per_step"])
-            cpu_ratios.append(base["cpu_s_per_step"] / cand["cpu_s_per_step"])
+            workers = {
+                name: StepWorker(src, args, tmp / f"first_step_{index}.pt")
+                for index, (name, src) in enumerate(sources.items())
+            }
+            try:
+                order = list(sources) if round_index % 2 == 0 else list(sources)[::-1]
+                for index in range(WARMUP_STEPS + args.steps):
+                    step = {name: workers[name].step() for name in order}
+                    if index < WARMUP_STEPS:
+                        continue
+                    base, cand = (step[name] for name in sources)
+                    for name in sources:
+                        times[name].append(step[name])
+                    ratios.append(base["s"] / cand["s"])
+                    cpu_ratios.append(base["cpu_s"] / cand["cpu_s"])
+            finally:
+                for worker in workers.values():
+                    worker.close()
+            recent = ratios[-args.steps :]
             print(
-                f"round {round_index + 1}: baseline {base['s_per_step'] * 1e3:.0f} ms "
-                f"(CPU {base['cpu_s_per_step'] * 1e3:.0f}), this checkout {cand['s_per_step'] * 1e3:.0f} ms "
-                f"(CPU {cand['cpu_s_per_step'] * 1e3:.0f}): x{ratios[-1]:.2f}; load {os.getloadavg()[0]:.2f}"
+                f"round {round_index + 1}: median per-step ratio x{statistics.median(recent):.2f} "
+                f"(min x{min(recent):.2f}, max x{max(recent):.2f}); load {os.getloadavg()[0]:.2f}"
             )
         loss, grad, worst, worst_name = first_step_differences(
             tmp / "first_step_0.pt", tmp / "first_step_1.pt"
         )
     for name in sources:
-        wall = statistics.median(r["s_per_step"] for r in results[name])
-        cpu = statistics.median(r["cpu_s_per_step"] for r in results[name])
+        wall = statistics.median(t["s"] for t in times[name])
+        cpu = statistics.median(t["cpu_s"] for t in times[name])
         print(
             f"{name}: median {wall * 1e3:.0f} ms per step = {1 / wall:.2f} steps/s (CPU {cpu * 1e3:.0f} ms)"
         )
     print(
-        f"speed-up, median of the per-round ratios: x{statistics.median(ratios):.2f} wall, "
+        f"speed-up, median of the {len(ratios)} paired steps: x{statistics.median(ratios):.2f} wall, "
         f"x{statistics.median(cpu_ratios):.2f} CPU time; load average {os.getloadavg()[0]:.2f}"
     )
     print(

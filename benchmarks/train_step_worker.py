@@ -1,9 +1,13 @@
 """One timing process of ``bench_engine.py --compare``: a revision's ``_Trainer`` on resident batches.
 
 Run with ``PYTHONPATH`` at the revision's ``src`` folder, so that it imports that revision's
-``evstereo``; the argument is a JSON object (``src``, ``data``, ``threads``, ``batches``, ``steps``,
-``first_step``). Prints one ``RESULT {json}`` line: median wall and CPU seconds per step. The loss
-of the first step and the gradients it left are saved to ``first_step`` for comparison.
+``evstereo``; the argument is a JSON object (``src``, ``data``, ``threads``, ``batches``,
+``first_step``). It builds the trainer from the revision's ``configs/demo.yaml``, takes the first
+``batches`` batches of its loader into memory, prints ``READY`` and then serves one command per
+line of stdin: ``step`` runs one ``_Trainer._train_step`` on the next batch and prints
+``STEP {json}`` (wall and CPU seconds); ``quit`` ends. The loss of the first step and the gradients
+it left are saved to ``first_step`` for comparison. The parent alternates the steps of two such
+processes, so the two revisions share every moment of the machine's load.
 """
 
 from __future__ import annotations
@@ -11,15 +15,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
-import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
-
-WARMUP_STEPS = 3
 
 
 def main(spec: dict) -> None:
@@ -38,22 +39,19 @@ def main(spec: dict) -> None:
         info = DistInfo(0, 1, 0, torch.device("cpu"))
         trainer = _Trainer(config, RunDirectory(run_dir, writer=False), info)
         batches = list(itertools.islice(trainer._loader(), spec["batches"]))
-        times, cpu_times = [], []
-        for index in range(WARMUP_STEPS + spec["steps"]):
+        print("READY", flush=True)
+        for line in sys.stdin:
+            if line.strip() != "step":
+                break
             start, cpu_start = time.perf_counter(), time.process_time()
-            loss, _ = trainer._train_step(batches[index % len(batches)])
-            trainer.step += 1
-            times.append(time.perf_counter() - start)
-            cpu_times.append(time.process_time() - cpu_start)
-            if index == 0:
+            loss, _ = trainer._train_step(batches[trainer.step % len(batches)])
+            wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+            if trainer.step == 0:
                 grads = {name: p.grad.detach().clone() for name, p in trainer.model.named_parameters()}
                 torch.save({"loss": loss, "grads": grads}, spec["first_step"])
-    result = {
-        "s_per_step": statistics.median(times[WARMUP_STEPS:]),
-        "cpu_s_per_step": statistics.median(cpu_times[WARMUP_STEPS:]),
-        "threads": torch.get_num_threads(),
-    }
-    print("RESULT " + json.dumps(result))
+            trainer.step += 1
+            result = {"s": wall, "cpu_s": cpu, "threads": torch.get_num_threads()}
+            print("STEP " + json.dumps(result), flush=True)
 
 
 if __name__ == "__main__":

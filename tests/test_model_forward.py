@@ -176,7 +176,7 @@ def soft_argmax_in_the_volume_dtype(volume):
 
 def test_compiled_cpu_kernels_leave_the_training_step_unchanged(monkeypatch):
     """Outputs, loss, gradients and BatchNorm statistics of one float64 training step with the
-    compiled kernels (deformable attention, correlation, BatchNorm) equal those of the plain-PyTorch
+    compiled kernels (deformable attention, correlation) equal those of the plain-PyTorch
     paths. (In float32 the two differ by rounding only, but this network amplifies rounding: scaling
     one input by 1 + 1e-7 already moves the gradient by 3e-3, relative L2.)"""
     monkeypatch.setattr(evmgdispnet, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise

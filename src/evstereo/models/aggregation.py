@@ -15,7 +15,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from evstereo.models.layers import BatchNormAct2d, Bottleneck
+from evstereo.models.layers import Bottleneck
 
 NEGATIVE_SLOPE = 0.2
 DEFORMABLE_DILATION = 2
@@ -24,7 +24,7 @@ DEFORMABLE_DILATION = 2
 def _conv_bn(in_channels: int, out_channels: int, kernel_size: int, stride: int = 1) -> list[nn.Module]:
     return [
         nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding=kernel_size // 2, bias=False),
-        BatchNormAct2d(out_channels),
+        nn.BatchNorm2d(out_channels),
     ]
 
 

@@ -19,7 +19,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from evstereo.models.layers import BatchNormAct2d, conv_bn_act
+from evstereo.models.layers import conv_bn_act
 
 NEGATIVE_SLOPE = 0.1
 #: Three 2x2 poolings: the input size must be a multiple of this.
@@ -31,7 +31,7 @@ class SpadeModulation(nn.Module):
 
     def __init__(self, channels: int, hidden: int):
         super().__init__()
-        self.norm = BatchNormAct2d(channels, affine=False)
+        self.norm = nn.BatchNorm2d(channels, affine=False)
         self.shared = nn.Sequential(nn.Conv2d(1, hidden, 3, padding=1), nn.ReLU(inplace=True))
         self.gamma_beta = nn.Conv2d(hidden, 2 * channels, 3, padding=1)  # the two convolutions in one call
 
@@ -46,7 +46,7 @@ class BatchNormModulation(nn.Module):
 
     def __init__(self, channels: int):
         super().__init__()
-        self.norm = BatchNormAct2d(channels)
+        self.norm = nn.BatchNorm2d(channels)
 
     def forward(self, x: torch.Tensor, motion: torch.Tensor | None) -> torch.Tensor:
         return self.norm(x)

@@ -13,7 +13,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from evstereo.models.layers import BatchNormAct2d, Bottleneck
+from evstereo.models.layers import Bottleneck
 
 EXPANSION = 4
 DEFORMABLE_DILATION = 2
@@ -41,7 +41,9 @@ class FeatureExtractor(nn.Module):
         super().__init__()
         c = base_channels
         self.stem = nn.Sequential(
-            nn.Conv2d(in_channels, c, 7, stride=3, padding=3, bias=False), BatchNormAct2d(c, 0)
+            nn.Conv2d(in_channels, c, 7, stride=3, padding=3, bias=False),
+            nn.BatchNorm2d(c),
+            nn.ReLU(inplace=True),
         )
         stage_channels = []
         stages = []
@@ -89,7 +91,9 @@ class FeaturePyramid(nn.Module):
         self.lateral = nn.ModuleList(nn.Conv2d(c, out_channels, 1) for c in in_channels)
         self.output = nn.ModuleList(
             nn.Sequential(
-                nn.Conv2d(out_channels, out_channels, 3, padding=1), BatchNormAct2d(out_channels, 0)
+                nn.Conv2d(out_channels, out_channels, 3, padding=1),
+                nn.BatchNorm2d(out_channels),
+                nn.ReLU(inplace=True),
             )
             for _ in in_channels
         )

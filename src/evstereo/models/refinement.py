@@ -6,7 +6,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from evstereo.models.layers import BatchNormAct2d, activation, conv_bn_act
+from evstereo.models.layers import activation, conv_bn_act
 from evstereo.models.warp import warp_right_to_left
 
 NEGATIVE_SLOPE = 0.2
@@ -21,7 +21,7 @@ class DilatedResidualBlock(nn.Module):
         self.branch = nn.Sequential(
             conv_bn_act(channels, channels, dilation=dilation, negative_slope=NEGATIVE_SLOPE),
             nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation, bias=False),
-            BatchNormAct2d(channels),
+            nn.BatchNorm2d(channels),
         )
         self.act = activation(NEGATIVE_SLOPE)
 
