@@ -146,15 +146,15 @@ def export_revision(revision: str, folder: Path) -> str:
 class StepWorker:
     """A ``train_step_worker.py`` process for the revision under ``src``, stepped on request."""
 
-    def __init__(self, src: Path, args, first_step: Path):
+    def __init__(self, src: Path, args, threads: int, first_step: Path):
         spec = {
             "src": str(src),
             "data": str(args.data.resolve()),
             "batches": args.batches,
-            "threads": args.threads,
+            "threads": threads,
             "first_step": str(first_step),
         }
-        env = {**os.environ, "EVSTEREO_NUM_THREADS": str(args.threads), "PYTHONPATH": str(src / "src")}
+        env = {**os.environ, "EVSTEREO_NUM_THREADS": str(threads), "PYTHONPATH": str(src / "src")}
         worker = Path(__file__).with_name("train_step_worker.py")
         self.src = src
         self.process = subprocess.Popen(
@@ -218,8 +218,11 @@ def compare(args) -> None:
         (tmp / "baseline").mkdir()
         commit = export_revision(args.compare, tmp / "baseline")
         sources = {f"baseline {commit}": tmp / "baseline", "this checkout": here}
+        candidate_threads = args.threads if args.candidate_threads is None else args.candidate_threads
+        threads = dict(zip(sources, (args.threads, candidate_threads)))
         print(
-            f"demo training step (small, whole 144x192 frames, batch 2), {args.threads} thread(s); "
+            f"demo training step (small, whole 144x192 frames, batch 2), torch threads: "
+            f"{args.threads} baseline, {candidate_threads} this checkout; "
             f"{args.rounds} rounds of one process per revision, {args.steps} steps each after "
             f"{WARMUP_STEPS} warm-up, the two processes stepping alternately; "
             f"load average {os.getloadavg()[0]:.2f}"
@@ -228,7 +231,7 @@ def compare(args) -> None:
         ratios, cpu_ratios = [], []
         for round_index in range(args.rounds):
             workers = {
-                name: StepWorker(src, args, tmp / f"first_step_{index}.pt")
+                name: StepWorker(src, args, threads[name], tmp / f"first_step_{index}.pt")
                 for index, (name, src) in enumerate(sources.items())
             }
             try:
@@ -282,6 +285,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5, help="--compare: processes per revision")
     parser.add_argument("--batches", type=int, default=4, help="--compare: resident batches cycled through")
     parser.add_argument("--threads", type=int, default=1, help="--compare: torch threads in both revisions")
+    parser.add_argument(
+        "--candidate-threads", type=int, help="--compare: torch threads of this checkout, if not --threads"
+    )
     args = parser.parse_args()
     if args.compare:
         args.steps = 10 if args.steps == parser.get_default("steps") else args.steps

@@ -35,6 +35,7 @@ from evstereo.engine.distributed import DistInfo, any_true, barrier, init_distri
 from evstereo.engine.inference import autocast, evaluate_model, to_device
 from evstereo.engine.run_dir import RunDirectory, read_metrics
 from evstereo.engine.schedule import warmup_cosine_factor
+from evstereo.engine.threads import apply_thread_policy
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import create_model
@@ -138,6 +139,7 @@ class _Trainer:
                 f"train.batch_size={train_cfg.batch_size} does not divide among {info.world_size} processes"
             )
         self.batch_per_rank = train_cfg.batch_size // info.world_size
+        self.threads = apply_thread_policy(self.device, config.data.num_workers, info.world_size)
         torch.manual_seed(config.seed)
         # Training samples travel as int8 MES codes (10x less to copy between processes) and are
         # expanded to float stacks on the training device.
