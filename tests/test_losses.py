@@ -15,6 +15,7 @@ from evstereo.losses import (
     smooth_sign,
     upsample_disparity,
 )
+from evstereo.models.ops import compiled
 
 
 def test_upsampling_a_constant_disparity_scales_it_and_crops():
@@ -84,6 +85,19 @@ def shifted_pair(disparity: int, seed: int = 0, size=(12, 20)):
     gt = torch.full_like(right, float(disparity))
     valid = torch.ones_like(right, dtype=torch.bool)
     return left, right, gt, valid
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_census_kernels_match_the_shifted_formulation_values_and_gradients(radius):
+    gen = torch.Generator().manual_seed(0)
+    image = torch.randn(2, 1, 5, 7, generator=gen, dtype=torch.float64).requires_grad_()
+    upstream = torch.randn(2, 1, 5, 7, generator=gen, dtype=torch.float64)
+    fast = census_transform(image, radius, 0.1)
+    with compiled.disabled():
+        slow = census_transform(image, radius, 0.1)
+    torch.testing.assert_close(fast, slow, rtol=0, atol=1e-12)
+    (fast_grad,), (slow_grad,) = (torch.autograd.grad(y, [image], upstream) for y in (fast, slow))
+    torch.testing.assert_close(fast_grad, slow_grad, rtol=0, atol=1e-12)
 
 
 def test_census_loss_is_minimal_when_the_right_frame_is_the_exact_warp_of_the_left():

@@ -6,6 +6,9 @@ loss a constant for the optimiser; it is replaced by the smooth sign ``d / sqrt(
 right frame is warped into the left view by the ground-truth disparity (Eq. 20) and the two census
 images are compared with the Charbonnier penalty ``sqrt(diff^2 + eps^2)``, averaged over the pixels
 whose whole window has valid ground truth and a source inside the right image.
+
+On the CPU the census transform comes from compiled kernels (:mod:`census_cpu`), tested equal to
+the shifted-copies formulation that serves every other case.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from evstereo.losses import census_cpu
+from evstereo.models.ops.compiled import kernels_apply
 from evstereo.models.warp import warp_right_to_left
 
 
@@ -28,6 +33,13 @@ def census_transform(image: torch.Tensor, radius: int, sign_constant: float) -> 
         radius: ``k``, the window is ``(2k + 1) x (2k + 1)``.
         sign_constant: ``c`` of :func:`smooth_sign`.
     """
+    if kernels_apply(image) and image.dim() == 4 and image.shape[1] == 1:
+        return _CompiledCensus.apply(image.contiguous(), radius, sign_constant)
+    return shifted_census_transform(image, radius, sign_constant)
+
+
+def shifted_census_transform(image: torch.Tensor, radius: int, sign_constant: float) -> torch.Tensor:
+    """:func:`census_transform` in plain PyTorch, one shifted copy of the image per offset."""
     height, width = image.shape[-2:]
     padded = F.pad(image, (radius, radius, radius, radius), mode="replicate")
     code = torch.zeros_like(image)
@@ -72,3 +84,18 @@ def census_loss(
     )
     penalty = torch.sqrt(difference * difference + eps * eps)
     return torch.where(usable, penalty, 0).sum() / usable.sum().clamp(min=1)
+
+
+class _CompiledCensus(torch.autograd.Function):
+    """(B, 1, H, W) -> (B, 1, H, W) census codes by the numba kernels of :mod:`census_cpu`."""
+
+    @staticmethod
+    def forward(ctx, image, radius, sign_constant):
+        ctx.save_for_backward(image)
+        ctx.window = radius, sign_constant
+        return census_cpu.forward(image, radius, sign_constant)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (image,) = ctx.saved_tensors
+        return census_cpu.backward(image, grad.contiguous(), *ctx.window), None, None
