@@ -90,7 +90,7 @@ def ms_deform_attn(
     elif implementation == "compiled" and not kernels_apply(*inputs):
         raise ValueError(f"the compiled implementation takes eager CPU tensors, not {value.device} ones")
     if implementation == "compiled":
-        out = _CompiledDeformableAttention.apply(inputs[0].contiguous(), spatial_shapes, *inputs[1:])
+        out = _CompiledDeformableAttention.apply(inputs[0], spatial_shapes, *inputs[1:])
     else:
         layout = _Layout(
             spatial_shapes, heads, points, num_queries, queries_per_chunk, value.device, compute_dtype
@@ -100,21 +100,27 @@ def ms_deform_attn(
 
 
 class _CompiledDeformableAttention(torch.autograd.Function):
-    """The numba kernels (:mod:`ms_deform_attn_cpu`) as an autograd function: -> (N, Lq, M, Dh)."""
+    """The numba kernels (:mod:`ms_deform_attn_cpu`) as an autograd function: -> (N, Lq, M, Dh).
+
+    The kernels read the values plane by plane, (N, M, S, Dh): transposed once here and kept so.
+    """
 
     @staticmethod
     def forward(ctx, value, spatial_shapes, locations, weights):
         shapes = torch.tensor(spatial_shapes, dtype=torch.long).numpy()
         starts = np.concatenate(([0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]))
-        ctx.save_for_backward(value, locations, weights)
+        planes = value.detach().transpose(1, 2).contiguous()
+        ctx.save_for_backward(planes, locations, weights)
         ctx.levels = shapes, starts
-        return ms_deform_attn_cpu.forward(value, shapes, starts, locations, weights)
+        return ms_deform_attn_cpu.forward(planes, shapes, starts, locations, weights)
 
     @staticmethod
     def backward(ctx, grad_out):
-        value, locations, weights = ctx.saved_tensors
-        grads = ms_deform_attn_cpu.backward(value, *ctx.levels, locations, weights, grad_out.contiguous())
-        return grads[0], None, grads[1], grads[2]
+        planes, locations, weights = ctx.saved_tensors
+        grad_planes, grad_locations, grad_weights = ms_deform_attn_cpu.backward(
+            planes, *ctx.levels, locations, weights, grad_out.contiguous()
+        )
+        return grad_planes.transpose(1, 2), None, grad_locations, grad_weights
 
 
 def _bordered_table(value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int]]) -> torch.Tensor:
