@@ -2,8 +2,9 @@
 
 ``code(y, x) = sum over the window offsets (i, j) != 0 of 2^(|i| + |j|) * s(I(y', x') - I(y, x))``
 with ``(y', x') = (y + j, x + i)`` clamped into the image (replicated border) and the smooth sign
-``s(d) = d / sqrt(d^2 + c)``. One pass over the pixels in each direction; the backward pass adds
-``2^(|i| + |j|) * s'(d) * grad(y, x)`` to the neighbour and subtracts it from the centre.
+``s(d) = d / sqrt(d^2 + c)``, offset by offset and row by row (vectorised along the rows), in the
+image's precision. The backward pass adds ``2^(|i| + |j|) * s'(d) * grad(y, x)`` to the neighbour
+and subtracts it from the centre.
 """
 
 from __future__ import annotations
@@ -11,6 +12,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 import torch
+
+#: Reordered, fused arithmetic (vectorised loops); NaN and infinity keep their meaning.
+FAST = {"reassoc", "contract", "arcp", "afn"}
 
 
 def forward(image: torch.Tensor, radius: int, sign_constant: float) -> torch.Tensor:
@@ -27,45 +31,45 @@ def backward(image: torch.Tensor, grad: torch.Tensor, radius: int, sign_constant
     return grad_image
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=FAST)
 def _forward_kernel(image, radius, sign_constant, out):
     n, _, h, w = image.shape
+    c = image.dtype.type(sign_constant)
+    out[:] = 0
     for b in range(n):
-        for y in range(h):
-            for x in range(w):
-                centre = image[b, 0, y, x]
-                code = 0.0
-                for j in range(-radius, radius + 1):
+        for j in range(-radius, radius + 1):
+            for i in range(-radius, radius + 1):
+                if i == 0 and j == 0:
+                    continue
+                weight = image.dtype.type(2.0 ** (abs(i) + abs(j)))
+                for y in range(h):
                     yy = min(max(y + j, 0), h - 1)
-                    for i in range(-radius, radius + 1):
-                        if i == 0 and j == 0:
-                            continue
-                        xx = min(max(x + i, 0), w - 1)
-                        d = image[b, 0, yy, xx] - centre
-                        code += 2.0 ** (abs(i) + abs(j)) * d / np.sqrt(d * d + sign_constant)
-                out[b, 0, y, x] = code
+                    row, source, code = image[b, 0, y], image[b, 0, yy], out[b, 0, y]
+                    for x in range(w):
+                        d = source[min(max(x + i, 0), w - 1)] - row[x]
+                        code[x] += weight * d / np.sqrt(d * d + c)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=FAST)
 def _backward_kernel(image, grad, radius, sign_constant, grad_image):
     n, _, h, w = image.shape
+    c = image.dtype.type(sign_constant)
+    slopes = np.empty(w, image.dtype)
     for b in range(n):
-        for y in range(h):
-            for x in range(w):
-                centre = image[b, 0, y, x]
-                g = grad[b, 0, y, x]
-                if g == 0:
+        for j in range(-radius, radius + 1):
+            for i in range(-radius, radius + 1):
+                if i == 0 and j == 0:
                     continue
-                total = 0.0
-                for j in range(-radius, radius + 1):
+                weight = image.dtype.type(2.0 ** (abs(i) + abs(j)))
+                for y in range(h):
                     yy = min(max(y + j, 0), h - 1)
-                    for i in range(-radius, radius + 1):
-                        if i == 0 and j == 0:
-                            continue
-                        xx = min(max(x + i, 0), w - 1)
-                        d = image[b, 0, yy, xx] - centre
-                        q = d * d + sign_constant
-                        slope = 2.0 ** (abs(i) + abs(j)) * sign_constant / (q * np.sqrt(q)) * g
-                        grad_image[b, 0, yy, xx] += slope
-                        total += slope
-                grad_image[b, 0, y, x] -= total
+                    row, source, g = image[b, 0, y], image[b, 0, yy], grad[b, 0, y]
+                    for x in range(w):
+                        d = source[min(max(x + i, 0), w - 1)] - row[x]
+                        q = d * d + c
+                        slopes[x] = weight * c / (q * np.sqrt(q)) * g[x]
+                    centre, neighbour = grad_image[b, 0, y], grad_image[b, 0, yy]
+                    for x in range(w):
+                        centre[x] -= slopes[x]
+                    for x in range(w):
+                        neighbour[min(max(x + i, 0), w - 1)] += slopes[x]
