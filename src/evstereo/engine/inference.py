@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -25,8 +27,25 @@ def to_device(batch: dict, device: torch.device) -> dict:
 
 
 def autocast(device: torch.device, amp: str):
-    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``); a no-op on CPU."""
-    if device.type != "cuda" or amp == "off":
+    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``).
+
+    CUDA: ``auto`` is bfloat16 where supported, else float16. CPU: only an explicit ``bf16``
+    turns autocast on (``auto`` and ``fp16`` are no-ops there, so CPU runs stay float32 unless asked);
+    it pays only on CPUs with native bfloat16 (AVX512-BF16, AMX), and a warning says so elsewhere.
+    """
+    if amp == "off":
+        return contextlib.nullcontext()
+    if device.type == "cpu":
+        if amp != "bf16":
+            return contextlib.nullcontext()
+        if cpu_bf16_support() is False:
+            warnings.warn(
+                "train.amp=bf16 on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
+                "autocast is emulated and slower than float32",
+                stacklevel=2,
+            )
+        return torch.autocast("cpu", dtype=torch.bfloat16)
+    if device.type != "cuda":
         return contextlib.nullcontext()
     if amp == "fp16":
         dtype = torch.float16
@@ -35,6 +54,21 @@ def autocast(device: torch.device, amp: str):
     else:
         dtype = torch.float16
     return torch.autocast("cuda", dtype=dtype)
+
+
+@functools.cache
+def cpu_bf16_support() -> bool | None:
+    """Whether this CPU computes bfloat16 natively (``avx512_bf16`` or ``amx_bf16`` in /proc/cpuinfo);
+    None where that cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    return bool(flags & {"avx512_bf16", "amx_bf16"})
+    except OSError:
+        pass
+    return None
 
 
 @dataclass

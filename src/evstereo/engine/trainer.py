@@ -184,7 +184,10 @@ class _Trainer:
             self.optimizer,
             lambda step: warmup_cosine_factor(step, self.warmup_steps, self.total_steps, optim.min_lr_ratio),
         )
-        self.use_amp = self.device.type == "cuda" and train_cfg.amp != "off"
+        # CPU autocast only when asked for (train.amp: bf16); it pays on CPUs with native bfloat16.
+        self.use_amp = (self.device.type == "cuda" and train_cfg.amp != "off") or (
+            self.device.type == "cpu" and train_cfg.amp == "bf16"
+        )
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and train_cfg.amp == "fp16")
         self.epoch = self.step = self.batch_in_epoch = 0
         self.best_val_mae = math.inf
