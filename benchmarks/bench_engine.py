@@ -9,6 +9,18 @@ float32 and bfloat16 autocast, on random inputs (the GPU's speed, not the disk's
     python benchmarks/bench_engine.py [--data DIR] [--steps 30] [--workers 1]
 
 The demo data set is generated into --data when absent (about a minute).
+
+``--compare REV`` times the training step of this checkout against git revision ``REV`` instead:
+``REV`` is exported with ``git archive`` into a temporary folder and each round runs one process
+per revision, alternately (the order flips every round), each importing its own ``evstereo``.
+Each process builds ``_Trainer`` from its revision's ``configs/demo.yaml`` (so the same seed, the
+same initial weights and the same batches; see ``train_step_worker.py``), takes the first ``--batches`` batches of its loader
+into memory and times ``--steps`` calls of ``_Trainer._train_step`` after a warm-up, with
+``--threads`` torch threads (also passed as ``EVSTEREO_NUM_THREADS``). The first step's loss parts
+and gradients of the two revisions are compared. It prints every round, the medians, the median
+of the per-round ratios, the machine and the load average:
+
+    python benchmarks/bench_engine.py --compare cd86e8d [--rounds 5] [--steps 10] [--threads 1]
 """
 
 from __future__ import annotations
@@ -16,7 +28,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -115,6 +132,147 @@ def gpu_throughput(steps: int) -> list[str]:
     return lines
 
 
+def export_revision(revision: str, folder: Path) -> str:
+    """``git archive`` of ``revision`` unpacked into ``folder``; returns the commit's short hash."""
+    repo = Path(__file__).resolve().parent.parent
+    commit = subprocess.run(
+        ["git", "-C", str(repo), "rev-parse", "--short", revision], check=True, capture_output=True, text=True
+    ).stdout.strip()
+    archive = subprocess.run(["git", "-C", str(repo), "archive", commit], check=True, capture_output=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
+    return commit
+
+
+class StepWorker:
+    """A ``train_step_worker.py`` process for the revision under ``src``, stepped on request."""
+
+    def __init__(self, src: Path, args, threads: int, first_step: Path):
+        spec = {
+            "src": str(src),
+            "data": str(args.data.resolve()),
+            "batches": args.batches,
+            "threads": threads,
+            "first_step": str(first_step),
+        }
+        env = {**os.environ, "EVSTEREO_NUM_THREADS": str(threads), "PYTHONPATH": str(src / "src")}
+        worker = Path(__file__).with_name("train_step_worker.py")
+        self.src = src
+        self.process = subprocess.Popen(
+            [sys.executable, str(worker), json.dumps(spec)],
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self._expect("READY")
+
+    def _expect(self, prefix: str) -> str:
+        for line in self.process.stdout:
+            if line.startswith(prefix):
+                return line.removeprefix(prefix).strip()
+        raise RuntimeError(f"the worker for {self.src} stopped (exit code {self.process.wait()})")
+
+    def step(self) -> dict:
+        self.process.stdin.write("step\n")
+        self.process.stdin.flush()
+        return json.loads(self._expect("STEP"))
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.stdin.write("quit\n")
+            self.process.stdin.close()
+        self.process.wait()
+
+
+def first_step_differences(baseline: Path, candidate: Path) -> tuple[float, float, float, str]:
+    """How far the candidate's first step is from the baseline's, relative to the baseline's.
+
+    Returns the loss's relative difference, that of the whole gradient (all parameters, L2), and
+    the largest per-parameter one (L2) with its parameter's name; parameters whose gradient is
+    float noise in exact arithmetic (below 1e-6 of the largest parameter's norm, e.g. the bias
+    of a convolution that a BatchNorm follows) are left out of the last.
+    """
+    a, b = torch.load(baseline), torch.load(candidate)
+    if a["grads"].keys() != b["grads"].keys():
+        raise RuntimeError("the two revisions' models have different parameters")
+    loss = abs(a["loss"] - b["loss"]) / max(abs(a["loss"]), 1e-12)
+    norms = {name: float(grad.norm()) for name, grad in a["grads"].items()}
+    differences = {name: float((grad - b["grads"][name]).norm()) for name, grad in a["grads"].items()}
+    total = sum(d * d for d in differences.values()) ** 0.5 / sum(n * n for n in norms.values()) ** 0.5
+    floor = 1e-6 * max(norms.values())
+    worst, worst_name = 0.0, ""
+    for name, norm in norms.items():
+        if norm > floor and differences[name] / norm > worst:
+            worst, worst_name = differences[name] / norm, name
+    return loss, total, worst, worst_name
+
+
+def compare(args) -> None:
+    print(machine_description())
+    if not (args.data / "meta.yaml").is_file():
+        print(f"generating the demo data set into {args.data} ...")
+        generate("demo", args.data, progress=False)
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "baseline").mkdir()
+        commit = export_revision(args.compare, tmp / "baseline")
+        sources = {f"baseline {commit}": tmp / "baseline", "this checkout": here}
+        candidate_threads = args.threads if args.candidate_threads is None else args.candidate_threads
+        threads = dict(zip(sources, (args.threads, candidate_threads)))
+        print(
+            f"demo training step (small, whole 144x192 frames, batch 2), torch threads: "
+            f"{args.threads} baseline, {candidate_threads} this checkout; "
+            f"{args.rounds} rounds of one process per revision, {args.steps} steps each after "
+            f"{WARMUP_STEPS} warm-up, the two processes stepping alternately; "
+            f"load average {os.getloadavg()[0]:.2f}"
+        )
+        times = {name: [] for name in sources}
+        ratios, cpu_ratios = [], []
+        for round_index in range(args.rounds):
+            workers = {
+                name: StepWorker(src, args, threads[name], tmp / f"first_step_{index}.pt")
+                for index, (name, src) in enumerate(sources.items())
+            }
+            try:
+                order = list(sources) if round_index % 2 == 0 else list(sources)[::-1]
+                for index in range(WARMUP_STEPS + args.steps):
+                    step = {name: workers[name].step() for name in order}
+                    if index < WARMUP_STEPS:
+                        continue
+                    base, cand = (step[name] for name in sources)
+                    for name in sources:
+                        times[name].append(step[name])
+                    ratios.append(base["s"] / cand["s"])
+                    cpu_ratios.append(base["cpu_s"] / cand["cpu_s"])
+            finally:
+                for worker in workers.values():
+                    worker.close()
+            recent = ratios[-args.steps :]
+            print(
+                f"round {round_index + 1}: median per-step ratio x{statistics.median(recent):.2f} "
+                f"(min x{min(recent):.2f}, max x{max(recent):.2f}); load {os.getloadavg()[0]:.2f}"
+            )
+        loss, grad, worst, worst_name = first_step_differences(
+            tmp / "first_step_0.pt", tmp / "first_step_1.pt"
+        )
+    for name in sources:
+        wall = statistics.median(t["s"] for t in times[name])
+        cpu = statistics.median(t["cpu_s"] for t in times[name])
+        print(
+            f"{name}: median {wall * 1e3:.0f} ms per step = {1 / wall:.2f} steps/s (CPU {cpu * 1e3:.0f} ms)"
+        )
+    print(
+        f"speed-up, median of the {len(ratios)} paired steps: x{statistics.median(ratios):.2f} wall, "
+        f"x{statistics.median(cpu_ratios):.2f} CPU time; load average {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"first step, this checkout against the baseline: loss differs by {loss:.1e} (relative), the "
+        f"gradient by {grad:.1e} (relative L2 over all parameters), at most {worst:.1e} for one "
+        f"parameter ({worst_name})"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/demo"), help="the demo data set")
@@ -123,7 +281,18 @@ def main() -> None:
         "--workers", type=int, default=None, help="DataLoader workers (default: the demo config's)"
     )
     parser.add_argument("--eval-frames", type=int, default=30)
+    parser.add_argument("--compare", metavar="REV", help="time the training step against git revision REV")
+    parser.add_argument("--rounds", type=int, default=5, help="--compare: processes per revision")
+    parser.add_argument("--batches", type=int, default=4, help="--compare: resident batches cycled through")
+    parser.add_argument("--threads", type=int, default=1, help="--compare: torch threads in both revisions")
+    parser.add_argument(
+        "--candidate-threads", type=int, help="--compare: torch threads of this checkout, if not --threads"
+    )
     args = parser.parse_args()
+    if args.compare:
+        args.steps = 10 if args.steps == parser.get_default("steps") else args.steps
+        compare(args)
+        return
     print(machine_description())
     if not (args.data / "meta.yaml").is_file():
         print(f"generating the demo data set into {args.data} ...")

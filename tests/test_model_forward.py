@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model, random_batch
+from evstereo.models import create_model, evmgdispnet, random_batch
+from evstereo.models.ops import compiled
 
 VARIANTS = {
     "full": {},
@@ -163,3 +166,42 @@ def test_random_batch_follows_the_input_contract_and_its_seed():
     assert batch["valid"].dtype == torch.bool and 0.4 < batch["valid"].float().mean() < 0.6
     again = random_batch(2, 16, 24, num_channels=6, max_disparity=30.0, valid_fraction=0.5, seed=3)
     assert all(torch.equal(batch[k], again[k]) for k in batch)
+
+
+def soft_argmax_in_the_volume_dtype(volume):
+    probabilities = volume.softmax(dim=1)
+    candidates = torch.arange(volume.shape[1], dtype=volume.dtype).view(1, -1, 1, 1)
+    return (probabilities * candidates).sum(dim=1, keepdim=True)
+
+
+def test_compiled_cpu_kernels_leave_the_training_step_unchanged(monkeypatch):
+    """Outputs, loss, gradients and BatchNorm statistics of one float64 training step with the
+    compiled kernels (deformable attention, correlation) equal those of the plain-PyTorch
+    paths. (In float32 the two differ by rounding only, but this network amplifies rounding: scaling
+    one input by 1 + 1e-7 already moves the gradient by 3e-3, relative L2.)"""
+    monkeypatch.setattr(evmgdispnet, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise
+    torch.manual_seed(0)
+    model = create_model("small").double().train()
+    with torch.no_grad():  # offsets and weights off their initial values, so samples leave pixel centres
+        model.mga.layers[0].attention.sampling_offsets.weight.normal_(0, 0.3)
+        model.mga.layers[0].attention.attention_weights.weight.normal_(0, 0.3)
+    reference_model = copy.deepcopy(model)
+    batch = {k: v.double() if v.is_floating_point() else v for k, v in small_batch(2, 48, 72).items()}
+    config = LossConfig()
+
+    def step(network):
+        outputs = network(batch)
+        loss, _ = compute_loss(outputs, batch, config, model.config.max_disparity)
+        loss.backward()
+        return [loss, outputs["disparity"], outputs["eaa_left"], *outputs["pyramid"]]
+
+    fast = step(model)
+    with compiled.disabled():
+        slow = step(reference_model)
+    tolerance = dict(rtol=1e-9, atol=1e-9)
+    for a, b in zip(fast, slow):
+        torch.testing.assert_close(a, b, **tolerance)
+    for (name, a), b in zip(model.named_buffers(), reference_model.buffers()):
+        torch.testing.assert_close(a, b, **tolerance, msg=name)
+    for (name, a), b in zip(model.named_parameters(), reference_model.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, **tolerance, msg=name)

@@ -44,6 +44,7 @@ from evstereo.engine.inference import autocast, evaluate_model, to_device
 from evstereo.engine.run_dir import RunDirectory, read_metrics
 from evstereo.engine.schedule import warmup_cosine_factor
 from evstereo.engine.sync_batchnorm import convert_sync_batchnorm
+from evstereo.engine.threads import apply_thread_policy
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
@@ -219,6 +220,7 @@ class _Trainer:
                 f"train.batch_size={train_cfg.batch_size} does not divide among {info.world_size} processes"
             )
         self.batch_per_rank = train_cfg.batch_size // info.world_size
+        self.threads = apply_thread_policy(self.device, config.data.num_workers, info.world_size)
         torch.manual_seed(config.seed)
         # Training samples travel as int8 MES codes (10x less to copy between processes) and are
         # expanded to float stacks on the training device.
@@ -254,14 +256,21 @@ class _Trainer:
         )
         optim = config.optim
         self.optimizer = torch.optim.Adam(
-            parameter_groups(model, optim), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay
+            parameter_groups(model, optim),
+            lr=optim.lr,
+            betas=optim.betas,
+            weight_decay=optim.weight_decay,
+            fused=self.device.type in ("cpu", "cuda"),  # one kernel for all parameters: 6x faster on CPU
         )
         self.warmup_steps = round(optim.warmup_epochs * self.steps_per_epoch)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer,
             lambda step: warmup_cosine_factor(step, self.warmup_steps, self.total_steps, optim.min_lr_ratio),
         )
-        self.use_amp = self.device.type == "cuda" and train_cfg.amp != "off"
+        # CPU autocast only when asked for (train.amp: bf16); it pays on CPUs with native bfloat16.
+        self.use_amp = (self.device.type == "cuda" and train_cfg.amp != "off") or (
+            self.device.type == "cpu" and train_cfg.amp == "bf16"
+        )
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and train_cfg.amp == "fp16")
         self.epoch = self.step = self.batch_in_epoch = 0
         self.best_val_mae = math.inf
@@ -421,15 +430,22 @@ class _Trainer:
         self.total_steps = max(self.step + 1, estimate)
 
     def _train_step(self, batch: dict) -> tuple[float, dict]:
+        """One optimiser step; returns the loss and, on logging steps only, the loss parts (means over ranks).
+
+        Off the logging steps the loss is this rank's (for the progress bar) and the parts are empty:
+        converting and all-reducing them every step would cost a host sync and a collective per part.
+        """
         self.ddp.train()
         batch = expand_mes_batch(to_device(batch, self.device), self.config.model.num_channels)
         with autocast(self.device, self.config.train.amp if self.use_amp else "off"):
             outputs = self.ddp(batch)
             loss, parts = compute_loss(outputs, batch, self.config.loss, self.config.model.max_disparity)
-        if any_true(not bool(torch.isfinite(loss.detach()).all()), self.info):
+        # The step's one host sync: the divergence check (before the weights change) and the progress bar.
+        loss_value = float(loss.detach())
+        if any_true(not math.isfinite(loss_value), self.info):
             last = self.paths.last if self.paths.last.is_file() else None
             raise TrainingDiverged(
-                f"loss is {float(loss.detach())} at step {self.step + 1} (epoch {self.epoch}): stopped; "
+                f"loss is {loss_value} at step {self.step + 1} (epoch {self.epoch}): stopped; "
                 f"last good checkpoint: {last or 'none written yet'}"
             )
         self.optimizer.zero_grad(set_to_none=True)
@@ -440,8 +456,11 @@ class _Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
+        step = self.step + 1
+        if step % self.config.train.log_every_steps and step != self.total_steps:
+            return loss_value, {}  # not a logging step: this rank's loss, no parts, no all-reduce
         values = {name: mean_over_ranks(float(value), self.info) for name, value in parts.items()}
-        return mean_over_ranks(float(loss.detach()), self.info), values
+        return mean_over_ranks(loss_value, self.info), values
 
     def _end_epoch(self) -> None:
         completed = self.epoch
