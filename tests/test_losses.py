@@ -11,8 +11,10 @@ from evstereo.losses import (
     census_loss,
     census_transform,
     compute_loss,
+    distribution_loss,
     pyramid_loss,
     smooth_sign,
+    target_distribution,
     upsample_disparity,
 )
 
@@ -189,3 +191,59 @@ def test_loss_config_rejects_bad_values_naming_the_field(field, value):
 def test_loss_config_round_trips_through_a_dict():
     config = LossConfig(census_weight=0.2, pyramid_weights=(0.1, 0.2, 0.3, 0.4, 0.5))
     assert from_dict(LossConfig, to_dict(config)) == config
+
+
+def test_distribution_target_of_a_cell_on_an_edge_holds_both_sides():
+    disparity = torch.zeros(1, 1, 3, 6)
+    disparity[..., :4] = 6.0  # columns 0-3 at 2 candidates (stride 3), 4-5 at 5 candidates
+    disparity[..., 4:] = 15.0
+    mask = torch.ones_like(disparity, dtype=torch.bool)
+    mask[0, 0, 0, 0] = False
+    target, coverage = target_distribution(disparity, mask, stride=3, num_candidates=8, width=0.1)
+    assert target.shape == (1, 8, 1, 2)
+    torch.testing.assert_close(target.sum(1), torch.ones(1, 1, 2))
+    torch.testing.assert_close(coverage, torch.tensor([[[[8 / 9, 1.0]]]]))
+    torch.testing.assert_close(target[0, 2, 0, 0], torch.tensor(1.0), atol=1e-3, rtol=0)
+    torch.testing.assert_close(target[0, [2, 5], 0, 1], torch.tensor([1 / 3, 2 / 3]), atol=1e-3, rtol=0)
+
+
+def test_distribution_loss_is_smallest_at_the_target():
+    disparity = torch.full((1, 1, 6, 6), 7.5)
+    mask = torch.ones_like(disparity, dtype=torch.bool)
+    target, _ = target_distribution(disparity, mask, 3, 6, width=1.0)
+    at_target = target.log().requires_grad_()
+    loss, (error,) = distribution_loss([at_target], [3], disparity, mask, [1.0], width=1.0)
+    loss.backward()
+    assert at_target.grad.abs().max() < 1e-6
+    entropy = -(target * target.log()).sum(1).mean()
+    torch.testing.assert_close(error, entropy)
+    worse, _ = distribution_loss([torch.zeros(1, 6, 2, 2)], [3], disparity, mask, [1.0], width=1.0)
+    assert worse > loss
+
+
+def test_distribution_loss_ignores_unsupervised_pixels_and_is_reported():
+    batch_disparity = torch.full((1, 1, 6, 6), 4.0)
+    mask = torch.zeros_like(batch_disparity, dtype=torch.bool)
+    loss, _ = distribution_loss([torch.randn(1, 4, 2, 2)], [3], batch_disparity, mask, [1.0], width=1.0)
+    assert loss == 0
+    outputs = {
+        "pyramid": [torch.full((1, 1, 2, 2), 1.0)] * 3
+        + [torch.full((1, 1, 3, 3), 2.0)] * 1
+        + [batch_disparity],
+        "pyramid_strides": (12, 6, 3, 2, 1),
+        "costs": [torch.randn(1, 4, 1, 1), torch.randn(1, 8, 1, 1), torch.randn(1, 16, 2, 2)],
+        "eaa_left": torch.rand(1, 1, 6, 6),
+        "eaa_right": torch.rand(1, 1, 6, 6),
+    }
+    batch = {"disparity": batch_disparity, "valid": torch.ones_like(mask)}
+    _, parts = compute_loss(outputs, batch, LossConfig(max_disparity=48, distribution_weight=0.5))
+    assert {"distribution", "distribution_1_12", "distribution_1_6", "distribution_1_3"} <= set(parts)
+    _, plain = compute_loss(outputs, batch, LossConfig(max_disparity=48))
+    assert "distribution" not in plain
+    torch.testing.assert_close(parts["total"] - plain["total"], 0.5 * parts["distribution"])
+
+
+@pytest.mark.parametrize("field, value", [("distribution_weight", -0.1), ("distribution_width", 0.0)])
+def test_distribution_settings_out_of_range_are_refused(field, value):
+    with pytest.raises(ConfigError, match=field):
+        LossConfig(**{field: value})

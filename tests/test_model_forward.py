@@ -13,6 +13,7 @@ VARIANTS = {
     "without_eaa": {"use_eaa": False},
     "without_mga": {"use_mga": False},
     "without_eaa_and_mga": {"use_eaa": False, "use_mga": False},
+    "local_head_convex_upsampling": {"disparity_head": "local", "upsampling": "convex"},
 }
 
 
@@ -83,7 +84,7 @@ def test_every_parameter_receives_a_finite_gradient(variant):
     torch.manual_seed(0)
     model = create_model("small", **VARIANTS[variant]).train()
     batch = small_batch()
-    loss_config = LossConfig(census_weight=0.1, max_disparity=48)
+    loss_config = LossConfig(census_weight=0.1, max_disparity=48, distribution_weight=0.5)
 
     total, _ = compute_loss(model(batch), batch, loss_config)
     total.backward()

@@ -6,14 +6,15 @@ import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from evstereo.models.aggregation import AdaptiveAggregation
 from evstereo.models.cost import correlation_volume
-from evstereo.models.disparity import soft_argmax, winner_take_all
+from evstereo.models.disparity import local_soft_argmax, soft_argmax, winner_take_all
 from evstereo.models.eaa import EdgeAwareAggregation
 from evstereo.models.features import FeatureExtractor
 from evstereo.models.mga import MotionGuidedAttention, reference_points, sine_position_embedding
-from evstereo.models.refinement import StereoDRNetRefinement
+from evstereo.models.refinement import ConvexUpsampling, StereoDRNetRefinement
 from evstereo.models.warp import warp_right_to_left
 
 
@@ -156,3 +157,62 @@ def test_refinement_upsamples_and_scales_a_coarse_disparity():
     refined = refinement(coarse, left, right)
     assert refined.shape == (2, 1, 12, 16)
     torch.testing.assert_close(refined, torch.full_like(refined, 8.0))
+
+
+def two_plane_volume(width=12, edge=6, near=9, far=2, mix=0.4):
+    """Costs of a row crossing a depth edge: log-probabilities of far / near, mixed near the edge.
+
+    Columns left of ``edge`` see the far plane, the others the near one; the two columns on either
+    side of the edge (a coarse cell straddling it) hold both modes, the own one weighing ``1 - mix``.
+    """
+    probabilities = torch.full((1, 12, 1, width), 1e-6)
+    for x in range(width):
+        own, other = (far, near) if x < edge else (near, far)
+        share = mix if abs(x - edge + 0.5) < 2 else 0.0
+        probabilities[0, own, 0, x] += 1 - share
+        probabilities[0, other, 0, x] += share
+    return probabilities.log()
+
+
+def test_local_soft_argmax_keeps_a_depth_edge_that_soft_argmax_blurs():
+    volume = two_plane_volume()
+    truth = torch.tensor([2.0] * 6 + [9.0] * 6)
+    soft = soft_argmax(volume)[0, 0, 0]
+    local = local_soft_argmax(volume, radius=2)[0, 0, 0]
+    assert (local - truth).abs().max() < 1e-3
+    assert (soft - truth).abs().max() > 2.5  # 40 % of the other mode, 7 px away
+    assert (local - truth).abs().sum() < (soft - truth).abs().sum() / 100
+
+
+def test_local_soft_argmax_is_the_soft_argmax_of_its_window():
+    volume = torch.randn(2, 10, 3, 4)
+    assert torch.allclose(local_soft_argmax(volume, radius=9), soft_argmax(volume))
+    best = volume.argmax(1, keepdim=True)
+    window = volume.masked_fill((torch.arange(10).view(1, -1, 1, 1) - best).abs() > 1, float("-inf"))
+    torch.testing.assert_close(local_soft_argmax(volume, radius=1), soft_argmax(window))
+    grad_volume = volume.clone().requires_grad_()
+    local_soft_argmax(grad_volume, radius=1).sum().backward()
+    outside = (torch.arange(10).view(1, -1, 1, 1) - best).abs() > 1
+    assert grad_volume.grad[outside].abs().max() == 0 and grad_volume.grad[~outside].abs().sum() > 0
+
+
+def test_convex_upsampling_of_a_constant_is_the_scaled_constant():
+    upsampling = ConvexUpsampling(4, factor=2)
+    fine = upsampling(torch.full((2, 1, 3, 5), 3.0), torch.randn(2, 4, 3, 5))
+    assert fine.shape == (2, 1, 6, 10)
+    torch.testing.assert_close(fine, torch.full_like(fine, 6.0))
+
+
+def test_convex_upsampling_can_keep_a_step_that_bilinear_turns_into_a_ramp():
+    upsampling = ConvexUpsampling(1, factor=2)
+    coarse = torch.tensor([[[[1.0, 1.0, 5.0, 5.0]]]])
+    # Weights that pick the centre coarse pixel: nearest-neighbour upsampling, a step stays a step.
+    with torch.no_grad():
+        last = upsampling.mask[1]
+        last.weight.zero_()
+        last.bias.zero_()
+        last.bias.view(9, 4)[4] = 50.0
+    fine = upsampling(coarse, torch.zeros(1, 1, 1, 4))[0, 0, 0]
+    torch.testing.assert_close(fine, torch.tensor([2.0, 2, 2, 2, 10, 10, 10, 10]))
+    bilinear = F.interpolate(coarse, scale_factor=2, mode="bilinear", align_corners=False)[0, 0, 0] * 2
+    assert 2 < bilinear[3] < 10 and 2 < bilinear[4] < 10

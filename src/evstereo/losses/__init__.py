@@ -14,9 +14,11 @@ import torch
 
 from evstereo.config import ConfigError
 from evstereo.losses.census import census_loss, census_transform, smooth_sign
+from evstereo.losses.distribution import distribution_loss, target_distribution
 from evstereo.losses.pyramid import pyramid_loss, upsample_disparity
 
 PART_NAMES = ("disparity_1_12", "disparity_1_6", "disparity_1_3", "disparity_1_2", "disparity_full")
+DISTRIBUTION_PART_NAMES = ("distribution_1_12", "distribution_1_6", "distribution_1_3")
 
 
 @dataclass
@@ -29,6 +31,10 @@ class LossConfig:
     ``charbonnier_eps`` the ``epsilon`` of Eq. 19. ``pyramid_weights`` weigh the five predictions
     coarse to fine (1/12, 1/6, 1/3, 1/2, full). Pixels are supervised where the ground truth is valid
     and ``0 < d < max_disparity``; set ``max_disparity`` to the model's.
+
+    ``distribution_weight`` (0 in the paper) adds the cross-entropy of the three cost volumes'
+    distributions against a Laplacian target of scale ``distribution_width`` candidates
+    (:mod:`evstereo.losses.distribution`), each scale weighed by its ``pyramid_weights`` entry.
     """
 
     census_weight: float = 0.1
@@ -37,6 +43,8 @@ class LossConfig:
     charbonnier_eps: float = 1e-3
     pyramid_weights: tuple[float, float, float, float, float] = (1 / 3, 2 / 3, 1.0, 1.0, 1.0)
     max_disparity: float = 192.0
+    distribution_weight: float = 0.0
+    distribution_width: float = 1.0
 
     def __post_init__(self):
         self.pyramid_weights = tuple(self.pyramid_weights)
@@ -56,6 +64,10 @@ class LossConfig:
             raise ConfigError(
                 f"pyramid_weights: must be {len(PART_NAMES)} non-negative numbers, got {self.pyramid_weights!r}"
             )
+        if not self.distribution_weight >= 0:
+            raise ConfigError(f"distribution_weight: must be >= 0, got {self.distribution_weight!r}")
+        if not self.distribution_width > 0:
+            raise ConfigError(f"distribution_width: must be > 0, got {self.distribution_width!r}")
         if self.max_disparity <= 0:
             raise ConfigError(f"max_disparity: must be > 0, got {self.max_disparity!r}")
 
@@ -79,7 +91,9 @@ def compute_loss(
     Returns:
         The total (0-dim, differentiable) and, for logging, detached 0-dim tensors: ``total``, ``disparity``
         (the weighted pyramid term), one ``disparity_1_12 ... disparity_full`` per prediction
-        (unweighted), and ``census`` (unweighted; computed only when its weight is positive).
+        (unweighted), ``census`` (unweighted; computed only when its weight is positive), and with a
+        positive ``distribution_weight`` ``distribution`` (weighted over the scales) and one
+        ``distribution_1_12 ... distribution_1_3`` per scale.
     """
     if "pyramid" not in outputs:
         raise KeyError("outputs have no 'pyramid': call the model in training mode (model.train())")
@@ -90,6 +104,22 @@ def compute_loss(
     total = disparity_term
     parts = {name: error.detach() for name, error in zip(PART_NAMES, errors)}
     parts["disparity"] = disparity_term.detach()
+    if config.distribution_weight > 0:
+        if "costs" not in outputs:
+            raise KeyError(
+                "outputs have no 'costs': the distribution loss needs the model's training outputs"
+            )
+        distribution, errors = distribution_loss(
+            outputs["costs"],
+            outputs["pyramid_strides"][: len(outputs["costs"])],
+            batch["disparity"],
+            mask,
+            config.pyramid_weights[: len(outputs["costs"])],
+            config.distribution_width,
+        )
+        total = total + config.distribution_weight * distribution
+        parts.update({name: error.detach() for name, error in zip(DISTRIBUTION_PART_NAMES, errors)})
+        parts["distribution"] = distribution.detach()
     if config.census_weight > 0:
         census = census_loss(
             outputs["eaa_left"],
@@ -111,8 +141,10 @@ __all__ = [
     "census_loss",
     "census_transform",
     "compute_loss",
+    "distribution_loss",
     "pyramid_loss",
     "smooth_sign",
     "supervision_mask",
+    "target_distribution",
     "upsample_disparity",
 ]

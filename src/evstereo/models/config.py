@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from evstereo.config import ConfigError
+from evstereo.models.disparity import DEFAULT_LOCAL_RADIUS, ESTIMATORS
 
 #: Disparity is estimated at 1/3, 1/6 and 1/12 of the input: the maximum must split evenly.
 DISPARITY_DIVISOR = 12
@@ -30,13 +31,28 @@ class ModelConfig:
     Ablations of the paper's Table 2: ``use_eaa`` (the event frame from the same UNet without
     motion-map modulation when false), ``use_mga`` (FPN features straight to the cost volume when
     false); the census loss is a loss setting (``LossConfig.census_weight``).
+
+    How disparity is read from the aggregated costs (:mod:`evstereo.models.disparity`):
+    ``disparity_head`` in training and, unless ``inference`` says otherwise, at inference:
+    ``soft`` (the paper's soft arg-max) or ``local`` (soft arg-max over the ``2 * local_radius + 1``
+    candidates around the best one, sharper at depth edges; docs/model.md). ``inference``: ``soft``,
+    ``local`` or ``wta`` (winner-take-all) to read the costs another way in eval mode; ``None``:
+    as ``disparity_head`` (:meth:`resolved` fills it in).
+
+    ``upsampling``: how the 1/2-resolution refinement's disparity reaches full resolution before
+    the last refinement: ``bilinear`` (the paper's) or ``convex`` (RAFT's convex combination of the
+    3x3 coarse neighbours, weights predicted from the 1/2 refinement's features; keeps depth edges
+    as steps).
     """
 
     preset: str = "paper"
     num_channels: int = 10
     use_eaa: bool = True
     use_mga: bool = True
-    inference: Literal["soft", "wta"] = "soft"
+    disparity_head: Literal["soft", "local"] = "soft"
+    local_radius: int = DEFAULT_LOCAL_RADIUS
+    inference: Literal["soft", "local", "wta"] | None = None
+    upsampling: Literal["bilinear", "convex"] = "bilinear"
     max_disparity: int | None = None
     eaa_channels: int | None = None
     eaa_spade_hidden: int | None = None
@@ -56,8 +72,20 @@ class ModelConfig:
     def __post_init__(self):
         if self.preset not in PRESETS:
             raise ConfigError(f"preset: unknown preset {self.preset!r}; known presets: {', '.join(PRESETS)}")
-        if self.inference not in ("soft", "wta"):
-            raise ConfigError(f"inference: must be 'soft' or 'wta', got {self.inference!r}")
+        if self.disparity_head not in ("soft", "local"):
+            raise ConfigError(f"disparity_head: must be 'soft' or 'local', got {self.disparity_head!r}")
+        if self.upsampling not in ("bilinear", "convex"):
+            raise ConfigError(f"upsampling: must be 'bilinear' or 'convex', got {self.upsampling!r}")
+        if self.inference is not None and self.inference not in ESTIMATORS:
+            raise ConfigError(
+                f"inference: must be one of {', '.join(ESTIMATORS)} or null, got {self.inference!r}"
+            )
+        if (
+            isinstance(self.local_radius, bool)
+            or not isinstance(self.local_radius, int)
+            or self.local_radius < 1
+        ):
+            raise ConfigError(f"local_radius: must be a positive integer, got {self.local_radius!r}")
         if self.feature_blocks is not None:
             self.feature_blocks = tuple(self.feature_blocks)
         _check(self)
@@ -66,6 +94,7 @@ class ModelConfig:
         """A copy with every ``None`` field taken from the preset."""
         values = dict(PRESETS[self.preset])
         values.update({k: v for k, v in dataclasses.asdict(self).items() if v is not None})
+        values.setdefault("inference", values["disparity_head"])
         return ModelConfig(**values)
 
 

@@ -9,11 +9,11 @@ import torch.nn.functional as F
 from evstereo.models.aggregation import AdaptiveAggregation
 from evstereo.models.config import ModelConfig
 from evstereo.models.cost import correlation_pyramid
-from evstereo.models.disparity import ESTIMATORS, soft_argmax
+from evstereo.models.disparity import estimator
 from evstereo.models.eaa import EdgeAwareAggregation
 from evstereo.models.features import FeatureExtractor
 from evstereo.models.mga import MotionGuidedAttention
-from evstereo.models.refinement import StereoDRNetRefinement
+from evstereo.models.refinement import ConvexUpsampling, StereoDRNetRefinement
 from evstereo.padding import apply_padding, padding_for, unpad
 
 #: Convolutions run channels-last (oneDNN on CPU and cuDNN on GPU then skip a layout conversion per
@@ -31,12 +31,14 @@ class EVMGDispNet(nn.Module):
     ``right_motion`` (B, 1, H, W) in [0, 1] for any H, W (inputs are zero-padded at the bottom and
     right to :attr:`size_multiple` and outputs cropped back) and returns a dict:
 
-    - ``disparity`` (B, 1, H, W): full-resolution disparity in pixels (soft arg-max at the cost
-      scales, or winner-take-all in eval mode when ``config.inference == "wta"``);
+    - ``disparity`` (B, 1, H, W): full-resolution disparity in pixels (read from the costs by
+      ``config.disparity_head``, or in eval mode by ``config.inference`` when it is set);
     - ``eaa_left``, ``eaa_right`` (B, 1, H, W): the aggregated event frames E_EAA;
     - in training mode also ``pyramid``: the five predictions, coarse to fine, each (B, 1, h_s, w_s)
       at its own resolution and in pixels of that resolution, cropped to ``ceil(H / s) x ceil(W / s)``,
-      and ``pyramid_strides``: their strides ``s`` (12, 6, 3, 2, 1) for the loss to upsample them.
+      and ``pyramid_strides``: their strides ``s`` (12, 6, 3, 2, 1) for the loss to upsample them;
+      and ``costs``: the three aggregated cost volumes, coarse to fine, (B, D_s, h_s, w_s) at the
+      strides 12, 6, 3, candidate ``d`` meaning ``d`` pixels of that resolution, cropped as ``pyramid``.
 
     Left and right views go through the shared-weight stages (EAA, features, MGA) as one batch of 2B.
     """
@@ -79,6 +81,9 @@ class EVMGDispNet(nn.Module):
         self.refinement = nn.ModuleList(
             StereoDRNetRefinement(1, config.refinement_channels) for _ in range(2)
         )
+        self.upsampling = (
+            ConvexUpsampling(config.refinement_channels, 2) if config.upsampling == "convex" else None
+        )
         self.to(memory_format=CHANNELS_LAST)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -101,13 +106,21 @@ class EVMGDispNet(nn.Module):
         )
         aggregated = self.aggregation(costs)
 
-        estimate = soft_argmax if self.training else ESTIMATORS[self.config.inference]
+        estimate = estimator(
+            self.config.disparity_head if self.training else self.config.inference, self.config.local_radius
+        )
         pyramid = [estimate(volume) for volume in reversed(aggregated)]
         half = [
             F.interpolate(x, scale_factor=0.5, mode="bilinear", align_corners=False) for x in frames.split(b)
         ]
-        pyramid.append(self.refinement[0](pyramid[-1], half[0], half[1]))
-        pyramid.append(self.refinement[1](pyramid[-1], left_frame, right_frame))
+        if self.upsampling is None:
+            pyramid.append(self.refinement[0](pyramid[-1], half[0], half[1]))
+            full = pyramid[-1]
+        else:
+            refined, hidden = self.refinement[0](pyramid[-1], half[0], half[1], return_features=True)
+            pyramid.append(refined)
+            full = self.upsampling(refined, hidden)
+        pyramid.append(self.refinement[1](full, left_frame, right_frame))
 
         outputs = {
             "disparity": unpad(pyramid[-1], padding),
@@ -115,6 +128,10 @@ class EVMGDispNet(nn.Module):
             "eaa_right": unpad(right_frame, padding),
         }
         if self.training:
+            outputs["costs"] = [
+                x[..., : -(-height // s), : -(-width // s)]
+                for x, s in zip(reversed(aggregated), self.pyramid_strides)
+            ]
             outputs["pyramid"] = [
                 x[..., : -(-height // s), : -(-width // s)] for x, s in zip(pyramid, self.pyramid_strides)
             ]

@@ -38,7 +38,8 @@ class StereoDRNetRefinement(nn.Module):
     ReLU of disparity plus residual.
 
     Shapes: disparity (B, 1, h, w) in pixels of its own resolution, left and right (B, C, H, W)
-    -> (B, 1, H, W) in pixels of the images.
+    -> (B, 1, H, W) in pixels of the images; with ``return_features`` also the last hidden features
+    (B, channels, H, W), for :class:`ConvexUpsampling`.
     """
 
     def __init__(self, image_channels: int, channels: int):
@@ -48,7 +49,9 @@ class StereoDRNetRefinement(nn.Module):
         self.blocks = nn.Sequential(*(DilatedResidualBlock(channels, d) for d in DILATIONS))
         self.to_residual = nn.Conv2d(channels, 1, 3, padding=1)
 
-    def forward(self, disparity: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, disparity: torch.Tensor, left: torch.Tensor, right: torch.Tensor, return_features: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         if disparity.shape[-2:] != left.shape[-2:]:
             scale = left.shape[-1] / disparity.shape[-1]
             disparity = (
@@ -59,4 +62,38 @@ class StereoDRNetRefinement(nn.Module):
             (self.image_branch(torch.cat((warped - left, left), dim=1)), self.disparity_branch(disparity)),
             dim=1,
         )
-        return F.relu(disparity + self.to_residual(self.blocks(features)))
+        hidden = self.blocks(features)
+        refined = F.relu(disparity + self.to_residual(hidden))
+        return (refined, hidden) if return_features else refined
+
+
+class ConvexUpsampling(nn.Module):
+    """RAFT's convex upsampling of a disparity map by an integer ``factor``, guided by features.
+
+    Every fine pixel is a convex combination of the 3x3 coarse disparities around its coarse cell,
+    with weights (a softmax over the nine) predicted from the coarse features: where a depth edge
+    crosses the cell, the weights can take one side only, so the edge stays a step instead of
+    becoming the ramp of a bilinear upsampling. Borders are replicated.
+
+    Shapes: disparity (B, 1, h, w) in pixels of its resolution, features (B, C, h, w)
+    -> (B, 1, factor * h, factor * w) in pixels of the fine resolution.
+    """
+
+    NEIGHBOURS = 9
+
+    def __init__(self, channels: int, factor: int):
+        super().__init__()
+        self.factor = factor
+        self.mask = nn.Sequential(
+            conv_bn_act(channels, channels, negative_slope=NEGATIVE_SLOPE),
+            nn.Conv2d(channels, self.NEIGHBOURS * factor * factor, 1),
+        )
+
+    def forward(self, disparity: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        b, _, h, w = disparity.shape
+        f = self.factor
+        weights = self.mask(features).view(b, self.NEIGHBOURS, f, f, h, w).float().softmax(dim=1)
+        padded = F.pad(disparity.float() * f, (1, 1, 1, 1), mode="replicate")
+        neighbours = F.unfold(padded, 3).view(b, self.NEIGHBOURS, 1, 1, h, w)
+        fine = (weights * neighbours).sum(dim=1)
+        return fine.permute(0, 3, 1, 4, 2).reshape(b, 1, h * f, w * f).to(disparity.dtype)
