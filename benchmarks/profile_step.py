@@ -63,7 +63,7 @@ def stage_hooks(model) -> list:
 @contextlib.contextmanager
 def ranged_functions():
     """Wrap the correlation pyramid and the disparity estimators of the network in stage ranges."""
-    saved = network_module.correlation_pyramid, network_module.soft_argmax
+    saved = network_module.correlation_pyramid, network_module.estimator
 
     def ranged(name, function):
         def call(*args, **kwargs):
@@ -73,11 +73,11 @@ def ranged_functions():
         return call
 
     network_module.correlation_pyramid = ranged("cost", saved[0])
-    network_module.soft_argmax = ranged("disparity", saved[1])
+    network_module.estimator = lambda *args, **kwargs: ranged("disparity", saved[1](*args, **kwargs))
     try:
         yield
     finally:
-        network_module.correlation_pyramid, network_module.soft_argmax = saved
+        network_module.correlation_pyramid, network_module.estimator = saved
 
 
 def make_step(model, batch, loss_config, amp: str):

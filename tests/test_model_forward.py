@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from evstereo.losses import LossConfig, compute_loss
-from evstereo.models import create_model, evmgdispnet, random_batch
+from evstereo.models import create_model, disparity, random_batch
 from evstereo.models.ops import compiled
 
 VARIANTS = {
@@ -16,6 +16,7 @@ VARIANTS = {
     "without_eaa": {"use_eaa": False},
     "without_mga": {"use_mga": False},
     "without_eaa_and_mga": {"use_eaa": False, "use_mga": False},
+    "local_head_convex_upsampling": {"disparity_head": "local", "upsampling": "convex"},
 }
 
 
@@ -86,7 +87,7 @@ def test_every_parameter_receives_a_finite_gradient(variant):
     torch.manual_seed(0)
     model = create_model("small", **VARIANTS[variant]).train()
     batch = small_batch()
-    loss_config = LossConfig(census_weight=0.1)
+    loss_config = LossConfig(census_weight=0.1, distribution_weight=0.5)
 
     total, _ = compute_loss(model(batch), batch, loss_config, 48)
     total.backward()
@@ -179,7 +180,7 @@ def test_compiled_cpu_kernels_leave_the_training_step_unchanged(monkeypatch):
     compiled kernels (deformable attention, correlation) equal those of the plain-PyTorch
     paths. (In float32 the two differ by rounding only, but this network amplifies rounding: scaling
     one input by 1 + 1e-7 already moves the gradient by 3e-3, relative L2.)"""
-    monkeypatch.setattr(evmgdispnet, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise
+    monkeypatch.setattr(disparity, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise
     torch.manual_seed(0)
     model = create_model("small").double().train()
     with torch.no_grad():  # offsets and weights off their initial values, so samples leave pixel centres

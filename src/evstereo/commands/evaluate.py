@@ -11,6 +11,7 @@ import argparse
 
 from evstereo.commands import add_override_option
 from evstereo.engine.evaluate import evaluate_checkpoint
+from evstereo.models.disparity import ESTIMATORS
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"
 
@@ -35,7 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=1)
     parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
     parser.add_argument(
-        "--inference", choices=("soft", "wta"), help="override soft arg-max / winner-take-all"
+        "--inference",
+        choices=ESTIMATORS,
+        help="override how disparity is read from the costs (docs/model.md)",
     )
     parser.add_argument(
         "--cache-dir", help="representation cache to read (default: the one of the training config)"

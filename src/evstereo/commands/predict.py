@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from evstereo.engine.predict import predict_recording
+from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"
 
@@ -45,7 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, help="predict at most this many frames")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
-        "--inference", choices=("soft", "wta"), help="override soft arg-max / winner-take-all"
+        "--inference",
+        choices=ESTIMATORS,
+        help="override how disparity is read from the costs (docs/model.md)",
     )
 
 

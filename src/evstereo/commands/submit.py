@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from evstereo.engine.submit import make_submission
+from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict the DSEC test sequences and write a validated benchmark submission zip"
 
@@ -16,7 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
     parser.add_argument(
-        "--inference", choices=("soft", "wta"), help="override soft arg-max / winner-take-all"
+        "--inference",
+        choices=ESTIMATORS,
+        help="override how disparity is read from the costs (docs/model.md)",
     )
 
 

@@ -21,7 +21,8 @@ def load_trained_model(
     Args:
         path: a checkpoint written by ``evstereo train``.
         device: where to put the model.
-        inference: ``"soft"`` or ``"wta"`` to override how disparity is read from the cost at eval.
+        inference: ``"soft"``, ``"local"`` or ``"wta"`` (:data:`~evstereo.models.disparity.ESTIMATORS`)
+            to override how disparity is read from the costs at eval.
 
     Raises:
         CheckpointError: unreadable file, a config this version cannot read, or weights that do not
