@@ -35,6 +35,12 @@ def main(spec: dict) -> None:
     torch.set_num_threads(spec["threads"])
     config = demo_config()
     config = dataclasses.replace(config, data=dataclasses.replace(config.data, root=spec["data"]))
+    try:  # revisions since the one-owner-per-parameter change fill in derived values here
+        from evstereo.engine.config import resolve
+    except ImportError:
+        pass
+    else:
+        config = resolve(config)
     with tempfile.TemporaryDirectory() as run_dir:
         info = DistInfo(0, 1, 0, torch.device("cpu"))
         trainer = _Trainer(config, RunDirectory(run_dir, writer=False), info)

@@ -7,6 +7,7 @@ import shutil
 import pytest
 
 from evstereo.data import (
+    CITY_GROUPS,
     DEFAULT_NIGHT_SEQUENCES,
     DSEC_TRAIN_SEQUENCES,
     OFFICIAL_TEST_SEQUENCES,
@@ -45,12 +46,22 @@ def test_train_is_everything_under_train_but_the_test_sequences():
 
 def test_ablation_split_of_dsec_is_two_thirds_one_third_fixed_and_stratified():
     train, val = ablation_split(DSEC_TRAIN_SEQUENCES)
-    assert (len(train), len(val)) == (27, 14)
+    assert (len(train), len(val)) == (26, 15)
     assert sorted(train + val) == sorted(DSEC_TRAIN_SEQUENCES) and not set(train) & set(val)
     assert ablation_split(DSEC_TRAIN_SEQUENCES) == (train, val)
     night_train = [n for n in DSEC_TRAIN_SEQUENCES if n in DEFAULT_NIGHT_SEQUENCES]
     assert len([n for n in val if n in night_train]) == 3  # round(8 / 3)
     assert ablation_split(DSEC_TRAIN_SEQUENCES, seed=1) != (train, val)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_every_city_group_and_the_night_have_validation_sequences(seed):
+    train, val = ablation_split(DSEC_TRAIN_SEQUENCES, seed=seed)
+    assert {city_of(name) for name in val} == set(CITY_GROUPS)
+    assert "thun_00_a" in val  # the only Thun training sequence
+    assert {city_of(name) for name in train} == {"Interlaken", "Zurich City"}
+    assert any(name in DEFAULT_NIGHT_SEQUENCES for name in val)
+    assert any(name in DEFAULT_NIGHT_SEQUENCES for name in train)
 
 
 def test_a_dsec_sequence_keeps_its_side_when_others_are_missing():

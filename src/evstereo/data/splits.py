@@ -19,13 +19,15 @@ Splits (paper section "Dataset Selection"):
 The ablation split is **by sequence**, not by frame: DSEC frames come at 10 Hz from a moving car,
 so neighbouring frames are almost the same picture, and a frame-level split would put
 near-copies of training frames into validation and make it look better than it is. It is
-stratified into night and day sequences so that the night ablation set is never empty, and a
-sequence's side is decided by a hash of the seed and its name: a DSEC sequence is placed as it
-would be in the full 41-sequence training set whether or not the others are on disk (27 training
-and 14 validation sequences with the default seed), and other sequences (synthetic ones) are
-divided among themselves the same way, each synthetic family apart, so that every family with
-two or more training sequences has some on both sides (and ``ablation_val:-indoor`` is the
-ablation validation set of the families but ``indoor``).
+stratified by city group, night and day, and synthetic family, with at least one validation
+sequence per stratum, so that every column of the paper's Tables 2-4 (Interlaken, Thun, Zurich City,
+night) has validation frames: DSEC's only Thun training sequence, ``thun_00_a``, is always a
+validation sequence. A sequence's side within its stratum is decided by a hash of the seed and its
+name: a DSEC sequence is placed as it would be in the full 41-sequence training set whether or not
+the others are on disk (26 training and 15 validation sequences with the default seed; the lists
+are in docs/data.md), and other sequences (synthetic ones) are divided among themselves the same
+way, each synthetic family apart (``ablation_val:-indoor`` is the ablation validation set of the
+families but ``indoor``).
 """
 
 from __future__ import annotations
@@ -203,19 +205,24 @@ def ablation_split(
 ) -> tuple[list[str], list[str]]:
     """Divide training sequences into ablation training and validation sequences (sorted lists).
 
-    Night and day sequences, and each synthetic family, are divided separately; in each group the
-    ``round(n * val_fraction)`` sequences with the smallest ``sha256(f"{seed}/{name}")`` go to validation. DSEC sequences are
-    divided within the full :data:`DSEC_TRAIN_SEQUENCES` list, others among themselves.
+    The sequences are stratified by city group, night or day, and synthetic family; in each stratum
+    of ``n`` sequences the ``max(1, round(n * val_fraction))`` with the smallest
+    ``sha256(f"{seed}/{name}")`` go to validation, so that every stratum is reported on (DSEC's one
+    Thun training sequence, ``thun_00_a``, is a validation sequence). DSEC sequences are divided
+    within the full :data:`DSEC_TRAIN_SEQUENCES` list, others among themselves.
     """
     present = set(train_sequences)
     dsec = [name for name in present if name in DSEC_TRAIN_SEQUENCES]
     others = [name for name in present if name not in DSEC_TRAIN_SEQUENCES]
+
+    def stratum(name: str) -> tuple[str, bool, str]:
+        return city_of(name), is_night(name, night_sequences), family_of(name) or ""
+
     validation = set()
     for population in (list(DSEC_TRAIN_SEQUENCES) if dsec else [], others):
-        for key in sorted({(is_night(n, night_sequences), family_of(n) or "") for n in population}):
-            group = [n for n in population if (is_night(n, night_sequences), family_of(n) or "") == key]
-            ranked = sorted(group, key=lambda name: _rank(seed, name))
-            validation.update(ranked[: math.floor(len(group) * val_fraction + 0.5)])
+        for key in sorted({stratum(n) for n in population}):
+            group = sorted((n for n in population if stratum(n) == key), key=lambda name: _rank(seed, name))
+            validation.update(group[: max(1, math.floor(len(group) * val_fraction + 0.5))])
     return sorted(present - validation), sorted(present & validation)
 
 
