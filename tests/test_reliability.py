@@ -228,7 +228,8 @@ def test_a_failed_validation_keeps_the_training_and_the_run_resumes_from_moved_d
     tiny_tree, tmp_path, capsys
 ):
     data = Path(shutil.copytree(tiny_tree, tmp_path / "data"))
-    _, split_dir, names = split_sequence_names(DataConfig(root=str(data)), "ablation_val")
+    val_split = load_experiment(TINY).data.val_split
+    _, split_dir, names = split_sequence_names(DataConfig(root=str(data)), val_split)
     png = sorted((data / split_dir / names[0] / "disparity" / "event").glob("*.png"))[1]
     intact = png.read_bytes()
     png.write_bytes(intact[:64])  # a PNG header that promises the right size, then nothing
