@@ -10,10 +10,11 @@ model's input batch (:meth:`~StereoEventSource.network_input`). The data set's s
 events through it, so they see the same windows.
 
 Building one reads the two time ranges and nothing else (the rectification tables are built by
-the caller, once per camera). A source whose events grow (a stream appending packets to an
-:class:`~evstereo.events.InMemoryEventSource` per camera) builds a new ``StereoEventSource`` over
-the same buffers and lookups when it wants the grown time range; the windows and the network
-input are then computed exactly as for a recording.
+the caller, once per camera). A source whose events grow (:class:`~evstereo.stream.StereoStream`,
+which appends packets to an :class:`~evstereo.events.InMemoryEventSource` per camera) builds a new
+``StereoEventSource`` over the same buffers and lookups when it wants the grown time range, giving
+the time both cameras recorded since its buffers drop their oldest events; the windows and the
+network input are then computed exactly as for a recording.
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ class StereoEventSource:
         left_lookup, right_lookup: their rectification (raw sensor size -> one rectified size);
             ``None``: the events are taken as rectified.
         rectification: where the rectification came from, in words (for reports).
+        common_range: (first, last) µs, the time both cameras recorded, for sources that no
+            longer hold their first events (a stream's buffers); default: from the sources.
 
     Attributes:
         sources, lookups: ``{"left": ..., "right": ...}``: the event sources and rectifications.
@@ -68,6 +71,7 @@ class StereoEventSource:
         left_lookup: RectifyLookup | None = None,
         right_lookup: RectifyLookup | None = None,
         rectification: str = AS_RECTIFIED,
+        common_range: tuple[int, int] | None = None,
     ):
         if (left.height, left.width) != (right.height, right.width):
             raise ValueError(
@@ -96,7 +100,7 @@ class StereoEventSource:
             )
         self.height, self.width = sizes["left"]
         self.rectification = rectification
-        self.common_range = common_time_range(left, right)
+        self.common_range = common_time_range(left, right) if common_range is None else common_range
 
     @classmethod
     def from_files(
@@ -213,10 +217,18 @@ def choose_rectification(
             load_rectify_map(beside[0]),
             load_rectify_map(beside[1]),
         ), "rectify_map.h5 beside each events.h5"
-    if calibration is not None:
-        maps = (
-            rectify_map_from_calibration(calibration.left),
-            rectify_map_from_calibration(calibration.right),
-        )
-        return maps, f"maps computed from {calibration.source}"
-    return None, AS_RECTIFIED
+    return rectification_from_calibration(calibration)
+
+
+def rectification_from_calibration(
+    calibration: StereoCalibration | None,
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+    """The two rectify maps float32 (H, W, 2) computed from ``calibration`` and where they came
+    from, or (None, :data:`AS_RECTIFIED`) without one."""
+    if calibration is None:
+        return None, AS_RECTIFIED
+    maps = (
+        rectify_map_from_calibration(calibration.left),
+        rectify_map_from_calibration(calibration.right),
+    )
+    return maps, f"maps computed from {calibration.source}"

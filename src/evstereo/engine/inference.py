@@ -131,6 +131,31 @@ def predict_frames(
         model.train(was_training)
 
 
+@torch.no_grad()
+def frame_disparity(model: torch.nn.Module, batch: dict[str, torch.Tensor], frame: str) -> np.ndarray:
+    """The disparity of one frame, what ``predict`` writes and the stream yields.
+
+    Args:
+        model: in eval mode.
+        batch: a batch of one, :meth:`~evstereo.data.StereoEventSource.network_input`.
+        frame: what the error calls the frame.
+
+    Returns:
+        float32 (H, W) on the CPU, negative values set to 0.
+
+    Raises:
+        ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``).
+    """
+    disparity = model(batch)["disparity"][0, 0].float().cpu().numpy()
+    bad = int(np.count_nonzero(~np.isfinite(disparity)))
+    if bad:
+        raise ValueError(
+            f"{frame}: the model's disparity is NaN or infinite at {bad} of {disparity.size} pixels "
+            "(damaged weights or a diverged training?)"
+        )
+    return np.maximum(disparity, 0.0)
+
+
 def _optional(outputs: dict, key: str, padding: Padding) -> np.ndarray | None:
     if key not in outputs or outputs[key] is None:
         return None

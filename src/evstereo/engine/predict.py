@@ -39,6 +39,7 @@ from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.engine.config import check_input_channels
 from evstereo.engine.distributed import resolve_device
+from evstereo.engine.inference import frame_disparity
 from evstereo.engine.loading import load_trained_model
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.output_folder import OutputFolder
@@ -81,12 +82,22 @@ def frame_timestamps(
         return times
     if rate_hz is None or not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate must be a positive, finite number of frames per second, got {rate_hz}")
-    step = 1e6 / rate_hz
-    count = int((last - first) // step)
-    times = [int(round(first + step * (i + 1))) for i in range(count)]
+    count = rate_frames_until(first, last, rate_hz)
+    times = [rate_frame_time(first, rate_hz, number) for number in range(1, count + 1)]
     if rep is not None:
         times = [t for t in times if source.window_inside(t, rep)]
     return times
+
+
+def rate_frames_until(first_us: int, last_us: int, rate_hz: float) -> int:
+    """How many frames of the ``rate_hz`` grid after ``first_us`` are due by ``last_us``: frame
+    ``k = 1, 2, ...`` lies at ``first_us + k / rate_hz`` s, and is due once that is ``<= last_us``."""
+    return int((last_us - first_us) // (1e6 / rate_hz))
+
+
+def rate_frame_time(first_us: int, rate_hz: float, number: int) -> int:
+    """The timestamp (µs, rounded) of frame ``number`` (1, 2, ...) of the ``rate_hz`` grid after ``first_us``."""
+    return int(round(first_us + (1e6 / rate_hz) * number))
 
 
 def check_prediction_arguments(
@@ -101,16 +112,6 @@ def check_prediction_arguments(
         )
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
-
-
-def check_finite_disparity(disparity: np.ndarray, checkpoint, index: int, timestamp_us: int) -> None:
-    """Raise ValueError when the model's disparity (H, W) holds NaN or infinite values."""
-    bad = int(np.count_nonzero(~np.isfinite(disparity)))
-    if bad:
-        raise ValueError(
-            f"{checkpoint}: the model's disparity is NaN or infinite at {bad} of {disparity.size} pixels of "
-            f"frame {index} ({timestamp_us} us); nothing written (damaged weights or a diverged training?)"
-        )
 
 
 def predict_recording(
@@ -154,9 +155,7 @@ def predict_recording(
         with torch.no_grad(), output as staging:
             for index, timestamp in enumerate(times):
                 batch = source.network_input(timestamp, rep, torch_device)
-                disparity = model(batch)["disparity"][0, 0].float().cpu().numpy()
-                check_finite_disparity(disparity, checkpoint, index, timestamp)
-                disparity = np.maximum(disparity, 0.0)
+                disparity = frame_disparity(model, batch, f"{checkpoint}: frame {index} ({timestamp} us)")
                 name = f"{index:06d}"
                 write_disparity_png(staging / "disparity" / f"{name}.png", disparity)
                 colour = disparity_to_rgb(disparity, config.model.max_disparity)
