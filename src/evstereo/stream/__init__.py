@@ -1,0 +1,12 @@
+"""Streaming: disparity and depth frames from live event packets of two cameras.
+
+:class:`StereoStream` takes each camera's packets as they arrive and returns a
+:class:`StreamFrame` as soon as both cameras have delivered the events of its window; the frames
+are those ``predict`` computes from the recorded files. See ``docs/engine.md``, "Streaming".
+"""
+
+from evstereo.stream.buffer import CameraBuffer
+from evstereo.stream.packets import PACKET_FIELDS, packet_events
+from evstereo.stream.stream import StereoStream, StreamFrame
+
+__all__ = ["PACKET_FIELDS", "CameraBuffer", "StereoStream", "StreamFrame", "packet_events"]

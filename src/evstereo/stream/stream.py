@@ -1,0 +1,232 @@
+"""``StereoStream``: disparity (and depth) frames from two cameras' live event packets.
+
+Packets of each camera are pushed as they arrive, in camera time, of any size, the two cameras at
+their own pace. Frames lie on the grid ``predict`` uses for a recording: every ``1 / rate_hz`` s
+after the first time both cameras recorded, frame ``k = 1, 2, ...`` at ``first + k / rate_hz``
+(rounded to the µs), kept where its window lies inside the recorded time. A frame is *due* once
+both cameras delivered an event at or after its grid time: no later event can fall into its
+window, which ends just before the frame. A push returns the frames it made due, computed with
+the :class:`~evstereo.data.StereoEventSource` of the two buffers, so each is the frame ``predict``
+computes from the recorded files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from evstereo.calibration import StereoCalibration
+from evstereo.data.config import RepresentationConfig
+from evstereo.data.rectification import RectifyLookup
+from evstereo.data.representation import CAMERAS
+from evstereo.data.source import StereoEventSource, rectification_from_calibration
+from evstereo.engine.config import check_input_channels
+from evstereo.engine.distributed import resolve_device
+from evstereo.engine.inference import frame_disparity
+from evstereo.engine.loading import load_trained_model
+from evstereo.engine.predict import rate_frame_time, rate_frames_until
+from evstereo.events import InMemoryEventSource, identity_rectify_map, load_rectify_map
+from evstereo.stream.buffer import CameraBuffer
+from evstereo.stream.packets import packet_events
+
+
+@dataclass(frozen=True, eq=False)
+class StreamFrame:
+    """One frame of a stream.
+
+    Attributes:
+        index: 0, 1, ... in the order frames are made (``predict``'s file number for the recording).
+        timestamp_us: the frame time; its window holds events before it.
+        disparity: float32 (H, W) pixels in the rectified left view, >= 0.
+        depth: float32 (H, W) metres, 0 where there is no estimate; None without a calibration.
+    """
+
+    index: int
+    timestamp_us: int
+    disparity: np.ndarray
+    depth: np.ndarray | None
+
+
+class StereoStream:
+    """Frames from live left and right event packets (see the module doc).
+
+    Args:
+        model: a trained model; it is put in eval mode.
+        representation: the event windows and their representation (the checkpoint's).
+        rate_hz: frames per second.
+        sensor_size: (height, width) of the raw sensors; default: the rectify maps' size.
+        rectify_maps: float32 (H, W, 2) of the left and right camera; default: computed from
+            ``calibration``; without either, the events are taken as rectified.
+        calibration: gives depth (and the rectification when no maps are given).
+        device: where the model runs.
+
+    Attributes:
+        height, width: the rectified frame size (H x W) of the disparity and depth maps.
+        representation, rate_hz, calibration, device: as given.
+        rectification: where the rectification came from, in words.
+
+    Memory: each camera keeps only what a coming frame can need, the newest ``num_events``
+    before the next frame (count window) or the events from ``window_us`` before it (time
+    window), plus what it delivered ahead of the other camera.
+
+    Raises:
+        ValueError: a rate that is not positive and finite, no sensor size, or a rectification
+            that does not fit the sensor.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        representation: RepresentationConfig,
+        *,
+        rate_hz: float,
+        sensor_size: tuple[int, int] | None = None,
+        rectify_maps: tuple[np.ndarray, np.ndarray] | None = None,
+        calibration: StereoCalibration | None = None,
+        device: torch.device | str = "cpu",
+    ):
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate must be a positive, finite number of frames per second, got {rate_hz}")
+        self.rectification = "given rectify maps"
+        if rectify_maps is None:
+            rectify_maps, self.rectification = rectification_from_calibration(calibration)
+        if sensor_size is None:
+            if rectify_maps is None:
+                raise ValueError(
+                    "a stream needs the sensor size (height, width) when no rectify maps are given"
+                )
+            sensor_size = rectify_maps[0].shape[:2]
+        height, width = (int(n) for n in sensor_size)
+        maps = rectify_maps or (identity_rectify_map(height, width),) * 2
+        self._lookups = {camera: RectifyLookup(m) for camera, m in zip(CAMERAS, maps)}
+        self.model = model.eval()
+        self.representation = representation
+        self.rate_hz = float(rate_hz)
+        self.calibration = calibration
+        self.device = torch.device(device)
+        self._buffers = {camera: CameraBuffer(f"{camera} camera", height, width) for camera in CAMERAS}
+        self._next_number = 1
+        self._frames_made = 0
+        checked = self._stereo_source((0, 0))  # refuses a rectification that does not fit the sensor
+        self.height, self.width = checked.height, checked.width
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        checkpoint: str | os.PathLike,
+        *,
+        rate_hz: float = 10.0,
+        sensor_size: tuple[int, int] | None = None,
+        rectify_maps: tuple[str | os.PathLike, str | os.PathLike] | None = None,
+        calibration: str | os.PathLike | None = None,
+        representation: dict | None = None,
+        device: str = "cpu",
+        inference: str | None = None,
+    ) -> StereoStream:
+        """A stream of a checkpoint written by ``evstereo train``, set up like ``predict``.
+
+        Args:
+            rectify_maps: the two cameras' ``rectify_map.h5`` files.
+            calibration: a DSEC ``cam_to_cam.yaml``.
+            representation: changes to the checkpoint's representation config, e.g.
+                ``{"window": "time", "window_us": 50000}``.
+            inference: ``"soft"``, ``"local"`` or ``"wta"``, to override how disparity is read.
+        """
+        torch_device = resolve_device(device)
+        model, config, _ = load_trained_model(checkpoint, torch_device, inference)
+        rep = dataclasses.replace(config.data.representation, **(representation or {}))
+        check_input_channels(config.model, rep)
+        maps = None if rectify_maps is None else tuple(load_rectify_map(path) for path in rectify_maps)
+        stereo_calibration = StereoCalibration.from_dsec_yaml(calibration) if calibration else None
+        return cls(
+            model,
+            rep,
+            rate_hz=rate_hz,
+            sensor_size=sensor_size,
+            rectify_maps=maps,
+            calibration=stereo_calibration,
+            device=torch_device,
+        )
+
+    def push_left(self, packet) -> list[StreamFrame]:
+        """:meth:`push` a packet of the left camera."""
+        return self.push("left", packet)
+
+    def push_right(self, packet) -> list[StreamFrame]:
+        """:meth:`push` a packet of the right camera."""
+        return self.push("right", packet)
+
+    def push(self, camera: str, packet) -> list[StreamFrame]:
+        """Accept a packet of ``camera``'s events and return the frames it made due, oldest first.
+
+        Args:
+            camera: ``"left"`` or ``"right"``.
+            packet: the camera's next events (:func:`~evstereo.stream.packets.packet_events`), in
+                time order and not before the camera's previous packet; may be empty.
+
+        Raises:
+            EventsError: a refused packet, naming the camera, the packet's number and the first
+                bad index; the stream is then as it was before the call.
+            ValueError: an unknown camera, or a model whose disparity is NaN or infinite (the
+                packet is kept and the frame is tried again on the next push).
+        """
+        if camera not in self._buffers:
+            raise ValueError(f"camera must be 'left' or 'right', got {camera!r}")
+        buffer = self._buffers[camera]
+        source = f"{buffer.name}, packet {buffer.packets}"
+        events = packet_events(packet, buffer.height, buffer.width, source)
+        buffer.check_continues(events, source)
+        buffer.append(events)
+        return self._due_frames()
+
+    @property
+    def buffered_events(self) -> dict[str, int]:
+        """How many events each camera's buffer holds now (``{"left": n, "right": m}``)."""
+        return {camera: len(buffer) for camera, buffer in self._buffers.items()}
+
+    def _stereo_source(self, common_range: tuple[int, int]) -> StereoEventSource:
+        sources = [
+            InMemoryEventSource(self._buffers[camera].events(), self._buffers[camera].name)
+            for camera in CAMERAS
+        ]
+        lookups = [self._lookups[camera] for camera in CAMERAS]
+        return StereoEventSource(*sources, *lookups, self.rectification, common_range=common_range)
+
+    def _due_frames(self) -> list[StreamFrame]:
+        left, right = (self._buffers[camera] for camera in CAMERAS)
+        if left.first_us is None or right.first_us is None:
+            return []
+        first, last = max(left.first_us, right.first_us), min(left.last_us, right.last_us)
+        due = rate_frames_until(first, last, self.rate_hz)
+        if due < self._next_number:
+            return []
+        source = self._stereo_source((first, last))
+        frames = []
+        for number in range(self._next_number, due + 1):
+            timestamp = rate_frame_time(first, self.rate_hz, number)
+            if not source.window_inside(timestamp, self.representation):
+                continue
+            batch = source.network_input(timestamp, self.representation, self.device)
+            disparity = frame_disparity(self.model, batch, f"stream frame at {timestamp} us")
+            depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
+            frames.append(StreamFrame(self._frames_made + len(frames), timestamp, disparity, depth))
+        self._next_number = due + 1
+        self._frames_made += len(frames)
+        self._drop_unneeded(rate_frame_time(first, self.rate_hz, self._next_number))
+        return frames
+
+    def _drop_unneeded(self, next_timestamp: int) -> None:
+        """Drop the events no frame at or after ``next_timestamp`` can read."""
+        rep = self.representation
+        for buffer in self._buffers.values():
+            t = buffer.events().t
+            if rep.window == "count":
+                keep_from = int(np.searchsorted(t, next_timestamp, side="left")) - rep.num_events
+            else:
+                keep_from = int(np.searchsorted(t, next_timestamp - rep.window_us, side="left"))
+            buffer.drop_before(keep_from)
