@@ -8,8 +8,9 @@ import os
 import torch
 
 from evstereo.config import ConfigError
+from evstereo.data import RepresentationConfig
 from evstereo.engine.checkpoint import CheckpointError, load_checkpoint, load_model_weights
-from evstereo.engine.config import ExperimentConfig, saved_experiment
+from evstereo.engine.config import ExperimentConfig, check_input_channels, saved_experiment
 from evstereo.models import create_model
 
 
@@ -42,3 +43,24 @@ def load_trained_model(
     model = create_model(model_config)
     load_model_weights(model, state, path)
     return model.to(device).eval(), config, state.get("metrics", {})
+
+
+def load_for_prediction(
+    path: str | os.PathLike,
+    device: torch.device | str = "cpu",
+    inference: str | None = None,
+    representation: dict | None = None,
+) -> tuple[torch.nn.Module, ExperimentConfig, RepresentationConfig]:
+    """What ``predict`` and the stream run: the model of a checkpoint in eval mode
+    (:func:`load_trained_model`), its experiment config and its representation config with
+    ``representation``'s changes (``{"window": "time", "window_us": 50000}``, say).
+
+    Raises:
+        CheckpointError: as :func:`load_trained_model`.
+        ConfigError: changes that make an impossible representation, or one whose number of MES
+            channels the model was not built for.
+    """
+    model, config, _ = load_trained_model(path, device, inference)
+    rep = dataclasses.replace(config.data.representation, **(representation or {}))
+    check_input_channels(config.model, rep)
+    return model, config, rep

@@ -24,7 +24,6 @@ and a model output that is NaN or infinite is an error, never an all-zero PNG.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -37,10 +36,9 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
-from evstereo.engine.config import check_input_channels
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import frame_disparity
-from evstereo.engine.loading import load_trained_model
+from evstereo.engine.loading import load_for_prediction
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
@@ -114,6 +112,30 @@ def check_prediction_arguments(
         raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
 
 
+def write_frame(
+    folder: Path, index: int, disparity: np.ndarray, depth: np.ndarray | None, max_disparity: int
+) -> None:
+    """Frame ``index``'s files in ``folder`` (see the module doc), each written atomically.
+
+    Args:
+        disparity: float32 (H, W) pixels, >= 0.
+        depth: float32 (H, W) metres, or None (no depth file).
+        max_disparity: the top of the colour picture's scale.
+    """
+    name = f"{index:06d}"
+    write_disparity_png(folder / "disparity" / f"{name}.png", disparity)
+    write_rgb_png(folder / "color" / f"{name}.png", disparity_to_rgb(disparity, max_disparity))
+    if depth is not None:
+        with atomic_output(folder / "depth" / f"{name}.npy") as tmp:
+            np.save(tmp, depth)
+
+
+def write_timestamps(folder: Path, timestamps: list[int]) -> None:
+    """``folder/timestamps.csv``: ``# index, timestamp_us`` and a row per frame, written atomically."""
+    rows = "".join(f"{index}, {timestamp}\n" for index, timestamp in enumerate(timestamps))
+    atomic_write_text(folder / "timestamps.csv", "# index, timestamp_us\n" + rows)
+
+
 def predict_recording(
     checkpoint: str | os.PathLike,
     left_path: str | os.PathLike,
@@ -142,9 +164,7 @@ def predict_recording(
     check_prediction_arguments(None if timestamps else rate_hz, sensor_size, max_frames)
     torch_device = resolve_device(device)
     output = OutputFolder(out_dir, PREDICT_OUTPUTS, force, "evstereo predict")
-    model, config, _ = load_trained_model(checkpoint, torch_device, inference)
-    rep = dataclasses.replace(config.data.representation, **(representation or {}))
-    check_input_channels(config.model, rep)
+    model, config, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
     source = StereoEventSource.from_files(left_path, right_path, rectify_maps, calibration, sensor_size)
     try:
@@ -156,15 +176,10 @@ def predict_recording(
             for index, timestamp in enumerate(times):
                 batch = source.network_input(timestamp, rep, torch_device)
                 disparity = frame_disparity(model, batch, f"{checkpoint}: frame {index} ({timestamp} us)")
-                name = f"{index:06d}"
-                write_disparity_png(staging / "disparity" / f"{name}.png", disparity)
-                colour = disparity_to_rgb(disparity, config.model.max_disparity)
-                write_rgb_png(staging / "color" / f"{name}.png", colour)
-                if calibration is not None:
-                    with atomic_output(staging / "depth" / f"{name}.npy") as tmp:
-                        np.save(tmp, calibration.depth_from_disparity(disparity))
-                rows.append(f"{index}, {timestamp}")
-            atomic_write_text(staging / "timestamps.csv", "# index, timestamp_us\n" + "\n".join(rows) + "\n")
+                depth = None if calibration is None else calibration.depth_from_disparity(disparity)
+                write_frame(staging, index, disparity, depth, config.model.max_disparity)
+                rows.append(timestamp)
+            write_timestamps(staging, rows)
     finally:
         source.close()
     return PredictionSummary(output.target, len(times), source.rectification, calibration is not None)

@@ -12,7 +12,6 @@ computes from the recorded files.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -25,10 +24,9 @@ from evstereo.data.config import RepresentationConfig
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource, rectification_from_calibration
-from evstereo.engine.config import check_input_channels
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import frame_disparity
-from evstereo.engine.loading import load_trained_model
+from evstereo.engine.loading import load_for_prediction
 from evstereo.engine.predict import rate_frame_time, rate_frames_until
 from evstereo.events import InMemoryEventSource, identity_rectify_map, load_rectify_map
 from evstereo.stream.buffer import CameraBuffer
@@ -138,9 +136,7 @@ class StereoStream:
             inference: ``"soft"``, ``"local"`` or ``"wta"``, to override how disparity is read.
         """
         torch_device = resolve_device(device)
-        model, config, _ = load_trained_model(checkpoint, torch_device, inference)
-        rep = dataclasses.replace(config.data.representation, **(representation or {}))
-        check_input_channels(config.model, rep)
+        model, _, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
         maps = None if rectify_maps is None else tuple(load_rectify_map(path) for path in rectify_maps)
         stereo_calibration = StereoCalibration.from_dsec_yaml(calibration) if calibration else None
         return cls(
