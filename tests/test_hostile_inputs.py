@@ -242,6 +242,9 @@ CASES = [
     case("predict-sensor-sizes-differ", lambda i, o: predict(i, o, left=i.good__npz, right=i.small__npz), "left sensor is 48x64, right is 40x64"),
     case("predict-cuda-on-cpu", lambda i, o: predict(i, o, "--device", "cuda"), "CUDA is not available", marks=NO_CUDA),
     case("predict-nan-model", lambda i, o: ["predict", i.nan__pt, i.left, i.right, "--out", str(o / "pred"), "--max-frames", "1"], "the model's disparity is NaN or infinite"),
+    case("predict-follow-not-raw", lambda i, o: predict(i, o, "--follow"), "--follow reads Prophesee EVT 2.0 .raw files as they grow"),
+    case("predict-follow-force", lambda i, o: predict(i, o, "--follow", "--force"), "--follow predicts at --rate into an empty --out: no --timestamps or --force"),
+    case("predict-follow-zero-idle", lambda i, o: predict(i, o, "--follow", "--follow-idle", "0"), "--follow-idle must be a positive number of seconds, got 0.0"),
     # submit
     case("submit-not-a-zip", lambda i, o: submit(i, o, "--out", str(o / "s.tar")), "must be a .zip file"),
     case("submit-out-under-a-file", lambda i, o: submit(i, o, "--out", str(Path(i.a_file) / "s.zip")), lambda i, o: f"{i.a_file}: cannot write"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from evstereo.engine.follow import follow_recording
 from evstereo.engine.predict import predict_recording
 from evstereo.models.disparity import ESTIMATORS
 
@@ -44,6 +45,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sensor-size", type=int, nargs=2, metavar=("HEIGHT", "WIDTH"), help="when files lack it"
     )
     parser.add_argument("--max-frames", type=int, help="predict at most this many frames")
+    parser.add_argument(
+        "--follow",
+        action="store_true",
+        help="read LEFT and RIGHT (.raw) as the cameras write them, writing each frame as it comes (with --rate)",
+    )
+    parser.add_argument(
+        "--follow-idle",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="with --follow: stop once neither file has grown for S seconds (default 5)",
+    )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
         "--inference",
@@ -86,22 +99,42 @@ def run(args: argparse.Namespace) -> int:
         )
         if value is not None
     }
-    summary = predict_recording(
-        args.checkpoint,
-        args.left,
-        args.right,
-        args.out,
-        timestamps=timestamps,
-        rate_hz=args.rate,
-        rectify_maps=args.rectify_maps,
-        calibration_path=args.calibration,
-        representation=representation,
-        device=args.device,
-        inference=args.inference,
-        sensor_size=tuple(args.sensor_size) if args.sensor_size else None,
-        max_frames=args.max_frames,
-        force=args.force,
-    )
+    sensor_size = tuple(args.sensor_size) if args.sensor_size else None
+    if args.follow:
+        if timestamps is not None or args.force:
+            raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
+        summary = follow_recording(
+            args.checkpoint,
+            args.left,
+            args.right,
+            args.out,
+            rate_hz=args.rate,
+            rectify_maps=args.rectify_maps,
+            calibration_path=args.calibration,
+            representation=representation,
+            device=args.device,
+            inference=args.inference,
+            sensor_size=sensor_size,
+            max_frames=args.max_frames,
+            idle_s=args.follow_idle,
+        )
+    else:
+        summary = predict_recording(
+            args.checkpoint,
+            args.left,
+            args.right,
+            args.out,
+            timestamps=timestamps,
+            rate_hz=args.rate,
+            rectify_maps=args.rectify_maps,
+            calibration_path=args.calibration,
+            representation=representation,
+            device=args.device,
+            inference=args.inference,
+            sensor_size=sensor_size,
+            max_frames=args.max_frames,
+            force=args.force,
+        )
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
     return 0

@@ -12,7 +12,7 @@ from evstereo.events.dsec_h5 import (
 )
 from evstereo.events.files import EventFileSummary, read_events, summarize_event_file
 from evstereo.events.npz import read_npz, write_npz
-from evstereo.events.prophesee import RawFormatError, read_evt2, read_raw_header
+from evstereo.events.prophesee import Evt2Follower, RawFormatError, read_evt2, read_raw_header
 from evstereo.events.rectify import (
     identity_rectify_map,
     load_rectify_map,
@@ -41,6 +41,7 @@ __all__ = [
     "EventFileError",
     "EventFileSummary",
     "EventSource",
+    "Evt2Follower",
     "Events",
     "EventsError",
     "InMemoryEventSource",

@@ -145,6 +145,53 @@ def read_evt2(
     return Events.from_arrays(x, y, t, p, height, width, on_outside="drop", source=str(path))
 
 
+class Evt2Follower:
+    """A Prophesee EVT 2.0 ``.raw`` file that a camera is still writing, read as it grows.
+
+    Each :meth:`read_new` decodes the 32-bit words written since the previous call (a word not yet
+    written whole waits for the next call), so the pieces it returns, joined, are the events
+    :func:`read_evt2` reads from the finished file when the camera wrote them in time order.
+
+    Args:
+        path: the ``.raw`` file; its header must be written.
+        height, width: sensor size; default: the header's geometry, else Gen3 VGA (480 x 640).
+
+    Raises:
+        RawFormatError: an empty file (no header yet) or another EVT version.
+    """
+
+    def __init__(self, path: str | os.PathLike, height: int | None = None, width: int | None = None):
+        self.path = Path(path)
+        if self.path.stat().st_size == 0:
+            raise RawFormatError(f"{self.path}: empty file (0 bytes): no EVT 2.0 header yet")
+        header = read_raw_header(self.path)
+        _check_format(self.path, header)
+        self.height = height or header.height or GEN3_VGA[0]
+        self.width = width or header.width or GEN3_VGA[1]
+        self._offset = header.size_bytes
+        self._time_high = -1
+
+    def read_new(self) -> Events:
+        """The events of the words written since the previous call (none: empty ``Events``).
+
+        Raises:
+            RawFormatError: a word of unknown type (the byte offset given); the next call reads
+                the same words again.
+            EventsError: timestamps out of order within the new words.
+        """
+        with open(self.path, "rb") as f:
+            f.seek(self._offset)
+            data = f.read()
+        words = np.frombuffer(data[: len(data) // 4 * 4], dtype="<u4")
+        (x, y, t, p), time_high = _decode_chunk(words, self._time_high, self.path, self._offset)
+        events = Events.from_arrays(
+            x, y, t, p, self.height, self.width, on_outside="drop", source=str(self.path)
+        )
+        self._offset += 4 * len(words)
+        self._time_high = time_high
+        return events
+
+
 def _decode_chunk(words: np.ndarray, time_high: int, path: Path, byte_offset: int):
     """Decode one chunk of words; ``time_high`` carries the last EV_TIME_HIGH (-1: none yet)."""
     kinds = words >> 28
