@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from conftest import random_events
 from evstereo.cli import main
 from evstereo.events import Evt2Follower, concatenate, read_events
 from test_prophesee import encode_evt2
@@ -38,8 +39,6 @@ def write_as_cameras(paths, pieces, right_lag: int, pause_s: float, start_when, 
 
 
 def test_a_follower_reads_a_growing_file_in_whole_words(tmp_path):
-    from conftest import random_events
-
     events = random_events(2_000, 48, 64, seed=3, duration_us=30_000).shifted(10**9)
     path = tmp_path / "growing.raw"
     path.write_bytes(HEADER)
