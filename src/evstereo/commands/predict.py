@@ -59,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
+        "--onnx",
+        metavar="MODEL.onnx",
+        help="run the network in onnxruntime from this file, exported from CHECKPOINT by evstereo export",
+    )
+    parser.add_argument(
         "--inference",
         choices=ESTIMATORS,
         help="override how disparity is read from the costs (docs/model.md)",
@@ -103,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
     if args.follow:
         if timestamps is not None or args.force:
             raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
+        if args.onnx is not None:
+            raise ValueError("--follow runs the PyTorch model: no --onnx")
         summary = follow_recording(
             args.checkpoint,
             args.left,
@@ -134,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
             sensor_size=sensor_size,
             max_frames=args.max_frames,
             force=args.force,
+            onnx_model=args.onnx,
         )
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")

@@ -39,6 +39,7 @@ from evstereo.disparity_io import write_disparity_png
 from evstereo.engine.distributed import resolve_device
 from evstereo.engine.inference import frame_disparity
 from evstereo.engine.loading import load_for_prediction
+from evstereo.engine.onnx_runtime import OnnxDisparityModel
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
@@ -151,6 +152,7 @@ def predict_recording(
     sensor_size: tuple[int, int] | None = None,
     max_frames: int | None = None,
     force: bool = False,
+    onnx_model: str | os.PathLike | None = None,
 ) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``out_dir`` (see the module doc).
 
@@ -160,11 +162,19 @@ def predict_recording(
         sensor_size: (height, width) of the sensors when the files do not say it.
         max_frames: predict at most this many frames.
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
+        onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the
+            network runs in onnxruntime on the CPU (the checkpoint still gives the representation).
     """
     check_prediction_arguments(None if timestamps else rate_hz, sensor_size, max_frames)
+    if onnx_model is not None and (device != "cpu" or inference is not None):
+        raise ValueError(
+            "an ONNX model runs on the CPU with the inference it was exported with: no --device or --inference"
+        )
     torch_device = resolve_device(device)
     output = OutputFolder(out_dir, PREDICT_OUTPUTS, force, "evstereo predict")
     model, config, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
+    if onnx_model is not None:
+        model = OnnxDisparityModel(onnx_model)
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
     source = StereoEventSource.from_files(left_path, right_path, rectify_maps, calibration, sensor_size)
     try:

@@ -1,8 +1,8 @@
 """What the compiled (numba) CPU kernels of the model share: when they apply, and their threads.
 
 The kernels serve eager calls on CPU tensors of float32 or float64; CUDA tensors, other dtypes and
-calls made while tracing, scripting or ``torch.compile``-ing take the PyTorch formulation beside
-each kernel (which is also what the tests compare the kernels against).
+calls made while tracing, scripting, ``torch.compile``-ing or exporting take the PyTorch formulation
+beside each kernel (which is also what the tests compare the kernels against).
 """
 
 from __future__ import annotations
@@ -12,14 +12,17 @@ import contextlib
 import numba
 import torch
 
+from evstereo.models.ops.export import exporting
+
 DTYPES = (torch.float32, torch.float64)
 _enabled = True
 
 
 def kernels_apply(*tensors: torch.Tensor) -> bool:
-    """True when the compiled kernels can take these tensors (CPU, float32/64, eager mode)."""
+    """True when the compiled kernels can take these tensors (CPU, float32/64, eager mode, not exporting)."""
     return (
         _enabled
+        and not exporting()
         and all(t.device.type == "cpu" and t.dtype in DTYPES for t in tensors)
         and not torch.jit.is_tracing()
         and not torch.jit.is_scripting()

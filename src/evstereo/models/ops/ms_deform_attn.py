@@ -1,9 +1,10 @@
 """Multi-scale deformable attention (Deformable DETR): compiled CPU kernels and a plain-PyTorch path.
 
 On the CPU (eager mode) the work goes to the numba kernels of :mod:`ms_deform_attn_cpu`: one loop
-over the samples of each (item, head) plane, forward and backward, without temporaries. Elsewhere
-(CUDA, tracing, ``torch.compile``) it takes the PyTorch path described next; both are tested
-against an explicit loop.
+over the samples of each (item, head) plane, forward and backward, without temporaries. While
+exporting (:mod:`~evstereo.models.ops.export`) it takes the gather formulation of
+:mod:`ms_deform_attn_gather`. Elsewhere (CUDA, tracing, ``torch.compile``) it takes the PyTorch
+path described next; all three are tested against an explicit loop or against each other.
 
 Each query, in each head, reads ``P`` points on each of ``L`` feature levels by bilinear interpolation
 and sums them with its attention weights. The straightforward formulation (one ``grid_sample`` per
@@ -29,11 +30,13 @@ import torch.nn.functional as F
 
 from evstereo.models.ops import ms_deform_attn_cpu
 from evstereo.models.ops.compiled import kernels_apply
+from evstereo.models.ops.export import exporting
+from evstereo.models.ops.ms_deform_attn_gather import ms_deform_attn_gather
 
 #: Queries handled at once: keeps the per-chunk index and weight tensors (``chunk * M * L * P * 4``
 #: entries) within the CPU caches without too many calls.
 DEFAULT_QUERIES_PER_CHUNK = 4096
-IMPLEMENTATIONS = ("auto", "compiled", "pytorch")
+IMPLEMENTATIONS = ("auto", "compiled", "pytorch", "gather")
 _BILINEAR, _ZEROS = 0, 0  # grid_sampler_2d_backward's interpolation and padding codes
 
 
@@ -56,9 +59,10 @@ def ms_deform_attn(
             ``((i + 0.5) / W_l, (j + 0.5) / H_l)``. Points outside read zeros.
         attention_weights: (N, Lq, M, L, P).
         queries_per_chunk: queries per gather call of the PyTorch path (memory / speed trade-off only).
-        implementation: ``"compiled"`` (numba kernels, CPU only), ``"pytorch"`` (gathers and
-            ``grid_sample`` backward, any device, traceable) or ``"auto"``: compiled for eager CPU
-            calls, PyTorch on other devices and while tracing, scripting or compiling.
+        implementation: ``"compiled"`` (numba kernels, CPU only), ``"pytorch"`` (``embedding_bag``
+            and ``grid_sample`` backward, any device, traceable), ``"gather"`` (plain gathers and
+            autograd, what exports to ONNX) or ``"auto"``: gather while exporting, else compiled for
+            eager CPU calls, PyTorch on other devices and while tracing, scripting or compiling.
 
     Returns:
         (N, Lq, M * Dh), heads concatenated, in ``value``'s dtype; differentiable in ``value``,
@@ -86,11 +90,16 @@ def ms_deform_attn(
     compute_dtype = torch.float32 if value.dtype in (torch.float16, torch.bfloat16) else value.dtype
     inputs = [t.to(compute_dtype) for t in (value, sampling_locations, attention_weights)]
     if implementation == "auto":
-        implementation = "compiled" if kernels_apply(*inputs) else "pytorch"
+        if exporting():
+            implementation = "gather"
+        else:
+            implementation = "compiled" if kernels_apply(*inputs) else "pytorch"
     elif implementation == "compiled" and not kernels_apply(*inputs):
         raise ValueError(f"the compiled implementation takes eager CPU tensors, not {value.device} ones")
     if implementation == "compiled":
         out = _CompiledDeformableAttention.apply(inputs[0], spatial_shapes, *inputs[1:])
+    elif implementation == "gather":
+        out = ms_deform_attn_gather(inputs[0], spatial_shapes, *inputs[1:])
     else:
         layout = _Layout(
             spatial_shapes, heads, points, num_queries, queries_per_chunk, value.device, compute_dtype

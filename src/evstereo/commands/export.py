@@ -1,0 +1,40 @@
+"""``evstereo export CHECKPOINT --onnx OUT.onnx``: the trained model as a verified ONNX graph."""
+
+from __future__ import annotations
+
+import argparse
+
+from evstereo.engine.onnx_export import TOLERANCE_PX, export_checkpoint
+from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
+
+HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", help="checkpoint written by evstereo train (or the demo)")
+    parser.add_argument("--onnx", required=True, metavar="OUT.onnx", help="the ONNX file to write")
+    parser.add_argument(
+        "--height", type=int, default=DSEC_HEIGHT, help=f"input height (default {DSEC_HEIGHT}, DSEC)"
+    )
+    parser.add_argument(
+        "--width", type=int, default=DSEC_WIDTH, help=f"input width (default {DSEC_WIDTH}, DSEC)"
+    )
+    parser.add_argument(
+        "--dynamic",
+        action="store_true",
+        help="dynamic height and width (refused: see docs/engine.md, 'Export to ONNX')",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.dynamic:
+        raise ValueError(DYNAMIC_REFUSAL)
+    result = export_checkpoint(args.checkpoint, args.onnx, args.height, args.width)
+    print(
+        f"{result.path}: inputs {result.height}x{result.width}; onnxruntime matches PyTorch to "
+        f"{result.max_difference_px:.2g} px (tolerance {TOLERANCE_PX:g} px); export took {result.export_s:.0f} s"
+    )
+    return 0
+
+
+DYNAMIC_REFUSAL = "--dynamic is not supported yet: export one file per size with --height and --width"

@@ -1,0 +1,164 @@
+"""``evstereo export``: a trained model as an ONNX graph, verified against PyTorch before it is kept.
+
+The graph maps the four input tensors of the model's contract to the disparity
+(:mod:`evstereo.engine.onnx_runtime` lists names and shapes). It is exported with
+``torch.onnx.export(dynamo=True)`` inside :func:`~evstereo.models.ops.export_mode`, so the
+deformable attention takes its gather formulation. The file is written beside ``OUT`` under a
+temporary name, run through onnxruntime on the representation of a random event window and compared
+with the eager PyTorch model; only when the largest difference is within the tolerance is it renamed
+to ``OUT``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from evstereo.data.config import RepresentationConfig
+from evstereo.data.representation import camera_representation, network_tensors
+from evstereo.engine.loading import load_trained_model
+from evstereo.engine.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
+from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH, Events
+from evstereo.io_utils import atomic_output
+from evstereo.models import EVMGDispNet
+from evstereo.models.ops import export_mode
+
+#: Largest accepted difference between onnxruntime's and PyTorch's disparity, pixels.
+TOLERANCE_PX = 1e-3
+
+
+class ExportVerificationError(ValueError):
+    """onnxruntime's disparity differs from PyTorch's by more than the tolerance."""
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    path: Path
+    height: int
+    width: int
+    max_difference_px: float
+    export_s: float
+
+
+class DisparityGraph(nn.Module):
+    """The eval model as a function of its four input tensors: what is exported.
+
+    ``forward(left_mes, right_mes, left_motion, right_motion)``: (B, L, H, W) twice, (B, 1, H, W)
+    twice -> disparity (B, 1, H, W) in pixels.
+    """
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, left_mes, right_mes, left_motion, right_motion) -> torch.Tensor:
+        batch = dict(zip(INPUT_NAMES, (left_mes, right_mes, left_motion, right_motion)))
+        return self.model(batch)["disparity"]
+
+
+def check_export_size(height: int, width: int) -> None:
+    """Raise ValueError unless ``height x width`` is an image size the model can take.
+
+    The model pads any size to a multiple of :attr:`EVMGDispNet.size_multiple` inside the graph,
+    so every size of at least one multiple works; smaller ones would be mostly padding.
+    """
+    multiple = EVMGDispNet.size_multiple
+    if height < multiple or width < multiple:
+        raise ValueError(
+            f"cannot export for {height}x{width}: height and width must be at least {multiple} "
+            f"(any size from {multiple}x{multiple} works; multiples of {multiple} need no padding, "
+            f"e.g. {max(multiple, _nearest_multiple(height))}x{max(multiple, _nearest_multiple(width))})"
+        )
+
+
+def _nearest_multiple(size: int) -> int:
+    multiple = EVMGDispNet.size_multiple
+    return max(multiple, round(size / multiple) * multiple)
+
+
+def verification_input(
+    height: int, width: int, representation: RepresentationConfig, seed: int = 0
+) -> dict[str, torch.Tensor]:
+    """The network input (a batch of one) of a random event window of ``height x width`` per camera.
+
+    Each camera gets ``height * width / 4`` events uniform over the sensor and 50 ms, turned into MES
+    and motion map as ``predict`` does; left and right are drawn independently.
+    """
+    rng = np.random.default_rng(seed)
+    count, duration_us = max(1, height * width // 4), 50_000
+    maps = {}
+    for side in ("left", "right"):
+        t = np.sort(rng.integers(0, duration_us, count))
+        x, y, p = rng.integers(0, width, count), rng.integers(0, height, count), rng.integers(0, 2, count)
+        events = Events.from_arrays(x, y, t, p, height, width)
+        maps[f"{side}_code"], maps[f"{side}_motion"] = camera_representation(
+            events, height, width, representation
+        )
+    return {key: value[None] for key, value in network_tensors(maps, representation.num_channels).items()}
+
+
+def export_checkpoint(
+    checkpoint: str | os.PathLike,
+    out: str | os.PathLike,
+    height: int = DSEC_HEIGHT,
+    width: int = DSEC_WIDTH,
+    tolerance_px: float = TOLERANCE_PX,
+) -> ExportResult:
+    """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""
+    check_export_size(height, width)
+    model, config, _ = load_trained_model(checkpoint)
+    return export_model(model, config.data.representation, out, height, width, tolerance_px)
+
+
+def export_model(
+    model: nn.Module,
+    representation: RepresentationConfig,
+    out: str | os.PathLike,
+    height: int,
+    width: int,
+    tolerance_px: float = TOLERANCE_PX,
+) -> ExportResult:
+    """Export ``model`` (eval mode) for inputs of ``height x width``, verify it, and write ``out``.
+
+    Raises:
+        ImportError: onnx, onnxscript or onnxruntime is missing (the message says what to install).
+        ValueError: a size the model cannot take (:func:`check_export_size`).
+        ExportVerificationError: onnxruntime's disparity differs from PyTorch's by more than
+            ``tolerance_px``; ``out`` is then left as it was.
+    """
+    for module in ("onnx", "onnxscript", "onnxruntime"):
+        require(module)
+    check_export_size(height, width)
+    graph = DisparityGraph(model).eval()
+    batch = verification_input(height, width, representation)
+    inputs = tuple(batch[name] for name in INPUT_NAMES)
+    with torch.no_grad():
+        expected = graph(*inputs)
+    out = Path(out)
+    with atomic_output(out) as tmp:
+        start = time.perf_counter()
+        with torch.no_grad(), export_mode():
+            program = torch.onnx.export(
+                graph,
+                inputs,
+                input_names=list(INPUT_NAMES),
+                output_names=list(OUTPUT_NAMES),
+                dynamo=True,
+                verbose=False,
+            )
+        program.save(os.fspath(tmp))
+        export_s = time.perf_counter() - start
+        got = OnnxDisparityModel(tmp)(batch)["disparity"]
+        difference = float((got - expected).abs().max())
+        if not difference <= tolerance_px:
+            raise ExportVerificationError(
+                f"{out}: onnxruntime's disparity differs from PyTorch's by up to {difference:.3g} px "
+                f"(tolerance {tolerance_px:g} px); nothing written"
+            )
+    return ExportResult(out, height, width, difference, export_s)

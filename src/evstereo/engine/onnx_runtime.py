@@ -1,0 +1,87 @@
+"""An exported ONNX model run through onnxruntime, called like the PyTorch model in ``predict``.
+
+The graph's contract (what :mod:`evstereo.engine.onnx_export` writes):
+
+=================  =============  ==========================================================
+name               dtype          shape
+=================  =============  ==========================================================
+``left_mes``       float32        (1, L, H, W): the left mixed-density event stack
+``right_mes``      float32        (1, L, H, W)
+``left_motion``    float32        (1, 1, H, W): the left motion confidence map in [0, 1]
+``right_motion``   float32        (1, 1, H, W)
+``disparity``      float32        (1, 1, H, W): output, left disparity in pixels
+=================  =============  ==========================================================
+
+H and W are the export size (padding to the network's multiple of 24 happens inside the graph).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from types import ModuleType
+
+import numpy as np
+import torch
+
+INPUT_NAMES = ("left_mes", "right_mes", "left_motion", "right_motion")
+OUTPUT_NAMES = ("disparity",)
+INSTALL_HINT = "pip install evstereo[onnx]"
+
+
+def require(module: str) -> ModuleType:
+    """Import ``module`` (``onnx``, ``onnxruntime``, ``onnxscript``), or say how to install it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"ONNX export and the onnxruntime backend need {module}: {INSTALL_HINT}") from exc
+
+
+class OnnxDisparityModel:
+    """An exported model in an onnxruntime CPU session: ``model(batch)["disparity"]`` as the PyTorch model.
+
+    Args:
+        path: an ``.onnx`` file written by ``evstereo export``.
+        threads: intra-op threads of the session (default: torch's thread count).
+
+    Calling it with a batch dict (``left_mes``, ``right_mes`` (1, L, H, W), ``left_motion``,
+    ``right_motion`` (1, 1, H, W)) returns ``{"disparity": (1, 1, H, W) float32 CPU tensor}``.
+    """
+
+    def __init__(self, path: str | os.PathLike, threads: int | None = None):
+        ort = require("onnxruntime")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads or torch.get_num_threads()
+        options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(os.fspath(path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for unreadable graphs
+            raise ValueError(f"{path}: not an ONNX model onnxruntime can run ({exc})") from exc
+        self.path = path
+        names = tuple(i.name for i in self.session.get_inputs())
+        if names != INPUT_NAMES:
+            raise ValueError(f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)}")
+        self.input_shapes = {i.name: tuple(i.shape) for i in self.session.get_inputs()}
+
+    def expected_shape(self, name: str) -> tuple:
+        """The graph's shape of input ``name``; a dimension is an int, or a name where it is dynamic."""
+        return self.input_shapes[name]
+
+    def __call__(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        feeds = {}
+        for name in INPUT_NAMES:
+            array = batch[name].detach().to("cpu", torch.float32).numpy()
+            expected = self.expected_shape(name)
+            if any(isinstance(e, int) and e != a for e, a in zip(expected, array.shape)):
+                raise ValueError(
+                    f"{self.path}: exported for {name} of shape {_shape_text(expected)}, got "
+                    f"{_shape_text(array.shape)} (export again with --height {array.shape[2]} "
+                    f"--width {array.shape[3]})"
+                )
+            feeds[name] = np.ascontiguousarray(array)
+        (disparity,) = self.session.run(list(OUTPUT_NAMES), feeds)
+        return {"disparity": torch.from_numpy(disparity)}
+
+
+def _shape_text(shape) -> str:
+    return "x".join(str(d) for d in shape)
