@@ -3,8 +3,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import io
+import re
 import shutil
 from pathlib import Path
 
@@ -14,6 +17,11 @@ import torch
 
 from evstereo.cli import main
 from evstereo.disparity_io import read_disparity_png
+from evstereo.engine import onnx_export
+from evstereo.engine.loading import load_trained_model
+from evstereo.engine.onnx_export import TOLERANCE_PX, verification_input
+from evstereo.engine.onnx_runtime import OnnxDisparityModel
+from evstereo.models import create_model, random_batch
 from evstereo.models.ops import export_mode, ms_deform_attn
 from evstereo.models.ops.export import exporting
 
@@ -70,3 +78,101 @@ def test_export_mode_selects_the_gather_formulation(monkeypatch):
         assert exporting()
         ms_deform_attn(value, shapes, locations, weights)
     assert calls == [1] and not exporting()
+
+
+@pytest.fixture(scope="module")
+def exported(untrained_checkpoint, tmp_path_factory) -> tuple[Path, str]:
+    """The tiny config's untrained checkpoint exported for the tiny preset's 48x64 sensor, and what
+    ``evstereo export`` printed."""
+    if MISSING:
+        pytest.skip(f"{', '.join(MISSING)} not installed (pip install evstereo[onnx])")
+    path = tmp_path_factory.mktemp("onnx") / "tiny.onnx"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        args = ["export", str(untrained_checkpoint), "--onnx", str(path), "--height", "48", "--width", "64"]
+        assert main(args) == 0
+    return path, printed.getvalue()
+
+
+@needs_onnx
+def test_exported_graph_runs_in_onnxruntime_like_the_pytorch_model(exported, untrained_checkpoint):
+    path, printed = exported
+    reported = float(re.search(r"matches PyTorch to (\S+) px", printed).group(1))
+    assert 0 <= reported <= TOLERANCE_PX
+    onnx_model = OnnxDisparityModel(path)
+    assert onnx_model.expected_shape("left_mes") == (1, 10, 48, 64)
+    assert onnx_model.expected_shape("right_motion") == (1, 1, 48, 64)
+    model, config, _ = load_trained_model(untrained_checkpoint)
+    batch = verification_input(48, 64, config.data.representation, seed=5)
+    with torch.no_grad():
+        expected = model(batch)["disparity"]
+    got = onnx_model(batch)["disparity"]
+    assert got.shape == (1, 1, 48, 64)
+    assert float(expected.abs().max()) > 1, "an untrained model that predicts about 0 proves nothing"
+    assert float((got - expected).abs().max()) <= TOLERANCE_PX
+
+
+@needs_onnx
+def test_onnx_model_names_its_size_when_given_another(exported):
+    batch = random_batch(1, 48, 72)
+    with pytest.raises(ValueError, match=r"exported for left_mes of shape 1x10x48x64, got 1x10x48x72"):
+        OnnxDisparityModel(exported[0])(batch)
+
+
+@needs_onnx
+def test_failed_verification_leaves_no_file(exported, untrained_checkpoint, tmp_path, monkeypatch):
+    """The graph on file is another model's (other weights): onnxruntime and PyTorch disagree."""
+    monkeypatch.setattr(onnx_export, "write_onnx", lambda graph, inputs, path: shutil.copy(exported[0], path))
+    _, config, _ = load_trained_model(untrained_checkpoint)
+    torch.manual_seed(1)
+    other = create_model(config.model)
+    out = tmp_path / "out" / "model.onnx"
+    with pytest.raises(onnx_export.ExportVerificationError, match=r"differs from PyTorch's by up to .* px"):
+        onnx_export.export_model(other, config.data.representation, out, 48, 64)
+    assert list(out.parent.iterdir()) == []
+
+
+@needs_onnx
+def test_predict_through_onnxruntime_writes_the_pngs_of_the_pytorch_model(
+    exported, untrained_checkpoint, tiny_tree, tmp_path
+):
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
+    events = [str(sequence / "events" / side / "events.h5") for side in ("left", "right")]
+    common = ["predict", str(untrained_checkpoint), *events, "--rate", "20", "--max-frames", "3"]
+    assert main([*common, "--out", str(tmp_path / "torch")]) == 0
+    assert main([*common, "--out", str(tmp_path / "onnx"), "--onnx", str(exported[0])]) == 0
+    pngs = sorted((tmp_path / "torch" / "disparity").glob("*.png"))
+    assert len(pngs) == 3
+    for png in pngs:
+        expected = read_disparity_png(png)
+        got = read_disparity_png(tmp_path / "onnx" / "disparity" / png.name)
+        assert np.count_nonzero(expected) > expected.size / 2
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1 / 256 + TOLERANCE_PX)
+    assert (tmp_path / "onnx" / "timestamps.csv").read_text() == (
+        tmp_path / "torch" / "timestamps.csv"
+    ).read_text()
+
+
+def test_predict_refuses_onnx_with_an_inference_override(untrained_checkpoint, tmp_path, capsys):
+    args = ["predict", str(untrained_checkpoint), "l.h5", "r.h5", "--out", str(tmp_path / "p")]
+    assert main([*args, "--onnx", "m.onnx", "--inference", "wta"]) == 2
+    assert "an ONNX model runs on the CPU with the inference it was exported with" in capsys.readouterr().err
+
+
+def test_export_names_the_sizes_that_work(untrained_checkpoint, tmp_path, capsys):
+    out = tmp_path / "model.onnx"
+    assert (
+        main(["export", str(untrained_checkpoint), "--onnx", str(out), "--height", "0", "--width", "64"]) == 2
+    )
+    assert (
+        "cannot export for 0x64: height and width must be at least 1; any size works"
+        in capsys.readouterr().err
+    )
+    assert not out.exists()
+
+
+def test_export_refuses_dynamic_sizes_saying_why(untrained_checkpoint, tmp_path, capsys):
+    out = tmp_path / "model.onnx"
+    assert main(["export", str(untrained_checkpoint), "--onnx", str(out), "--dynamic"]) == 2
+    assert "--dynamic is not supported: the deformable attention's level sizes" in capsys.readouterr().err
+    assert not out.exists()

@@ -9,6 +9,14 @@ from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
 
 HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime)"
 
+#: Measured with torch 2.13: torch.export accepts height and width as multiples of 24 (24 * Dim), but
+#: the level sizes of the deformable attention (Python ints: its split sizes, its gather indices)
+#: become constants of the graph, which then fails at any size but the traced one.
+DYNAMIC_REFUSAL = (
+    "--dynamic is not supported: the deformable attention's level sizes become constants of the graph, "
+    "so it runs only at the size it was traced at; export one file per sensor size with --height and --width"
+)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint written by evstereo train (or the demo)")
@@ -22,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dynamic",
         action="store_true",
-        help="dynamic height and width (refused: see docs/engine.md, 'Export to ONNX')",
+        help="dynamic height and width: not supported (see docs/engine.md, 'Export to ONNX')",
     )
 
 
@@ -35,6 +43,3 @@ def run(args: argparse.Namespace) -> int:
         f"{result.max_difference_px:.2g} px (tolerance {TOLERANCE_PX:g} px); export took {result.export_s:.0f} s"
     )
     return 0
-
-
-DYNAMIC_REFUSAL = "--dynamic is not supported yet: export one file per size with --height and --width"

@@ -66,20 +66,15 @@ def check_export_size(height: int, width: int) -> None:
     """Raise ValueError unless ``height x width`` is an image size the model can take.
 
     The model pads any size to a multiple of :attr:`EVMGDispNet.size_multiple` inside the graph,
-    so every size of at least one multiple works; smaller ones would be mostly padding.
+    so every positive size works (multiples of 24 without padding).
     """
-    multiple = EVMGDispNet.size_multiple
-    if height < multiple or width < multiple:
+    if height < 1 or width < 1:
+        multiple = EVMGDispNet.size_multiple
         raise ValueError(
-            f"cannot export for {height}x{width}: height and width must be at least {multiple} "
-            f"(any size from {multiple}x{multiple} works; multiples of {multiple} need no padding, "
-            f"e.g. {max(multiple, _nearest_multiple(height))}x{max(multiple, _nearest_multiple(width))})"
+            f"cannot export for {height}x{width}: height and width must be at least 1; any size works "
+            f"(padded to a multiple of {multiple} inside the graph), e.g. the sensor's: "
+            f"{DSEC_HEIGHT}x{DSEC_WIDTH} for DSEC"
         )
-
-
-def _nearest_multiple(size: int) -> int:
-    multiple = EVMGDispNet.size_multiple
-    return max(multiple, round(size / multiple) * multiple)
 
 
 def verification_input(
@@ -101,6 +96,20 @@ def verification_input(
             events, height, width, representation
         )
     return {key: value[None] for key, value in network_tensors(maps, representation.num_channels).items()}
+
+
+def write_onnx(graph: DisparityGraph, inputs: tuple[torch.Tensor, ...], path: Path) -> None:
+    """Export ``graph`` traced on ``inputs`` (the four tensors in :data:`INPUT_NAMES` order) to ``path``."""
+    with torch.no_grad(), export_mode():
+        program = torch.onnx.export(
+            graph,
+            inputs,
+            input_names=list(INPUT_NAMES),
+            output_names=list(OUTPUT_NAMES),
+            dynamo=True,
+            verbose=False,
+        )
+    program.save(os.fspath(path))
 
 
 def export_checkpoint(
@@ -143,16 +152,7 @@ def export_model(
     out = Path(out)
     with atomic_output(out) as tmp:
         start = time.perf_counter()
-        with torch.no_grad(), export_mode():
-            program = torch.onnx.export(
-                graph,
-                inputs,
-                input_names=list(INPUT_NAMES),
-                output_names=list(OUTPUT_NAMES),
-                dynamo=True,
-                verbose=False,
-            )
-        program.save(os.fspath(tmp))
+        write_onnx(graph, inputs, tmp)
         export_s = time.perf_counter() - start
         got = OnnxDisparityModel(tmp)(batch)["disparity"]
         difference = float((got - expected).abs().max())
