@@ -14,6 +14,8 @@ import contextlib
 import torch
 
 _export_mode = False
+#: ``torch.compiler.is_exporting`` appeared in torch 2.5; the package supports torch >= 2.2.
+_torch_is_exporting = getattr(torch.compiler, "is_exporting", lambda: False)
 
 
 @contextlib.contextmanager
@@ -29,4 +31,4 @@ def export_mode():
 
 def exporting() -> bool:
     """True inside :func:`export_mode` and while ``torch.onnx.export`` or ``torch.export`` traces."""
-    return _export_mode or torch.onnx.is_in_onnx_export() or torch.compiler.is_exporting()
+    return _export_mode or torch.onnx.is_in_onnx_export() or _torch_is_exporting()
