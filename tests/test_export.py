@@ -9,6 +9,7 @@ import importlib.util
 import io
 import re
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -176,3 +177,26 @@ def test_export_refuses_dynamic_sizes_saying_why(untrained_checkpoint, tmp_path,
     assert main(["export", str(untrained_checkpoint), "--onnx", str(out), "--dynamic"]) == 2
     assert "--dynamic is not supported: the deformable attention's level sizes" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_export_and_predict_say_what_to_install_without_onnxruntime(
+    untrained_checkpoint, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # makes `import onnxruntime` fail
+    out = tmp_path / "model.onnx"
+    args = ["export", str(untrained_checkpoint), "--onnx", str(out), "--height", "48", "--width", "64"]
+    assert main(args) == 2
+    assert "need onnxruntime: pip install evstereo[onnx]" in capsys.readouterr().err
+    assert not out.exists()
+    args = [
+        "predict",
+        str(untrained_checkpoint),
+        "l.h5",
+        "r.h5",
+        "--out",
+        str(tmp_path / "p"),
+        "--onnx",
+        str(out),
+    ]
+    assert main(args) == 2
+    assert "need onnxruntime: pip install evstereo[onnx]" in capsys.readouterr().err

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.commands import CommandError
 from evstereo.engine.onnx_export import TOLERANCE_PX, export_checkpoint
+from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
 
 HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime)"
@@ -37,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.dynamic:
         raise ValueError(DYNAMIC_REFUSAL)
-    result = export_checkpoint(args.checkpoint, args.onnx, args.height, args.width)
+    try:
+        result = export_checkpoint(args.checkpoint, args.onnx, args.height, args.width)
+    except MissingOnnxError as exc:
+        raise CommandError(str(exc)) from exc
     print(
         f"{result.path}: inputs {result.height}x{result.width}; onnxruntime matches PyTorch to "
         f"{result.max_difference_px:.2g} px (tolerance {TOLERANCE_PX:g} px); export took {result.export_s:.0f} s"

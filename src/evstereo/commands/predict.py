@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from evstereo.commands import CommandError
 from evstereo.engine.follow import follow_recording
+from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.engine.predict import predict_recording
 from evstereo.models.disparity import ESTIMATORS
 
@@ -126,23 +128,26 @@ def run(args: argparse.Namespace) -> int:
             idle_s=args.follow_idle,
         )
     else:
-        summary = predict_recording(
-            args.checkpoint,
-            args.left,
-            args.right,
-            args.out,
-            timestamps=timestamps,
-            rate_hz=args.rate,
-            rectify_maps=args.rectify_maps,
-            calibration_path=args.calibration,
-            representation=representation,
-            device=args.device,
-            inference=args.inference,
-            sensor_size=sensor_size,
-            max_frames=args.max_frames,
-            force=args.force,
-            onnx_model=args.onnx,
-        )
+        try:
+            summary = predict_recording(
+                args.checkpoint,
+                args.left,
+                args.right,
+                args.out,
+                timestamps=timestamps,
+                rate_hz=args.rate,
+                rectify_maps=args.rectify_maps,
+                calibration_path=args.calibration,
+                representation=representation,
+                device=args.device,
+                inference=args.inference,
+                sensor_size=sensor_size,
+                max_frames=args.max_frames,
+                force=args.force,
+                onnx_model=args.onnx,
+            )
+        except MissingOnnxError as exc:
+            raise CommandError(str(exc)) from exc
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
     return 0

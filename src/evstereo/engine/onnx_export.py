@@ -39,6 +39,8 @@ class ExportVerificationError(ValueError):
 
 @dataclass(frozen=True)
 class ExportResult:
+    """The file written, its input size, onnxruntime's largest difference from PyTorch, the export's time."""
+
     path: Path
     height: int
     width: int
@@ -120,7 +122,6 @@ def export_checkpoint(
     tolerance_px: float = TOLERANCE_PX,
 ) -> ExportResult:
     """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""
-    check_export_size(height, width)
     model, config, _ = load_trained_model(checkpoint)
     return export_model(model, config.data.representation, out, height, width, tolerance_px)
 
@@ -136,7 +137,7 @@ def export_model(
     """Export ``model`` (eval mode) for inputs of ``height x width``, verify it, and write ``out``.
 
     Raises:
-        ImportError: onnx, onnxscript or onnxruntime is missing (the message says what to install).
+        MissingOnnxError: onnx, onnxscript or onnxruntime is missing (the message says what to install).
         ValueError: a size the model cannot take (:func:`check_export_size`).
         ExportVerificationError: onnxruntime's disparity differs from PyTorch's by more than
             ``tolerance_px``; ``out`` is then left as it was.

@@ -29,12 +29,18 @@ OUTPUT_NAMES = ("disparity",)
 INSTALL_HINT = "pip install evstereo[onnx]"
 
 
+class MissingOnnxError(ImportError):
+    """onnx, onnxscript or onnxruntime is not installed (the message says how to install it)."""
+
+
 def require(module: str) -> ModuleType:
-    """Import ``module`` (``onnx``, ``onnxruntime``, ``onnxscript``), or say how to install it."""
+    """Import ``module`` (``onnx``, ``onnxruntime``, ``onnxscript``), or raise :class:`MissingOnnxError`."""
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        raise ImportError(f"ONNX export and the onnxruntime backend need {module}: {INSTALL_HINT}") from exc
+        raise MissingOnnxError(
+            f"ONNX export and the onnxruntime backend need {module}: {INSTALL_HINT}"
+        ) from exc
 
 
 class OnnxDisparityModel:
