@@ -84,7 +84,7 @@ def test_export_mode_selects_the_gather_formulation(monkeypatch):
 @pytest.fixture(scope="module")
 def exported(untrained_checkpoint, tmp_path_factory) -> tuple[Path, str]:
     """The tiny config's untrained checkpoint exported for the tiny preset's 48x64 sensor, and what
-    ``evstereo export`` printed."""
+    ``evstereo export`` printed (about 90 s on one thread: the tests that use it are slow)."""
     if MISSING:
         pytest.skip(f"{', '.join(MISSING)} not installed (pip install evstereo[onnx])")
     path = tmp_path_factory.mktemp("onnx") / "tiny.onnx"
@@ -96,6 +96,7 @@ def exported(untrained_checkpoint, tmp_path_factory) -> tuple[Path, str]:
 
 
 @needs_onnx
+@pytest.mark.slow
 def test_exported_graph_runs_in_onnxruntime_like_the_pytorch_model(exported, untrained_checkpoint):
     path, printed = exported
     reported = float(re.search(r"matches PyTorch to (\S+) px", printed).group(1))
@@ -114,6 +115,7 @@ def test_exported_graph_runs_in_onnxruntime_like_the_pytorch_model(exported, unt
 
 
 @needs_onnx
+@pytest.mark.slow
 def test_onnx_model_names_its_size_when_given_another(exported):
     batch = random_batch(1, 48, 72)
     with pytest.raises(ValueError, match=r"exported for left_mes of shape 1x10x48x64, got 1x10x48x72"):
@@ -121,6 +123,7 @@ def test_onnx_model_names_its_size_when_given_another(exported):
 
 
 @needs_onnx
+@pytest.mark.slow
 def test_failed_verification_leaves_no_file(exported, untrained_checkpoint, tmp_path, monkeypatch):
     """The graph on file is another model's (other weights): onnxruntime and PyTorch disagree."""
     monkeypatch.setattr(onnx_export, "write_onnx", lambda graph, inputs, path: shutil.copy(exported[0], path))
@@ -134,6 +137,7 @@ def test_failed_verification_leaves_no_file(exported, untrained_checkpoint, tmp_
 
 
 @needs_onnx
+@pytest.mark.slow
 def test_predict_through_onnxruntime_writes_the_pngs_of_the_pytorch_model(
     exported, untrained_checkpoint, tiny_tree, tmp_path
 ):
