@@ -136,7 +136,8 @@ def frame_disparity(model: torch.nn.Module, batch: dict[str, torch.Tensor], fram
     """The disparity of one frame, what ``predict`` writes and the stream yields.
 
     Args:
-        model: in eval mode.
+        model: in eval mode, or an :class:`~evstereo.engine.onnx_runtime.OnnxDisparityModel`
+            (anything that maps the batch to a dict with ``disparity`` (1, 1, H, W)).
         batch: a batch of one, :meth:`~evstereo.data.StereoEventSource.network_input`.
         frame: what the error calls the frame.
 
