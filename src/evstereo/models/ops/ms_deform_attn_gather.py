@@ -4,11 +4,14 @@ The same sums as :func:`~evstereo.models.ops.ms_deform_attn.ms_deform_attn` (eac
 head, reads ``P`` bilinear samples on each of ``L`` levels and weights them), written with ops every
 exporter lowers to one ONNX node each: indexing (``Gather``), ``floor``, ``clamp``, products and a
 sum. Level by level and corner by corner, the corner rows of all samples are gathered from a
-channel-last table of the level with a zero border, one pixel wide at the top and left and two at the
-bottom and right (samples outside the level are clamped into the border and read zeros, no mask), weighted by the bilinear corner weight times the attention
-weight, and summed over the points. Autograd differentiates it as written, so it needs no backward
-of its own. It holds ``N * Lq * M * P * Dh`` values at a time (one level and corner): more memory than
-the eager paths, which keep one chunk of queries, and the price of a graph without loops.
+channel-last table of the level with a zero border, one pixel wide at the top and left and two at
+the bottom and right (samples outside the level are clamped into the border and read zeros, no
+mask), weighted by the bilinear corner weight times the attention weight and added up; each level's
+sum is then reduced over the points once (onnxruntime's ``ReduceSum`` over the short points axis
+is slow: one per corner took about 30 % of the small model's time). Autograd differentiates it as
+written, so it needs no backward of its own. It holds ``2 * N * Lq * M * P * Dh`` values at a time
+(one level): more memory than the eager paths, which keep one chunk of queries, the price of a
+graph without loops.
 """
 
 from __future__ import annotations
@@ -58,9 +61,12 @@ def ms_deform_attn_gather(
             (top_left + row, lower - lower * fx),
             (top_left + row + heads, lower * fx),
         )
+        weighted = None
         for index, corner_weight in corners:
-            term = (table[index] * corner_weight.unsqueeze(-1)).sum(dim=3)
-            out = term if out is None else out + term
+            term = table[index] * corner_weight.unsqueeze(-1)
+            weighted = term if weighted is None else weighted + term
+        level_sum = weighted.sum(dim=3)
+        out = level_sum if out is None else out + level_sum
     return out.reshape(n, num_queries, heads, head_dim)
 
 
