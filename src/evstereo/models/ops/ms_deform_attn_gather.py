@@ -2,7 +2,7 @@
 
 The same sums as :func:`~evstereo.models.ops.ms_deform_attn.ms_deform_attn` (each query, in each
 head, reads ``P`` bilinear samples on each of ``L`` levels and weights them), written with ops every
-exporter lowers to one ONNX node each: indexing (``Gather``), ``floor``, ``clamp``, products and a
+exporter lowers to one ONNX node each: indexing (``GatherND``), ``floor``, ``clamp``, products and a
 sum. Level by level and corner by corner, the corner rows of all samples are gathered from a
 channel-last table of the level with a zero border, one pixel wide at the top and left and two at
 the bottom and right (samples outside the level are clamped into the border and read zeros, no
