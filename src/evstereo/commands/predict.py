@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from evstereo.commands import CommandError
 from evstereo.engine.follow import follow_recording
+from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.engine.predict import predict_recording
 from evstereo.models.disparity import ESTIMATORS
 
@@ -59,6 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
+        "--onnx",
+        metavar="MODEL.onnx",
+        help="run the network in onnxruntime from this file, exported from CHECKPOINT by evstereo export",
+    )
+    parser.add_argument(
         "--inference",
         choices=ESTIMATORS,
         help="override how disparity is read from the costs (docs/model.md)",
@@ -103,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     if args.follow:
         if timestamps is not None or args.force:
             raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
+        if args.onnx is not None:
+            raise ValueError("--follow runs the PyTorch model: no --onnx")
         summary = follow_recording(
             args.checkpoint,
             args.left,
@@ -119,22 +128,26 @@ def run(args: argparse.Namespace) -> int:
             idle_s=args.follow_idle,
         )
     else:
-        summary = predict_recording(
-            args.checkpoint,
-            args.left,
-            args.right,
-            args.out,
-            timestamps=timestamps,
-            rate_hz=args.rate,
-            rectify_maps=args.rectify_maps,
-            calibration_path=args.calibration,
-            representation=representation,
-            device=args.device,
-            inference=args.inference,
-            sensor_size=sensor_size,
-            max_frames=args.max_frames,
-            force=args.force,
-        )
+        try:
+            summary = predict_recording(
+                args.checkpoint,
+                args.left,
+                args.right,
+                args.out,
+                timestamps=timestamps,
+                rate_hz=args.rate,
+                rectify_maps=args.rectify_maps,
+                calibration_path=args.calibration,
+                representation=representation,
+                device=args.device,
+                inference=args.inference,
+                sensor_size=sensor_size,
+                max_frames=args.max_frames,
+                force=args.force,
+                onnx_model=args.onnx,
+            )
+        except MissingOnnxError as exc:
+            raise CommandError(str(exc)) from exc
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
     return 0
