@@ -251,6 +251,10 @@ CASES = [
     case("submit-missing-root", lambda i, o: ["submit", str(i.checkpoint), "--dsec-root", str(o / "absent"), "--out", str(o / "s.zip")], "folder not found"),
     case("submit-code-in-checkpoint", lambda i, o: submit(i, o, "--out", str(o / "s.zip"), checkpoint=i.evil__pt), "refused: it holds the Python object"),
     case("submit-negative-workers", lambda i, o: submit(i, o, "--out", str(o / "s.zip"), "--workers", "-1"), "workers must be >= 0, got -1"),
+    # export
+    case("export-code-in-checkpoint", lambda i, o: ["export", i.evil__pt, "--onnx", str(o / "m.onnx"), "--height", "48", "--width", "64"], "refused: it holds the Python object"),
+    case("export-zero-height", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--height", "0"], "cannot export for 0x640: height and width must be at least 1"),
+    case("export-dynamic", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--dynamic"], "--dynamic is not supported"),
     # demo: checked before any data is generated
     case("demo-zero-minutes", lambda i, o: ["demo", "--minutes", "0", "--out", str(o / "demo")], "--minutes must be a positive number of minutes, got 0"),
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),

@@ -122,6 +122,7 @@ def export_checkpoint(
     tolerance_px: float = TOLERANCE_PX,
 ) -> ExportResult:
     """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""
+    check_export_size(height, width)
     model, config, _ = load_trained_model(checkpoint)
     return export_model(model, config.data.representation, out, height, width, tolerance_px)
 
