@@ -78,7 +78,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def remove_leftover_temporaries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
     """Delete the temporary files that :func:`atomic_output` left beside ``folder/NAME`` when its
-    process was killed (``.NAME.XXXXXXXX<suffix>``); returns what was removed. A name may hold glob
+    process was killed (``.NAME.<8 random characters><suffix>``); returns what was removed. A name may hold glob
     wildcards (``"*.pt"``).
 
     Call it only while no other process writes these files (under the folder's lock).

@@ -5,7 +5,7 @@ it ends (exit, exception, SIGKILL), so a lock is never stale after a crash. A lo
 of its holder, which a refused process names. Locks are advisory: they keep evstereo processes
 apart, not other programs.
 
-A staging folder (``PARENT/.NAME.partial-XXXXXXXX``) is where a command builds its output before
+A staging folder (``PARENT/.NAME.partial-<8 random characters>``) is where a command builds its output before
 moving it into place. Its creator holds a lock on the folder itself while it works, so a later run
 can tell an abandoned staging folder (its creator was killed) from one in use, and remove it.
 """
@@ -90,7 +90,7 @@ def _lock_directory(path: Path) -> int | None:
 class StagingFolder:
     """A private, locked folder to build ``target``'s new content in.
 
-    ``path`` is ``location / f".{target.name}.partial-XXXXXXXX"`` (``location``: the folder that holds
+    ``path`` is ``location / f".{target.name}.partial-<8 random characters>"`` (``location``: the folder that holds
     ``target`` unless told); it is created at once, locked until :meth:`close`, and :meth:`discard`
     removes it. Staging folders of ``target`` that killed runs left in ``location`` are removed first.
     """

@@ -107,44 +107,27 @@ def run(args: argparse.Namespace) -> int:
         if value is not None
     }
     sensor_size = tuple(args.sensor_size) if args.sensor_size else None
+    recording = (args.checkpoint, args.left, args.right, args.out)
+    options = dict(
+        rate_hz=args.rate,
+        rectify_maps=args.rectify_maps,
+        calibration_path=args.calibration,
+        representation=representation,
+        device=args.device,
+        inference=args.inference,
+        sensor_size=sensor_size,
+        max_frames=args.max_frames,
+    )
     if args.follow:
         if timestamps is not None or args.force:
             raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
         if args.onnx is not None:
             raise ValueError("--follow runs the PyTorch model: no --onnx")
-        summary = follow_recording(
-            args.checkpoint,
-            args.left,
-            args.right,
-            args.out,
-            rate_hz=args.rate,
-            rectify_maps=args.rectify_maps,
-            calibration_path=args.calibration,
-            representation=representation,
-            device=args.device,
-            inference=args.inference,
-            sensor_size=sensor_size,
-            max_frames=args.max_frames,
-            idle_s=args.follow_idle,
-        )
+        summary = follow_recording(*recording, **options, idle_s=args.follow_idle)
     else:
         try:
             summary = predict_recording(
-                args.checkpoint,
-                args.left,
-                args.right,
-                args.out,
-                timestamps=timestamps,
-                rate_hz=args.rate,
-                rectify_maps=args.rectify_maps,
-                calibration_path=args.calibration,
-                representation=representation,
-                device=args.device,
-                inference=args.inference,
-                sensor_size=sensor_size,
-                max_frames=args.max_frames,
-                force=args.force,
-                onnx_model=args.onnx,
+                *recording, **options, timestamps=timestamps, force=args.force, onnx_model=args.onnx
             )
         except MissingOnnxError as exc:
             raise CommandError(str(exc)) from exc
