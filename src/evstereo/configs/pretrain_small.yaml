@@ -6,7 +6,7 @@
 #   evstereo train configs/pretrain_small.yaml --out runs/pretrain_small
 #   evstereo train --resume runs/pretrain_small          # after a stop: continues exactly
 #   evstereo evaluate runs/pretrain_small/checkpoints/last.pt --data data/demo --split "test:indoor"
-# 3,000 steps took 76 min on 2 cores of an Intel Xeon @ 2.00 GHz (docs/weights.md).
+# 4,000 steps took MEASURE on 2 cores of an Intel Xeon @ 2.00 GHz (docs/weights.md).
 name: pretrain_small
 model:
   preset: small
@@ -25,6 +25,6 @@ optim:
   offset_lr_factor: 1.0
 train:
   batch_size: 2
-  max_steps: 3000
+  max_steps: 4000
   val_every_epochs: 0
   checkpoint_every_steps: 200
