@@ -12,7 +12,7 @@ import torch
 from conftest import random_events
 from evstereo.data import DsecStereo, RepresentationConfig, StereoEventSource
 from evstereo.data.rectification import RectifyLookup
-from evstereo.engine.loading import load_trained_model
+from evstereo.engine.loading import load_for_prediction
 from evstereo.engine.predict import predict_recording
 from evstereo.events import (
     DsecEventReader,
@@ -116,8 +116,7 @@ def test_predict_writes_what_the_previous_implementation_computed(
     tree, untrained_checkpoint, tmp_path, changes
 ):
     left_path, right_path = event_files(tree)
-    model, config, _ = load_trained_model(untrained_checkpoint)
-    rep = dataclasses.replace(config.data.representation, **changes)
+    model, _, rep = load_for_prediction(untrained_checkpoint, representation=changes)  # what predict runs
     timestamps = [1_000_250_000, 1_000_431_000, 1_000_699_999]
     out = tmp_path / "pred"
     summary = predict_recording(

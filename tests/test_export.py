@@ -158,10 +158,18 @@ def test_predict_through_onnxruntime_writes_the_pngs_of_the_pytorch_model(
     ).read_text()
 
 
-def test_predict_refuses_onnx_with_an_inference_override(untrained_checkpoint, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "option", [["--inference", "wta"], ["--precision", "bf16"], ["--compile"], ["--device", "cuda"]]
+)
+def test_predict_refuses_onnx_with_options_of_the_pytorch_model(
+    untrained_checkpoint, tmp_path, capsys, option
+):
     args = ["predict", str(untrained_checkpoint), "l.h5", "r.h5", "--out", str(tmp_path / "p")]
-    assert main([*args, "--onnx", "m.onnx", "--inference", "wta"]) == 2
-    assert "an ONNX model runs on the CPU with the inference it was exported with" in capsys.readouterr().err
+    assert main([*args, "--onnx", "m.onnx", *option]) == 2
+    assert (
+        "an ONNX model runs on the CPU in float32 with the inference it was exported with"
+        in capsys.readouterr().err
+    )
 
 
 def test_export_names_the_sizes_that_work(untrained_checkpoint, tmp_path, capsys):

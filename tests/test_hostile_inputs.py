@@ -245,6 +245,9 @@ CASES = [
     case("predict-follow-not-raw", lambda i, o: predict(i, o, "--follow"), "--follow reads Prophesee EVT 2.0 .raw files as they grow"),
     case("predict-follow-force", lambda i, o: predict(i, o, "--follow", "--force"), "--follow predicts at --rate into an empty --out: no --timestamps or --force"),
     case("predict-follow-zero-idle", lambda i, o: predict(i, o, "--follow", "--follow-idle", "0"), "--follow-idle must be a positive number of seconds, got 0.0"),
+    case("predict-unknown-model-name", lambda i, o: ["predict", "small-real", i.left, i.right, "--out", str(o / "pred")], "checkpoint not found: small-real (not a file, nor a shipped model: small-synthetic)"),
+    case("predict-unknown-precision", lambda i, o: predict(i, o, "--precision", "fp8"), "invalid choice: 'fp8'"),
+    case("predict-zero-threads", lambda i, o: predict(i, o, "--threads", "0"), "--threads must be >= 1, got 0"),
     # submit
     case("submit-not-a-zip", lambda i, o: submit(i, o, "--out", str(o / "s.tar")), "must be a .zip file"),
     case("submit-out-under-a-file", lambda i, o: submit(i, o, "--out", str(Path(i.a_file) / "s.zip")), lambda i, o: f"{i.a_file}: cannot write"),
@@ -255,6 +258,10 @@ CASES = [
     case("export-code-in-checkpoint", lambda i, o: ["export", i.evil__pt, "--onnx", str(o / "m.onnx"), "--height", "48", "--width", "64"], "refused: it holds the Python object"),
     case("export-zero-height", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--height", "0"], "cannot export for 0x640: height and width must be at least 1"),
     case("export-dynamic", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--dynamic"], "--dynamic is not supported"),
+    case("export-unknown-model-name", lambda i, o: ["export", "paper-dsec", "--weights", str(o / "w.pt")], "not a file, nor a shipped model: small-synthetic"),
+    case("export-no-target", lambda i, o: ["export", str(i.checkpoint)], "one of the arguments --onnx --weights is required"),
+    case("export-weights-code-in-checkpoint", lambda i, o: ["export", i.evil__pt, "--weights", str(o / "w.pt")], "refused: it holds the Python object"),
+    case("evaluate-unknown-model-name", lambda i, o: evaluate(i, o, checkpoint="small"), "checkpoint not found: small (not a file, nor a shipped model"),
     # demo: checked before any data is generated
     case("demo-zero-minutes", lambda i, o: ["demo", "--minutes", "0", "--out", str(o / "demo")], "--minutes must be a positive number of minutes, got 0"),
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),

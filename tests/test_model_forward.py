@@ -206,3 +206,15 @@ def test_compiled_cpu_kernels_leave_the_training_step_unchanged(monkeypatch):
         torch.testing.assert_close(a, b, **tolerance, msg=name)
     for (name, a), b in zip(model.named_parameters(), reference_model.parameters()):
         torch.testing.assert_close(a.grad, b.grad, **tolerance, msg=name)
+
+
+@pytest.mark.parametrize("size", [(5, 7), (24, 48)], ids=["padded", "unpadded"])
+def test_stack_padded_is_cat_then_pad_in_channels_last(size):
+    from evstereo.models.evmgdispnet import stack_padded
+    from evstereo.padding import apply_padding, padding_for
+
+    left, right = torch.randn(2, 3, *size), torch.randn(2, 3, *size)
+    padding = padding_for(*size, 24)
+    stacked = stack_padded(left, right, padding)
+    assert torch.equal(stacked, apply_padding(torch.cat((left, right)), padding))
+    assert stacked.is_contiguous(memory_format=torch.channels_last)

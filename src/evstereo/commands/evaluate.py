@@ -17,7 +17,10 @@ HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="checkpoint written by evstereo train (best.pt, last.pt)")
+    parser.add_argument(
+        "checkpoint",
+        help="checkpoint written by evstereo train (best.pt, last.pt), or a shipped model's name (small-synthetic)",
+    )
     parser.add_argument("--data", required=True, help="DSEC-layout root (real DSEC or synthetic)")
     parser.add_argument("--split", default="ablation_val", help="split name (default: ablation_val)")
     parser.add_argument(

@@ -1,15 +1,17 @@
-"""``evstereo export CHECKPOINT --onnx OUT.onnx``: the trained model as a verified ONNX graph."""
+"""``evstereo export CHECKPOINT|NAME --onnx OUT.onnx`` (a verified ONNX graph) or ``--weights OUT.pt``
+(the model without its training state, as the package ships its models)."""
 
 from __future__ import annotations
 
 import argparse
 
 from evstereo.commands import CommandError
+from evstereo.engine.loading import export_weights
 from evstereo.engine.onnx_export import TOLERANCE_PX, export_checkpoint
 from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
 
-HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime)"
+HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime) or to a weights file"
 
 #: Measured with torch 2.13: torch.export accepts height and width as multiples of 24 (24 * Dim), but
 #: the level sizes of the deformable attention (Python ints: its split sizes, its gather indices)
@@ -21,8 +23,16 @@ DYNAMIC_REFUSAL = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="checkpoint written by evstereo train (or the demo)")
-    parser.add_argument("--onnx", required=True, metavar="OUT.onnx", help="the ONNX file to write")
+    parser.add_argument(
+        "checkpoint", help="checkpoint written by evstereo train (or the demo), or a shipped model's name"
+    )
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--onnx", metavar="OUT.onnx", help="the ONNX file to write")
+    target.add_argument(
+        "--weights",
+        metavar="OUT.pt",
+        help="write the model's config and weights without the training state (docs/weights.md)",
+    )
     parser.add_argument(
         "--height", type=int, default=DSEC_HEIGHT, help=f"input height (default {DSEC_HEIGHT}, DSEC)"
     )
@@ -37,6 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.weights is not None:
+        if args.dynamic:
+            raise ValueError("--dynamic is an ONNX option: a weights file fits every input size")
+        path = export_weights(args.checkpoint, args.weights)
+        print(f"{path}: model weights and config, {path.stat().st_size / 1e6:.2f} MB")
+        return 0
     if args.dynamic:
         raise ValueError(DYNAMIC_REFUSAL)
     try:

@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import torch
+
 from evstereo.commands import CommandError
+from evstereo.engine.allocator import keep_freed_memory
 from evstereo.engine.follow import follow_recording
+from evstereo.engine.inference import PRECISIONS
 from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.engine.predict import predict_recording
 from evstereo.models.disparity import ESTIMATORS
@@ -15,7 +19,10 @@ HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="checkpoint written by evstereo train (or the demo)")
+    parser.add_argument(
+        "checkpoint",
+        help="checkpoint written by evstereo train (or the demo), or a shipped model's name (small-synthetic)",
+    )
     parser.add_argument("left", help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz")
     parser.add_argument("right", help="right events, same kind as LEFT")
     parser.add_argument(
@@ -70,6 +77,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=ESTIMATORS,
         help="override how disparity is read from the costs (docs/model.md)",
     )
+    parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="fp32",
+        help="bf16: bfloat16 autocast, faster only on CPUs with native bfloat16 (docs/performance.md)",
+    )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="run the network through torch.compile (needs a C++ compiler on CPU; the first frame takes minutes)",
+    )
+    parser.add_argument("--threads", type=int, help="CPU threads of the network (default: all cores)")
 
 
 def _whole_number(text: str) -> int:
@@ -94,6 +113,11 @@ def read_timestamps_file(path: Path) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    keep_freed_memory()
     timestamps = args.timestamps
     if args.timestamps_file is not None:
         timestamps = read_timestamps_file(args.timestamps_file)
@@ -117,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
         inference=args.inference,
         sensor_size=sensor_size,
         max_frames=args.max_frames,
+        precision=args.precision,
+        compiled=args.compile,
     )
     if args.follow:
         if timestamps is not None or args.force:

@@ -11,7 +11,7 @@ HELP = "predict the DSEC test sequences and write a validated benchmark submissi
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="checkpoint written by evstereo train")
+    parser.add_argument("checkpoint", help="checkpoint written by evstereo train, or a shipped model's name")
     parser.add_argument("--dsec-root", required=True, help="DSEC root holding test/ (and its csv timestamps)")
     parser.add_argument("--out", required=True, help="the .zip to write")
     parser.add_argument("--device", default="cpu")

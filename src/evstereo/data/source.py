@@ -28,18 +28,21 @@ import torch
 from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.representation import CAMERAS, FrameRepresentation, camera_representation, network_tensors
+from evstereo.data.representation import CAMERAS, FrameRepresentation, camera_representation
 from evstereo.events import (
     Events,
     EventSource,
     common_time_range,
     identity_rectify_map,
     load_rectify_map,
+    mes_and_motion,
     open_event_source,
     rectify_map_from_calibration,
 )
 
 AS_RECTIFIED = "none (events taken as rectified)"
+#: The network input's keys, in the order :func:`~evstereo.data.representation.network_tensors` gives them.
+NETWORK_INPUTS = ("left_mes", "right_mes", "left_motion", "right_motion")
 
 
 class StereoEventSource:
@@ -183,9 +186,19 @@ class StereoEventSource:
     ) -> dict[str, torch.Tensor]:
         """The model's input for the frame at ``timestamp_us``, a batch of one on ``device``:
         ``left_mes``, ``right_mes`` float32 (1, L, H, W) and ``left_motion``, ``right_motion``
-        float32 (1, 1, H, W), exactly the data set's sample of that frame (unpadded, unaugmented)."""
-        tensors = network_tensors(self.representation(timestamp_us, config).maps(), config.num_channels)
-        return {key: value[None].to(device) for key, value in tensors.items()}
+        float32 (1, 1, H, W), exactly the data set's sample of that frame (unpadded, unaugmented).
+
+        The MES goes straight to the network, without the int8 code the data set stores and
+        augments (:func:`~evstereo.data.representation.network_tensors` expands it; the two are
+        equal, the code being lossless)."""
+        tensors = {}
+        for camera, events in zip(CAMERAS, self.windows(timestamp_us, config)):
+            mes, motion = mes_and_motion(
+                events, self.height, self.width, config.num_channels, None, config.tau_us
+            )
+            tensors[f"{camera}_mes"] = torch.from_numpy(mes)[None].to(device)
+            tensors[f"{camera}_motion"] = torch.from_numpy(motion[:1])[None].to(device)
+        return {key: tensors[key] for key in NETWORK_INPUTS}
 
     def close(self) -> None:
         """Close the sources that hold files (they reopen on the next read)."""

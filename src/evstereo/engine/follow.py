@@ -47,6 +47,8 @@ def follow_recording(
     max_frames: int | None = None,
     idle_s: float = 5.0,
     poll_s: float = 0.05,
+    precision: str = "fp32",
+    compiled: bool = False,
 ) -> PredictionSummary:
     """Follow two growing ``.raw`` files and write each frame as it comes (see the module doc).
 
@@ -74,7 +76,9 @@ def follow_recording(
             "so it must be empty or absent"
         )
     torch_device = resolve_device(device)
-    model, config, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
+    model, config, rep = load_for_prediction(
+        checkpoint, torch_device, inference, representation, precision, compiled
+    )
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
     maps, how = choose_rectification(paths, rectify_maps, calibration)
     if sensor_size is None and maps is not None:

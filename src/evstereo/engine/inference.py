@@ -40,7 +40,7 @@ def autocast(device: torch.device, amp: str):
             return contextlib.nullcontext()
         if cpu_bf16_support() is False:
             warnings.warn(
-                "train.amp=bf16 on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
+                "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
                 "autocast is emulated and slower than float32",
                 stacklevel=2,
             )
@@ -69,6 +69,35 @@ def cpu_bf16_support() -> bool | None:
     except OSError:
         pass
     return None
+
+
+#: How ``predict`` and the stream may run the network: float32, or bfloat16 autocast (its error and
+#: speed are measured in docs/performance.md; it pays only on CPUs with native bfloat16).
+PRECISIONS = ("fp32", "bf16")
+
+
+class InferenceModel(torch.nn.Module):
+    """A model in eval mode run as ``predict`` runs it: under bfloat16 autocast for ``bf16``,
+    through ``torch.compile`` when ``compiled``; the disparity always comes back in float32.
+
+    Shapes: the model's own (a batch dict in, a dict with ``disparity`` (B, 1, H, W) out).
+    """
+
+    def __init__(
+        self, model: torch.nn.Module, device: torch.device, precision: str = "fp32", compiled: bool = False
+    ):
+        super().__init__()
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+        self.model = model
+        self.device = device
+        self.precision = precision
+        self.run = torch.compile(model, dynamic=False) if compiled else model
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        with autocast(self.device, "bf16" if self.precision == "bf16" else "off"):
+            outputs = self.run(batch)
+        return {**outputs, "disparity": outputs["disparity"].float()}
 
 
 @dataclass

@@ -4,14 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 
 import torch
 
 from evstereo.config import ConfigError
 from evstereo.data import RepresentationConfig
-from evstereo.engine.checkpoint import CheckpointError, load_checkpoint, load_model_weights
+from evstereo.engine.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint, load_model_weights
 from evstereo.engine.config import ExperimentConfig, check_input_channels, saved_experiment
+from evstereo.engine.inference import InferenceModel
+from evstereo.io_utils import atomic_output
 from evstereo.models import create_model
+from evstereo.models.folding import fold_batchnorm
+from evstereo.models.pretrained import resolve_model_file
 
 
 def load_trained_model(
@@ -20,15 +25,18 @@ def load_trained_model(
     """The model of a checkpoint in eval mode, its experiment config and the checkpoint's metrics.
 
     Args:
-        path: a checkpoint written by ``evstereo train``.
+        path: a checkpoint written by ``evstereo train``, or a shipped model's name
+            (:mod:`evstereo.models.pretrained`: ``"small-synthetic"``).
         device: where to put the model.
         inference: ``"soft"``, ``"local"`` or ``"wta"`` (:data:`~evstereo.models.disparity.ESTIMATORS`)
             to override how disparity is read from the costs at eval.
 
     Raises:
+        UnknownModelError: no such file and no shipped model of that name (listing the shipped ones).
         CheckpointError: unreadable file, a config this version cannot read, or weights that do not
             fit the model the config describes (the message says what differs).
     """
+    path = resolve_model_file(path)
     state = load_checkpoint(path)
     try:
         config = saved_experiment(state["config"])
@@ -50,17 +58,51 @@ def load_for_prediction(
     device: torch.device | str = "cpu",
     inference: str | None = None,
     representation: dict | None = None,
+    precision: str = "fp32",
+    compiled: bool = False,
 ) -> tuple[torch.nn.Module, ExperimentConfig, RepresentationConfig]:
     """What ``predict`` and the stream run: the model of a checkpoint in eval mode
-    (:func:`load_trained_model`), its experiment config and its representation config with
-    ``representation``'s changes (``{"window": "time", "window_us": 50000}``, say).
+    (:func:`load_trained_model`) with its BatchNorms folded into its convolutions
+    (:func:`~evstereo.models.folding.fold_batchnorm`), run at ``precision`` and compiled if asked
+    (:class:`~evstereo.engine.inference.InferenceModel`); its experiment config; and its
+    representation config with ``representation``'s changes (``{"window": "time", "window_us": 50000}``, say).
 
     Raises:
         CheckpointError: as :func:`load_trained_model`.
         ConfigError: changes that make an impossible representation, or one whose number of MES
             channels the model was not built for.
+        ValueError: an unknown ``precision``.
     """
     model, config, _ = load_trained_model(path, device, inference)
     rep = dataclasses.replace(config.data.representation, **(representation or {}))
     check_input_channels(config.model, rep)
-    return model, config, rep
+    fold_batchnorm(model)
+    return InferenceModel(model, torch.device(device), precision, compiled).eval(), config, rep
+
+
+def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write the model of ``checkpoint`` to ``out`` without its training state (what the package ships).
+
+    The file is a checkpoint (:data:`~evstereo.engine.checkpoint.CHECKPOINT_FORMAT`) with the
+    config, the weights, the step and the metrics, and no optimiser, schedule or RNG states: every
+    command that takes a checkpoint reads it, ``train --resume`` does not. Written atomically.
+
+    Raises:
+        UnknownModelError, CheckpointError: as :func:`load_trained_model` (the weights are checked
+            against the model their config builds before anything is written).
+    """
+    source = resolve_model_file(checkpoint)
+    load_trained_model(source)
+    state = load_checkpoint(source)
+    weights = {
+        "format": CHECKPOINT_FORMAT,
+        "evstereo_version": state.get("evstereo_version", "unknown"),
+        "config": state["config"],
+        "model": {key.removeprefix("module."): value for key, value in state["model"].items()},
+        "step": int(state.get("step", 0)),
+        "metrics": dict(state.get("metrics") or {}),
+    }
+    out = Path(out)
+    with atomic_output(out) as tmp, open(tmp, "wb") as f:
+        torch.save(weights, f)
+    return out

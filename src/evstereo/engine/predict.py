@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -153,6 +154,8 @@ def predict_recording(
     max_frames: int | None = None,
     force: bool = False,
     onnx_model: str | os.PathLike | None = None,
+    precision: str = "fp32",
+    compiled: bool = False,
 ) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``out_dir`` (see the module doc).
 
@@ -164,15 +167,22 @@ def predict_recording(
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
         onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the
             network runs in onnxruntime on the CPU (the checkpoint still gives the representation).
+        precision: ``"fp32"`` or ``"bf16"`` (autocast; :data:`~evstereo.engine.inference.PRECISIONS`).
+        compiled: run the network through ``torch.compile`` (the first frame then takes minutes).
     """
     check_prediction_arguments(None if timestamps else rate_hz, sensor_size, max_frames)
-    if onnx_model is not None and (device != "cpu" or inference is not None):
+    if onnx_model is not None and (
+        device != "cpu" or inference is not None or precision != "fp32" or compiled
+    ):
         raise ValueError(
-            "an ONNX model runs on the CPU with the inference it was exported with: no --device or --inference"
+            "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
+            "no --device, --inference, --precision or --compile"
         )
     torch_device = resolve_device(device)
     output = OutputFolder(out_dir, PREDICT_OUTPUTS, force, "evstereo predict")
-    model, config, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
+    model, config, rep = load_for_prediction(
+        checkpoint, torch_device, inference, representation, precision, compiled
+    )
     if onnx_model is not None:
         model = OnnxDisparityModel(onnx_model)
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
@@ -181,15 +191,21 @@ def predict_recording(
         times = frame_timestamps(source, timestamps, rate_hz, rep)[:max_frames]
         if not times:
             raise ValueError(f"no frame to predict in the shared time range {source.common_range} us")
-        rows = []
-        with torch.no_grad(), output as staging:
+        # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
+        # file writes release the GIL); at most one frame waits, and a failed write raises here.
+        with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer:
+            writing = None
             for index, timestamp in enumerate(times):
                 batch = source.network_input(timestamp, rep, torch_device)
                 disparity = frame_disparity(model, batch, f"{checkpoint}: frame {index} ({timestamp} us)")
                 depth = None if calibration is None else calibration.depth_from_disparity(disparity)
-                write_frame(staging, index, disparity, depth, config.model.max_disparity)
-                rows.append(timestamp)
-            write_timestamps(staging, rows)
+                if writing is not None:
+                    writing.result()
+                writing = writer.submit(
+                    write_frame, staging, index, disparity, depth, config.model.max_disparity
+                )
+            writing.result()
+            write_timestamps(staging, times)
     finally:
         source.close()
     return PredictionSummary(output.target, len(times), source.rectification, calibration is not None)

@@ -7,6 +7,8 @@ Build it by name with :func:`create_model`; it reads ``left_mes``, ``right_mes``
 >>> outputs = model(random_batch(1, 30, 40))  # any size: padded inside, cropped back
 >>> outputs["disparity"].shape
 torch.Size([1, 1, 30, 40])
+
+Trained weights ship with the package: ``load_pretrained("small-synthetic")`` (docs/weights.md).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 from evstereo.models.config import PRESETS, ModelConfig, build_config
 from evstereo.models.evmgdispnet import EVMGDispNet
 from evstereo.models.example_input import random_batch
+from evstereo.models.pretrained import load_pretrained, shipped_names
 
 
 def create_model(preset_or_config: str | ModelConfig = "paper", **overrides) -> EVMGDispNet:
@@ -28,4 +31,12 @@ def create_model(preset_or_config: str | ModelConfig = "paper", **overrides) -> 
     return EVMGDispNet(build_config(preset_or_config, **overrides))
 
 
-__all__ = ["PRESETS", "EVMGDispNet", "ModelConfig", "create_model", "random_batch"]
+__all__ = [
+    "PRESETS",
+    "EVMGDispNet",
+    "ModelConfig",
+    "create_model",
+    "load_pretrained",
+    "random_batch",
+    "shipped_names",
+]

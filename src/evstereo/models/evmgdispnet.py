@@ -15,7 +15,7 @@ from evstereo.models.features import FeatureExtractor
 from evstereo.models.mga import MotionGuidedAttention, MultiScaleDeformableAttention
 from evstereo.models.ops import ModulatedDeformConv2d
 from evstereo.models.refinement import ConvexUpsampling, StereoDRNetRefinement
-from evstereo.padding import apply_padding, padding_for, unpad
+from evstereo.padding import Padding, padding_for, unpad
 
 #: Convolutions run channels-last (oneDNN on CPU and cuDNN on GPU then skip a layout conversion per
 #: call): the weights are stored so and the inputs converted once.
@@ -23,6 +23,23 @@ CHANNELS_LAST = torch.channels_last
 #: Strides of the five predictions, coarse to fine: three cost scales, then two refinements.
 PYRAMID_STRIDES = (12, 6, 3, 2, 1)
 COST_STRIDES = (3, 6, 12)
+
+
+def stack_padded(left: torch.Tensor, right: torch.Tensor, padding: Padding) -> torch.Tensor:
+    """Left and right (B, C, H, W) as one channels-last batch (2B, C, H + bottom, W + right), zero-padded
+    at the bottom and right: ``torch.cat`` then ``F.pad`` then a layout change, in one pass."""
+    b, c, height, width = left.shape
+    out = torch.empty(
+        (2 * b, c, height + padding.bottom, width + padding.right),
+        dtype=left.dtype,
+        device=left.device,
+        memory_format=CHANNELS_LAST,
+    )
+    out[:, :, height:].zero_()
+    out[:, :, :height, width:].zero_()
+    out[:b, :, :height, :width].copy_(left)
+    out[b:, :, :height, :width].copy_(right)
+    return out
 
 
 class EVMGDispNet(nn.Module):
@@ -103,11 +120,10 @@ class EVMGDispNet(nn.Module):
         left_mes, right_mes = batch["left_mes"], batch["right_mes"]
         b, _, height, width = left_mes.shape
         padding = padding_for(height, width, self.size_multiple)
-        mes = apply_padding(torch.cat((left_mes, right_mes)), padding).contiguous(memory_format=CHANNELS_LAST)
+        mes = stack_padded(left_mes, right_mes, padding)
         motion = None
         if self.config.use_eaa or self.config.use_mga:
-            motion = torch.cat((batch["left_motion"], batch["right_motion"]))
-            motion = apply_padding(motion, padding).contiguous(memory_format=CHANNELS_LAST)
+            motion = stack_padded(batch["left_motion"], batch["right_motion"], padding)
 
         frames = self.eaa(mes, motion)
         features = self.features(frames)

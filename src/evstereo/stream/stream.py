@@ -125,8 +125,10 @@ class StereoStream:
         representation: dict | None = None,
         device: str = "cpu",
         inference: str | None = None,
+        precision: str = "fp32",
+        compiled: bool = False,
     ) -> StereoStream:
-        """A stream of a checkpoint written by ``evstereo train``, set up like ``predict``.
+        """A stream of a checkpoint written by ``evstereo train`` (or a shipped model's name), set up like ``predict``.
 
         Args:
             rectify_maps: the two cameras' ``rectify_map.h5`` files.
@@ -134,9 +136,12 @@ class StereoStream:
             representation: changes to the checkpoint's representation config, e.g.
                 ``{"window": "time", "window_us": 50000}``.
             inference: ``"soft"``, ``"local"`` or ``"wta"``, to override how disparity is read.
+            precision, compiled: as for ``predict`` (:class:`~evstereo.engine.inference.InferenceModel`).
         """
         torch_device = resolve_device(device)
-        model, _, rep = load_for_prediction(checkpoint, torch_device, inference, representation)
+        model, _, rep = load_for_prediction(
+            checkpoint, torch_device, inference, representation, precision, compiled
+        )
         maps = None if rectify_maps is None else tuple(load_rectify_map(path) for path in rectify_maps)
         stereo_calibration = StereoCalibration.from_dsec_yaml(calibration) if calibration else None
         return cls(

@@ -1,0 +1,166 @@
+"""Benchmark: ``evstereo predict`` end to end at 480x640, stage by stage.
+
+Runs the stages of one predicted frame as ``predict_recording`` runs them, each timed on its own
+(median over the frames after a warm-up frame), then ``predict_recording`` itself over the same
+frames (steady seconds per frame: its wall time minus the time to load the model and open the
+files, divided by the frames) and prints both with the machine. Input: the real Prophesee Gen3
+640x480 recording of ``../shared/data`` as the left and as the right camera (the network's cost
+does not depend on what the events show), rectified with the DSEC maps there, depth from the DSEC
+calibration there:
+
+    python benchmarks/bench_predict.py [--model small-synthetic] [--frames 8] [--threads 2] \
+        [--precision fp32 bf16] [--compile] [--allocator keep|default]
+
+``--allocator keep`` (the default) sets glibc's allocator as ``evstereo predict`` does
+(:func:`evstereo.engine.allocator.keep_freed_memory`); ``default`` leaves it as it is, for comparison.
+``--compile`` adds a run of the float32 network through ``torch.compile``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from common import machine_description
+from evstereo.calibration import StereoCalibration
+from evstereo.data.representation import camera_representation, network_tensors
+from evstereo.data.source import StereoEventSource
+from evstereo.engine.allocator import keep_freed_memory
+from evstereo.engine.inference import PRECISIONS, frame_disparity
+from evstereo.engine.loading import load_for_prediction
+from evstereo.engine.predict import predict_recording, write_frame
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+RECORDING = SHARED / "real_gen3_vga" / "events.h5"
+MAPS = tuple(SHARED / "dsec_calibration" / f"rectify_map_{side}.h5" for side in ("left", "right"))
+CALIBRATION = SHARED / "dsec_calibration" / "cam_to_cam.yaml"
+
+
+def frame_times(source: StereoEventSource, frames: int) -> list[int]:
+    """``frames + 1`` timestamps spread over the recording's second half (whole windows)."""
+    first, last = source.common_range
+    start = first + (last - first) // 2
+    step = (last - start) // (frames + 1)
+    return [start + step * (k + 1) for k in range(frames + 1)]
+
+
+def stage_times(
+    checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
+) -> tuple[dict[str, list[float]], list[np.ndarray]]:
+    """Seconds per stage for each timestamp (the first one, the warm-up, dropped) and the disparities."""
+    model, config, rep = load_for_prediction(checkpoint, "cpu", precision=precision, compiled=compiled)
+    calibration = StereoCalibration.from_dsec_yaml(CALIBRATION)
+    source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS, calibration)
+    times: dict[str, list[float]] = defaultdict(list)
+    disparities = []
+
+    def timed(stage, fn, *args):
+        start = time.perf_counter()
+        result = fn(*args)
+        times[stage].append(time.perf_counter() - start)
+        return result
+
+    with torch.no_grad():
+        for index, timestamp in enumerate(timestamps):
+            raw = [
+                timed("read events (h5, Blosc)", s.read_newest, rep.num_events, timestamp)
+                for s in source.sources.values()
+            ]
+            lookups = list(source.lookups.values())
+            rectified = [timed("rectify", lookup.apply, events) for lookup, events in zip(lookups, raw)]
+            maps = [
+                timed("MES + motion map", camera_representation, e, source.height, source.width, rep)
+                for e in rectified
+            ]
+            codes = {"left_code": maps[0][0], "right_code": maps[1][0]}
+            codes.update(left_motion=maps[0][1], right_motion=maps[1][1])
+            tensors = timed("MES code -> network input", network_tensors, codes, rep.num_channels)
+            batch = {key: value[None] for key, value in tensors.items()}
+            disparity = timed("network", frame_disparity, model, batch, "benchmark")
+            disparities.append(disparity)
+            depth = timed("depth", calibration.depth_from_disparity, disparity)
+            timed(
+                "write PNGs + depth", write_frame, folder, index, disparity, depth, config.model.max_disparity
+            )
+    source.close()
+    return {stage: values[1:] for stage, values in times.items()}, disparities
+
+
+def end_to_end(
+    checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
+) -> tuple[float, float]:
+    """(seconds per frame of ``predict_recording`` over ``timestamps[1:]``, its one-off start-up)."""
+    kwargs = dict(
+        rectify_maps=MAPS, calibration_path=CALIBRATION, precision=precision, compiled=compiled, force=True
+    )
+    start = time.perf_counter()
+    predict_recording(checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs)
+    one_frame = time.perf_counter() - start
+    start = time.perf_counter()
+    predict_recording(checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps, **kwargs)
+    all_frames = time.perf_counter() - start
+    per_frame = (all_frames - one_frame) / (len(timestamps) - 1)
+    return per_frame, one_frame - per_frame
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="small-synthetic", help="a shipped model's name or a checkpoint")
+    parser.add_argument("--frames", type=int, default=8)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=PRECISIONS)
+    parser.add_argument("--compile", action="store_true", help="also run float32 through torch.compile")
+    parser.add_argument("--allocator", choices=("keep", "default"), default="keep")
+    args = parser.parse_args()
+    if not RECORDING.is_file():
+        raise SystemExit(f"{RECORDING} is missing: this benchmark reads the real recording of ../shared/data")
+    torch.set_num_threads(args.threads)
+    kept = keep_freed_memory() if args.allocator == "keep" else False
+    print(machine_description())
+    print(
+        f"{args.threads} threads, {args.model}, {args.frames} frames at 480x640, "
+        f"freed memory kept by the allocator: {kept}"
+    )
+    source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS)
+    timestamps = frame_times(source, args.frames)
+    source.close()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        reference = None
+        variants = [(precision, False) for precision in args.precision] + [("fp32", True)] * args.compile
+        for precision, compiled in variants:
+            name = precision + (" + torch.compile" if compiled else "")
+            stages, disparities = stage_times(
+                args.model, timestamps, precision, compiled, folder / f"stages_{precision}"
+            )
+            per_frame, start_up = end_to_end(
+                args.model, timestamps, precision, compiled, folder / f"predict_{precision}"
+            )
+            print(f"\n{name}: stage medians over {args.frames} frames [load {os.getloadavg()[0]:.1f}]")
+            total = 0.0
+            for stage, values in stages.items():
+                median = statistics.median(values)
+                total += median
+                print(f"  {stage:<28} {1000 * median:8.1f} ms")
+            print(f"  {'sum of the stages':<28} {1000 * total:8.1f} ms")
+            print(f"  predict_recording: {per_frame:.3f} s per frame, start-up {start_up:.2f} s")
+            if reference is None:
+                reference = disparities
+            else:
+                differences = np.concatenate([np.abs(a - b).ravel() for a, b in zip(disparities, reference)])
+                print(
+                    f"  against {variants[0][0]}: disparity differs by {differences.mean():.3f} px on average, "
+                    f"{differences.max():.2f} px at most"
+                )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""The figures of a model card (docs/weights.md): a checkpoint on every synthetic test split, beside SGBM.
+
+For the checkpoint (a path or a shipped model's name) and a synthetic data set in the DSEC layout,
+evaluates the model on the test sequences of every scene family, of the training families together
+and of the held-out families together, and on each the baselines of the demo (SGBM tuned on the
+training frames, on its own pixels and hole-filled; the median training disparity) and the model on
+exactly SGBM's pixels. Prints a markdown table and writes the figures as JSON:
+
+    python benchmarks/model_card.py small-synthetic --data data/demo [--out card.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from common import machine_description
+from evstereo.data import DsecStereo
+from evstereo.data.splits import split_families
+from evstereo.engine.demo import baseline_tables, evaluate_with_maps, tune_baselines
+from evstereo.engine.loading import load_trained_model
+from evstereo.synthetic.config import FAMILIES
+
+METHODS = {
+    "model": "model",
+    "model_on_sgbm_pixels": "model on SGBM's pixels",
+    "sgbm": "SGBM, its own pixels",
+    "sgbm_filled": "SGBM, holes filled",
+    "median": "median training disparity",
+}
+
+
+def pooled(table) -> dict:
+    errors = table.overall()["pooled"].as_dict()
+    return {key: errors[key] for key in ("mae", "rmse", "1pe", "2pe", "density", "num_pixels", "num_images")}
+
+
+def test_splits(train_split: str, families_present: list[str]) -> dict[str, str]:
+    """Names -> test splits: each family, the training families, the held-out ones."""
+    _, excluded = split_families(train_split)
+    trained = [f for f in families_present if f not in excluded]
+    splits = {family: f"test:{family}" for family in families_present}
+    splits["training families"] = "test:" + "+".join(trained)
+    if excluded:
+        splits["held-out families"] = "test:" + "+".join(f for f in excluded if f in families_present)
+    return splits
+
+
+def families_in(root: Path) -> list[str]:
+    present = []
+    for family in FAMILIES:
+        try:
+            DsecStereo(root, f"test:{family}", augment=False)
+        except ValueError:
+            continue
+        present.append(family)
+    return present
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", help="a checkpoint or a shipped model's name")
+    parser.add_argument("--data", required=True, type=Path, help="the synthetic data set (evstereo synth)")
+    parser.add_argument("--out", type=Path, help="write the figures as JSON here")
+    args = parser.parse_args()
+    print(machine_description())
+    start = time.perf_counter()
+    device = torch.device("cpu")
+    model, config, _ = load_trained_model(args.checkpoint, device)
+    data_config = dataclasses.replace(config.data, root=str(args.data))
+    train_set = DsecStereo.from_config(data_config, data_config.train_split, augment=False)
+    max_disparity = config.model.max_disparity
+    baselines = tune_baselines(train_set, max_disparity)
+    results = {}
+    for name, split in test_splits(data_config.train_split, families_in(args.data)).items():
+        test_set = DsecStereo.from_config(data_config, split, augment=False)
+        evaluation, maps = evaluate_with_maps(model, test_set, device)
+        tables = baseline_tables(test_set, baselines, max_disparity, maps)
+        results[name] = {"split": split, "model": pooled(evaluation.table)}
+        results[name].update({method: pooled(table) for method, table in tables.items()})
+    print(f"\n{args.checkpoint} on {args.data} (trained on {data_config.train_split!r}), MAE px / 1PE %:\n")
+    names = list(results)
+    print("| | " + " | ".join(names) + " |")
+    print("|---" * (len(names) + 1) + "|")
+    for method, label in METHODS.items():
+        cells = []
+        for name in names:
+            e = results[name][method]
+            density = f" ({100 * e['density']:.0f} %)" if method == "sgbm" else ""
+            cells.append(f"{e['mae']:.2f} / {e['1pe']:.1f}{density}")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    print(f"\n{time.perf_counter() - start:.0f} s")
+    if args.out is not None:
+        content = {
+            "checkpoint": str(args.checkpoint),
+            "data": str(args.data),
+            "train_split": data_config.train_split,
+            "sgbm_params": baselines.info["sgbm_params"],
+            "median_px": baselines.median_px,
+            "splits": results,
+        }
+        args.out.write_text(json.dumps(content, indent=2))
+
+
+if __name__ == "__main__":
+    main()
