@@ -91,6 +91,33 @@ def test_resume_continues_exactly(tiny_tree, tmp_path, monkeypatch, workers):
         assert torch.equal(value, b["model"][name]), name
 
 
+def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, tmp_path, capsys):
+    run = tmp_path / "run"
+    settings = [
+        "--set",
+        "train.max_steps=4",
+        "--set",
+        "train.val_every_epochs=0",
+        "--set",
+        "optim.warmup_epochs=0",
+    ]
+    assert main(train_args(tiny_tree, run, *settings)) == 0
+    assert main(["train", "--resume", str(run), "--extend-to", "4"]) == 2
+    assert "the run's schedule already ends at step 4; give a later step" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "--extend-to", "7"]) == 0
+    records = [r for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "train"]
+    assert [r["step"] for r in records] == list(range(1, 8))
+    lr = {r["step"]: r["lr"] for r in records}
+    assert lr[5] > lr[4]  # the cosine stretched to step 7: the learning rate rises again
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 7
+    assert "max_steps: 7" in (run / "config.yaml").read_text()
+
+
+def test_extend_to_needs_resume(tiny_tree, tmp_path, capsys):
+    assert main(train_args(tiny_tree, tmp_path / "run", "--extend-to", "9")) == 2
+    assert "extending a run's schedule needs --resume RUN_DIR" in capsys.readouterr().err
+
+
 def test_resume_with_another_config_says_what_differs(tiny_tree, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(train_args(tiny_tree, run)) == 0

@@ -211,6 +211,7 @@ CASES = [
     case("train-resume-a-locked-run", lambda i, o: ["train", "--resume", str(i.locked_run)], lambda i, o: f"{i.locked_run} is in use by another evstereo train (PID {i.holder_pid})"),
     case("train-set-without-config", lambda i, o: ["train", "--resume", str(i.locked_run), "--set", "optim.lr=1"], "--set needs the CONFIG"),
     case("train-nothing-to-do", lambda i, o: ["train"], "give a CONFIG for a new run or --resume RUN_DIR"),
+    case("train-extend-a-new-run", lambda i, o: ["train", TINY, "--set", f"data.root={i.tree}", "--out", str(o / "run"), "--extend-to", "9"], "extending a run's schedule needs --resume RUN_DIR"),
     # evaluate: checkpoints, output folders, devices, counts
     case("evaluate-missing-checkpoint", lambda i, o: evaluate(i, o, checkpoint=str(o / "absent.pt")), "checkpoint not found"),
     case("evaluate-code-in-checkpoint", lambda i, o: evaluate(i, o, "--out", str(o / "e"), checkpoint=i.evil__pt), lambda i, o: f"{i.evil__pt}: refused: it holds the Python object 'io.open'"),

@@ -1,7 +1,8 @@
 """``evstereo train CONFIG [--set key=value ...] [--out RUN_DIR]`` and ``evstereo train --resume RUN_DIR``.
 
 ``--data-root NEW`` replaces ``data.root``; with ``--resume`` it continues a run whose data moved
-(nothing else may change). A run folder is locked while a run trains in it: a second run there is
+(nothing else may change). ``--resume RUN_DIR --extend-to STEPS`` trains a finished (or stopped) run
+on to a later last step. A run folder is locked while a run trains in it: a second run there is
 refused with the PID of the first.
 
 Under ``torchrun --nproc_per_node N -m evstereo train ...`` every process runs this command and the
@@ -31,6 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ROOT",
         help="the data set's root (data.root); with --resume: continue a run whose data moved",
     )
+    parser.add_argument(
+        "--extend-to",
+        type=int,
+        metavar="STEPS",
+        help="with --resume: train on to this step (a new train.max_steps; the cosine restarts, docs/weights.md)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +53,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         run_dir = args.out or Path("runs") / config.name
     try:
-        result = train(config, run_dir, resume=args.resume is not None, data_root=args.data_root)
+        result = train(
+            config,
+            run_dir,
+            resume=args.resume is not None,
+            data_root=args.data_root,
+            extend_to=args.extend_to,
+        )
     except TrainingDiverged as exc:
         raise CommandError(str(exc)) from exc
     print(

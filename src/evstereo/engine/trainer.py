@@ -155,25 +155,39 @@ def prepare_run(
     run_dir: str | Path,
     resume: bool,
     data_root: str | os.PathLike | None = None,
+    extend_to: int | None = None,
 ) -> ExperimentConfig:
     """The config to train with: ``config`` for a new run, the saved one for ``resume``; writes nothing.
 
     Args:
         data_root: the data set's root, replacing ``data.root`` (of the saved config on resume:
             the data moved, nothing else changes).
+        extend_to: on resume, a new ``train.max_steps``, beyond the saved one: the cosine is
+            stretched to it, so the learning rate rises back to where the longer schedule has it
+            at the step the run stopped (a warm restart), then anneals to the new end.
 
     Raises:
         ConfigError: a new run into a directory that already holds one, a resume of a directory
-            without a run, or a resume whose given config differs from the saved one.
+            without a run, a resume whose given config differs from the saved one, or an
+            ``extend_to`` that does not lie beyond the saved ``train.max_steps``.
     """
     paths = RunDirectory(run_dir, writer=False)
     _check_run_folder(paths, resume)
+    if extend_to is not None and not resume:
+        raise ConfigError("extending a run's schedule needs --resume RUN_DIR")
     if resume:
         saved = _with_data_root(load_yaml(ExperimentConfig, paths.config, build=saved_experiment), data_root)
         if config is not None:
             differences = diff(to_dict(saved), to_dict(resolve(_with_data_root(config, data_root))))
             if differences:
                 raise ConfigError(f"{paths.config}: resume with a different config: {'; '.join(differences)}")
+        if extend_to is not None:
+            if saved.train.max_steps is not None and extend_to <= saved.train.max_steps:
+                raise ConfigError(
+                    f"--extend-to {extend_to}: the run's schedule already ends at step {saved.train.max_steps}; "
+                    "give a later step"
+                )
+            saved = dataclasses.replace(saved, train=dataclasses.replace(saved.train, max_steps=extend_to))
         return saved
     if config is None:
         raise ConfigError("a new run needs a config")
@@ -185,6 +199,7 @@ def train(
     run_dir: str | Path,
     resume: bool = False,
     data_root: str | os.PathLike | None = None,
+    extend_to: int | None = None,
 ) -> TrainResult:
     """Train as ``config`` says, writing the run to ``run_dir`` (see :mod:`evstereo.engine.run_dir`).
 
@@ -193,7 +208,7 @@ def train(
     ``resume``, a run that stopped before its first checkpoint starts again from step 0.
     Under ``torchrun`` every process calls this; the process group is set up here.
     """
-    config = prepare_run(config, run_dir, resume, data_root)
+    config = prepare_run(config, run_dir, resume, data_root, extend_to)
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
@@ -293,11 +308,12 @@ class _Trainer:
         barrier(self.info)
 
     def _restore(self) -> None:
-        """Continue from last.pt; only ``data.root`` may differ from the config it was written with."""
+        """Continue from last.pt; only ``data.root`` and an extended ``train.max_steps`` may differ
+        from the config it was written with."""
         last = self.paths.last
         state = load_checkpoint(last)
         state["config"] = to_dict(saved_experiment(state["config"]))
-        check_config(state, to_dict(self.config), last, ignore=("data.root",))
+        check_config(state, to_dict(self.config), last, ignore=("data.root", "train.max_steps"))
         load_model_weights(self.model, state, last)
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
