@@ -40,7 +40,7 @@ from pathlib import Path
 import torch
 from torch.utils.data import DataLoader
 
-from common import machine_description
+from common import export_revision, machine_description
 from evstereo.data import DsecStereo, expand_mes_batch
 from evstereo.engine.demo import demo_config
 from evstereo.engine.inference import autocast, predict_frames, to_device
@@ -130,17 +130,6 @@ def gpu_throughput(steps: int) -> list[str]:
             f"paper 432x576 batch 4, amp={amp}: {1 / step:.2f} steps/s, {b / step:.1f} samples/s, peak {peak:.1f} GiB"
         )
     return lines
-
-
-def export_revision(revision: str, folder: Path) -> str:
-    """``git archive`` of ``revision`` unpacked into ``folder``; returns the commit's short hash."""
-    repo = Path(__file__).resolve().parent.parent
-    commit = subprocess.run(
-        ["git", "-C", str(repo), "rev-parse", "--short", revision], check=True, capture_output=True, text=True
-    ).stdout.strip()
-    archive = subprocess.run(["git", "-C", str(repo), "archive", commit], check=True, capture_output=True)
-    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
-    return commit
 
 
 class StepWorker:

@@ -3,7 +3,7 @@
 Runs the stages of one predicted frame as ``predict_recording`` runs them, each timed on its own
 (median over the frames after a warm-up frame), then ``predict_recording`` itself over the same
 frames (steady seconds per frame: its wall time minus the time to load the model and open the
-files, divided by the frames) and prints both with the machine. Input: the real Prophesee Gen3
+files, divided by the frames, after a warm-up call) and prints both with the machine. Input: the real Prophesee Gen3
 640x480 recording of ``../shared/data`` as the left and as the right camera (the network's cost
 does not depend on what the events show), rectified with the DSEC maps there, depth from the DSEC
 calibration there:
@@ -14,13 +14,24 @@ calibration there:
 ``--allocator keep`` (the default) sets glibc's allocator as ``evstereo predict`` does
 (:func:`evstereo.engine.allocator.keep_freed_memory`); ``default`` leaves it as it is, for comparison.
 ``--compile`` adds a run of the float32 network through ``torch.compile``.
+
+``--compare REV`` times ``predict_recording`` end to end (float32) of this checkout against git
+revision ``REV`` instead: ``REV`` is exported with ``git archive`` and each round runs one process
+per revision, alternately (the order flips every round), each importing its own ``evstereo`` and
+setting the allocator as its own ``evstereo predict`` does; prints the rounds, the medians and the
+median of the per-round ratios:
+
+    python benchmarks/bench_predict.py --compare f843ed8 [--rounds 3] [--frames 6] [--threads 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -29,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import machine_description
+from common import export_revision, machine_description
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import camera_representation, network_tensors
 from evstereo.data.source import StereoEventSource
@@ -37,6 +48,7 @@ from evstereo.engine.allocator import keep_freed_memory
 from evstereo.engine.inference import PRECISIONS, frame_disparity
 from evstereo.engine.loading import load_for_prediction
 from evstereo.engine.predict import predict_recording, write_frame
+from evstereo.models.pretrained import shipped_names, shipped_path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 RECORDING = SHARED / "real_gen3_vga" / "events.h5"
@@ -101,6 +113,9 @@ def end_to_end(
     kwargs = dict(
         rectify_maps=MAPS, calibration_path=CALIBRATION, precision=precision, compiled=compiled, force=True
     )
+    predict_recording(
+        checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs
+    )  # warm-up
     start = time.perf_counter()
     predict_recording(checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs)
     one_frame = time.perf_counter() - start
@@ -111,6 +126,76 @@ def end_to_end(
     return per_frame, one_frame - per_frame
 
 
+#: One end-to-end measurement in a process of its own (argv: checkpoint, threads, timestamps as JSON).
+END_TO_END_WORKER = """
+import json, sys, tempfile, time
+from pathlib import Path
+import torch
+try:
+    from evstereo.engine.allocator import keep_freed_memory
+    keep_freed_memory()
+except ImportError:
+    pass
+from evstereo.engine.predict import predict_recording
+checkpoint, threads, timestamps, recording, maps, calibration = sys.argv[1:7]
+torch.set_num_threads(int(threads))
+timestamps = json.loads(timestamps)
+kwargs = dict(rectify_maps=tuple(json.loads(maps)), calibration_path=calibration, force=True)
+with tempfile.TemporaryDirectory() as out:
+    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps[:1], **kwargs)  # compile
+    start = time.perf_counter()
+    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps[:1], **kwargs)
+    one = time.perf_counter() - start
+    start = time.perf_counter()
+    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps, **kwargs)
+    print((time.perf_counter() - start - one) / (len(timestamps) - 1))
+"""
+
+
+def compare(revision: str, checkpoint: str, timestamps: list[int], threads: int, rounds: int) -> None:
+    """Seconds per frame of this checkout's predict against ``revision``'s (see the module doc)."""
+    checkpoint = str(
+        shipped_path(checkpoint) if checkpoint in shipped_names() else Path(checkpoint).resolve()
+    )
+    here = Path(__file__).resolve().parents[1] / "src"
+    with tempfile.TemporaryDirectory() as tmp:
+        commit = export_revision(revision, Path(tmp))
+        sources = {commit: Path(tmp) / "src", "this checkout": here}
+        arguments = [
+            checkpoint,
+            str(threads),
+            json.dumps(timestamps),
+            str(RECORDING),
+            json.dumps([str(m) for m in MAPS]),
+        ]
+        arguments.append(str(CALIBRATION))
+        times: dict[str, list[float]] = defaultdict(list)
+        for round_index in range(rounds):
+            order = list(sources.items())
+            for name, src in order if round_index % 2 == 0 else reversed(order):
+                env = {**os.environ, "PYTHONPATH": str(src), "EVSTEREO_NUM_THREADS": str(threads)}
+                result = subprocess.run(
+                    [sys.executable, "-c", END_TO_END_WORKER, *arguments],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                times[name].append(float(result.stdout.split()[-1]))
+            print(
+                f"round {round_index + 1}: "
+                + ", ".join(f"{name} {values[-1]:.3f} s" for name, values in times.items())
+                + f" per frame [load {os.getloadavg()[0]:.1f}]",
+                flush=True,
+            )
+    old, new = times[commit], times["this checkout"]
+    ratios = [b / a for a, b in zip(old, new)]
+    print(
+        f"predict end to end, s per frame (median of {rounds}): {commit} {statistics.median(old):.3f}, "
+        f"this checkout {statistics.median(new):.3f}; this / {commit} = x{statistics.median(ratios):.2f}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default="small-synthetic", help="a shipped model's name or a checkpoint")
@@ -119,6 +204,8 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=PRECISIONS)
     parser.add_argument("--compile", action="store_true", help="also run float32 through torch.compile")
     parser.add_argument("--allocator", choices=("keep", "default"), default="keep")
+    parser.add_argument("--compare", metavar="REV", help="end to end against this git revision (see above)")
+    parser.add_argument("--rounds", type=int, default=3, help="with --compare: rounds per revision")
     args = parser.parse_args()
     if not RECORDING.is_file():
         raise SystemExit(f"{RECORDING} is missing: this benchmark reads the real recording of ../shared/data")
@@ -132,6 +219,9 @@ def main() -> None:
     source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS)
     timestamps = frame_times(source, args.frames)
     source.close()
+    if args.compare:
+        compare(args.compare, args.model, timestamps, args.threads, args.rounds)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         reference = None

@@ -4,7 +4,10 @@ For the checkpoint (a path or a shipped model's name) and a synthetic data set i
 evaluates the model on the test sequences of every scene family, of the training families together
 and of the held-out families together, and on each the baselines of the demo (SGBM tuned on the
 training frames, on its own pixels and hole-filled; the median training disparity) and the model on
-exactly SGBM's pixels. Prints a markdown table and writes the figures as JSON:
+exactly SGBM's pixels. Where ``../shared/data`` holds the real Prophesee Gen3 recording, the model
+also predicts from it given as both the left and the right camera, where every disparity is 0: the
+mean and the 99th percentile of its disparity there say how far it strays on real events without a
+second view. Prints a markdown table and writes the figures as JSON:
 
     python benchmarks/model_card.py small-synthetic --data data/demo [--out card.json]
 """
@@ -17,13 +20,16 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from common import machine_description
 from evstereo.data import DsecStereo
+from evstereo.data.source import StereoEventSource
 from evstereo.data.splits import split_families
 from evstereo.engine.demo import baseline_tables, evaluate_with_maps, tune_baselines
-from evstereo.engine.loading import load_trained_model
+from evstereo.engine.inference import frame_disparity
+from evstereo.engine.loading import load_for_prediction, load_trained_model
 from evstereo.synthetic.config import FAMILIES
 
 METHODS = {
@@ -62,6 +68,31 @@ def families_in(root: Path) -> list[str]:
     return present
 
 
+REAL_RECORDING = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_gen3_vga" / "events.h5"
+
+
+def identical_views(checkpoint: str, frames: int = 8) -> dict | None:
+    """The model's disparity on the real recording given as both cameras (true disparity: 0)."""
+    if not REAL_RECORDING.is_file():
+        return None
+    model, _, rep = load_for_prediction(checkpoint)
+    source = StereoEventSource.from_files(REAL_RECORDING, REAL_RECORDING)
+    first, last = source.common_range
+    values = []
+    with torch.no_grad():
+        for k in range(frames):
+            timestamp = first + (last - first) * (k + 1) // frames
+            if source.window_inside(timestamp, rep):
+                values.append(frame_disparity(model, source.network_input(timestamp, rep), "real").ravel())
+    disparity = np.concatenate(values)
+    return {
+        "frames": len(values),
+        "mean_px": float(disparity.mean()),
+        "p99_px": float(np.percentile(disparity, 99)),
+        "above_1px": float((disparity > 1).mean()),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", help="a checkpoint or a shipped model's name")
@@ -94,6 +125,13 @@ def main() -> None:
             density = f" ({100 * e['density']:.0f} %)" if method == "sgbm" else ""
             cells.append(f"{e['mae']:.2f} / {e['1pe']:.1f}{density}")
         print(f"| {label} | " + " | ".join(cells) + " |")
+    same = identical_views(args.checkpoint)
+    if same is not None:
+        print(
+            f"\nreal Gen3 recording as both cameras ({same['frames']} frames at 480x640, true disparity 0): "
+            f"mean {same['mean_px']:.2f} px, 99th percentile {same['p99_px']:.2f} px, "
+            f"{100 * same['above_1px']:.1f} % of the pixels above 1 px"
+        )
     print(f"\n{time.perf_counter() - start:.0f} s")
     if args.out is not None:
         content = {
@@ -103,6 +141,7 @@ def main() -> None:
             "sgbm_params": baselines.info["sgbm_params"],
             "median_px": baselines.median_px,
             "splits": results,
+            "real_recording_as_both_cameras": same,
         }
         args.out.write_text(json.dumps(content, indent=2))
 
