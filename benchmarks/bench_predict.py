@@ -13,7 +13,8 @@ calibration there:
 
 ``--allocator keep`` (the default) sets glibc's allocator as ``evstereo predict`` does
 (:func:`evstereo.engine.allocator.keep_freed_memory`); ``default`` leaves it as it is, for comparison.
-``--compile`` adds a run of the float32 network through ``torch.compile``.
+``--compile`` adds a run of the float32 network through ``torch.compile`` (stages only: every
+``predict_recording`` call would compile again).
 
 ``--compare REV`` times ``predict_recording`` end to end (float32) of this checkout against git
 revision ``REV`` instead: ``REV`` is exported with ``git archive`` and each round runs one process
@@ -42,12 +43,13 @@ import torch
 
 from common import export_revision, machine_description
 from evstereo.calibration import StereoCalibration
-from evstereo.data.representation import camera_representation, network_tensors
+from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
 from evstereo.engine.allocator import keep_freed_memory
 from evstereo.engine.inference import PRECISIONS, frame_disparity
 from evstereo.engine.loading import load_for_prediction
 from evstereo.engine.predict import predict_recording, write_frame
+from evstereo.events import mes_and_motion
 from evstereo.models.pretrained import shipped_names, shipped_path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -67,21 +69,23 @@ def frame_times(source: StereoEventSource, frames: int) -> list[int]:
 def stage_times(
     checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
 ) -> tuple[dict[str, list[float]], list[np.ndarray]]:
-    """Seconds per stage for each timestamp (the first one, the warm-up, dropped) and the disparities."""
+    """Seconds per stage and frame (both cameras; the first frame, the warm-up, dropped) and the disparities."""
     model, config, rep = load_for_prediction(checkpoint, "cpu", precision=precision, compiled=compiled)
     calibration = StereoCalibration.from_dsec_yaml(CALIBRATION)
     source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS, calibration)
-    times: dict[str, list[float]] = defaultdict(list)
+    times: dict[str, list[float]] = defaultdict(lambda: [0.0] * len(timestamps))
     disparities = []
+    index = 0
 
     def timed(stage, fn, *args):
+        """``fn(*args)``, its time added to ``stage`` of frame ``index`` (both cameras together)."""
         start = time.perf_counter()
         result = fn(*args)
-        times[stage].append(time.perf_counter() - start)
+        times[stage][index] += time.perf_counter() - start
         return result
 
     with torch.no_grad():
-        for index, timestamp in enumerate(timestamps):
+        for index, timestamp in enumerate(timestamps):  # timed() reads index
             raw = [
                 timed("read events (h5, Blosc)", s.read_newest, rep.num_events, timestamp)
                 for s in source.sources.values()
@@ -89,13 +93,22 @@ def stage_times(
             lookups = list(source.lookups.values())
             rectified = [timed("rectify", lookup.apply, events) for lookup, events in zip(lookups, raw)]
             maps = [
-                timed("MES + motion map", camera_representation, e, source.height, source.width, rep)
+                timed(
+                    "MES + motion map",
+                    mes_and_motion,
+                    e,
+                    source.height,
+                    source.width,
+                    rep.num_channels,
+                    None,
+                    rep.tau_us,
+                )
                 for e in rectified
             ]
-            codes = {"left_code": maps[0][0], "right_code": maps[1][0]}
-            codes.update(left_motion=maps[0][1], right_motion=maps[1][1])
-            tensors = timed("MES code -> network input", network_tensors, codes, rep.num_channels)
-            batch = {key: value[None] for key, value in tensors.items()}
+            batch = {}
+            for camera, (mes, motion) in zip(CAMERAS, maps):
+                batch[f"{camera}_mes"] = torch.from_numpy(mes)[None]
+                batch[f"{camera}_motion"] = torch.from_numpy(motion[:1])[None]
             disparity = timed("network", frame_disparity, model, batch, "benchmark")
             disparities.append(disparity)
             depth = timed("depth", calibration.depth_from_disparity, disparity)
@@ -106,13 +119,9 @@ def stage_times(
     return {stage: values[1:] for stage, values in times.items()}, disparities
 
 
-def end_to_end(
-    checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
-) -> tuple[float, float]:
+def end_to_end(checkpoint: str, timestamps: list[int], precision: str, folder: Path) -> tuple[float, float]:
     """(seconds per frame of ``predict_recording`` over ``timestamps[1:]``, its one-off start-up)."""
-    kwargs = dict(
-        rectify_maps=MAPS, calibration_path=CALIBRATION, precision=precision, compiled=compiled, force=True
-    )
+    kwargs = dict(rectify_maps=MAPS, calibration_path=CALIBRATION, precision=precision, force=True)
     predict_recording(
         checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs
     )  # warm-up
@@ -228,20 +237,26 @@ def main() -> None:
         variants = [(precision, False) for precision in args.precision] + [("fp32", True)] * args.compile
         for precision, compiled in variants:
             name = precision + (" + torch.compile" if compiled else "")
+            start = time.perf_counter()
             stages, disparities = stage_times(
-                args.model, timestamps, precision, compiled, folder / f"stages_{precision}"
-            )
-            per_frame, start_up = end_to_end(
-                args.model, timestamps, precision, compiled, folder / f"predict_{precision}"
+                args.model, timestamps, precision, compiled, folder / f"stages_{name}"
             )
             print(f"\n{name}: stage medians over {args.frames} frames [load {os.getloadavg()[0]:.1f}]")
+            if compiled:  # predict_recording would compile the model again for every call
+                print(
+                    f"  (compilation and the {args.frames + 1} frames: {time.perf_counter() - start:.0f} s)"
+                )
             total = 0.0
             for stage, values in stages.items():
                 median = statistics.median(values)
                 total += median
                 print(f"  {stage:<28} {1000 * median:8.1f} ms")
             print(f"  {'sum of the stages':<28} {1000 * total:8.1f} ms")
-            print(f"  predict_recording: {per_frame:.3f} s per frame, start-up {start_up:.2f} s")
+            if not compiled:
+                per_frame, start_up = end_to_end(
+                    args.model, timestamps, precision, False, folder / f"predict_{name}"
+                )
+                print(f"  predict_recording: {per_frame:.3f} s per frame, start-up {start_up:.2f} s")
             if reference is None:
                 reference = disparities
             else:
