@@ -108,7 +108,7 @@ def stage_times(
             batch = {}
             for camera, (mes, motion) in zip(CAMERAS, maps):
                 batch[f"{camera}_mes"] = torch.from_numpy(mes)[None]
-                batch[f"{camera}_motion"] = torch.from_numpy(motion[:1])[None]
+                batch[f"{camera}_motion"] = torch.from_numpy(motion)[None]
             disparity = timed("network", frame_disparity, model, batch, "benchmark")
             disparities.append(disparity)
             depth = timed("depth", calibration.depth_from_disparity, disparity)
@@ -254,7 +254,7 @@ def main() -> None:
             print(f"  {'sum of the stages':<28} {1000 * total:8.1f} ms")
             if not compiled:
                 per_frame, start_up = end_to_end(
-                    args.model, timestamps, precision, False, folder / f"predict_{name}"
+                    args.model, timestamps, precision, folder / f"predict_{name}"
                 )
                 print(f"  predict_recording: {per_frame:.3f} s per frame, start-up {start_up:.2f} s")
             if reference is None:

@@ -84,6 +84,9 @@ def identical_views(checkpoint: str, frames: int = 8) -> dict | None:
             timestamp = first + (last - first) * (k + 1) // frames
             if source.window_inside(timestamp, rep):
                 values.append(frame_disparity(model, source.network_input(timestamp, rep), "real").ravel())
+    source.close()
+    if not values:
+        return None
     disparity = np.concatenate(values)
     return {
         "frames": len(values),

@@ -2,6 +2,7 @@
 
 import errno
 import json
+import math
 import os
 import subprocess
 import sys
@@ -91,7 +92,7 @@ def test_resume_continues_exactly(tiny_tree, tmp_path, monkeypatch, workers):
         assert torch.equal(value, b["model"][name]), name
 
 
-def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, tmp_path, capsys):
+def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, tmp_path, capsys, monkeypatch):
     run = tmp_path / "run"
     settings = [
         "--set",
@@ -103,12 +104,27 @@ def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, t
     ]
     assert main(train_args(tiny_tree, run, *settings)) == 0
     assert main(["train", "--resume", str(run), "--extend-to", "4"]) == 2
-    assert "the run's schedule already ends at step 4; give a later step" in capsys.readouterr().err
+    assert "the run's schedule already reaches step 4; give a later step" in capsys.readouterr().err
+    assert "max_steps: 4" in (run / "config.yaml").read_text()  # the refused extension wrote nothing
+
+    used = {}  # step about to run -> the learning rate it runs with
+    original = trainer_module._Trainer._train_step
+
+    def record_lr(self, batch):
+        used[self.step + 1] = self.optimizer.param_groups[0]["lr"]
+        return original(self, batch)
+
+    monkeypatch.setattr(trainer_module._Trainer, "_train_step", record_lr)
     assert main(["train", "--resume", str(run), "--extend-to", "7"]) == 0
     records = [r for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "train"]
     assert [r["step"] for r in records] == list(range(1, 8))
-    lr = {r["step"]: r["lr"] for r in records}
-    assert lr[5] > lr[4]  # the cosine stretched to step 7: the learning rate rises again
+
+    def stretched(step):  # tiny.yaml's optim.lr on the cosine of 7 steps, no warm-up
+        return 1e-3 * 0.5 * (1 + math.cos(math.pi * step / 7))
+
+    assert set(used) == {5, 6, 7}
+    for step, lr in used.items():  # step 5 too: not the end of the 4-step cosine the checkpoint holds
+        assert lr == pytest.approx(stretched(step - 1), rel=1e-6), step
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 7
     assert "max_steps: 7" in (run / "config.yaml").read_text()
 

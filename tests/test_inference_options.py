@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import copy
 import platform
+import subprocess
+import sys
 import warnings
 
 import pytest
 import torch
 
-from evstereo.engine.allocator import keep_freed_memory
 from evstereo.engine.inference import InferenceModel
 from evstereo.models import create_model, random_batch
 from evstereo.models.folding import fold_batchnorm
@@ -37,7 +38,7 @@ def test_folding_batchnorm_keeps_the_disparity(overrides):
     folded = copy.deepcopy(model)
     count = fold_batchnorm(folded)
     norms = sum(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
-    assert count > 50 and norms < 10  # what is left: SPADE's, which no convolution precedes
+    assert count > 50 and norms < 10  # what is left: SPADE's and those after deformable convolutions
     batch = random_batch(1, 48, 72)
     with torch.no_grad():
         expected, got = model(batch)["disparity"], folded(batch)["disparity"]
@@ -73,8 +74,12 @@ def test_an_unknown_precision_is_refused():
 
 
 def test_keeping_freed_memory_is_set_where_the_c_library_is_glibc():
-    kept = keep_freed_memory()
-    assert kept is (platform.libc_ver()[0] == "glibc")
-    assert keep_freed_memory() is kept  # set once
-    big = torch.ones(4096, 4096)
-    assert float(big.sum()) == 4096 * 4096
+    """In a process of its own (the setting is process-wide): set once, and tensors still work."""
+    script = (
+        "import torch; from evstereo.engine.allocator import keep_freed_memory as keep\n"
+        "kept = keep(); assert keep() is kept\n"
+        "for _ in range(3): assert float(torch.ones(4096, 4096).sum()) == 4096 * 4096\n"
+        "print(kept)"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == str(platform.libc_ver()[0] == "glibc")

@@ -33,12 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="OUT.pt",
         help="write the model's config and weights without the training state (docs/weights.md)",
     )
-    parser.add_argument(
-        "--height", type=int, default=DSEC_HEIGHT, help=f"input height (default {DSEC_HEIGHT}, DSEC)"
-    )
-    parser.add_argument(
-        "--width", type=int, default=DSEC_WIDTH, help=f"input width (default {DSEC_WIDTH}, DSEC)"
-    )
+    parser.add_argument("--height", type=int, help=f"ONNX input height (default {DSEC_HEIGHT}, DSEC)")
+    parser.add_argument("--width", type=int, help=f"ONNX input width (default {DSEC_WIDTH}, DSEC)")
     parser.add_argument(
         "--dynamic",
         action="store_true",
@@ -48,15 +44,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.weights is not None:
-        if args.dynamic:
-            raise ValueError("--dynamic is an ONNX option: a weights file fits every input size")
+        if args.dynamic or args.height is not None or args.width is not None:
+            raise ValueError(
+                "--height, --width and --dynamic are ONNX options: a weights file fits every input size"
+            )
         path = export_weights(args.checkpoint, args.weights)
         print(f"{path}: model weights and config, {path.stat().st_size / 1e6:.2f} MB")
         return 0
     if args.dynamic:
         raise ValueError(DYNAMIC_REFUSAL)
     try:
-        result = export_checkpoint(args.checkpoint, args.onnx, args.height, args.width)
+        height = DSEC_HEIGHT if args.height is None else args.height
+        width = DSEC_WIDTH if args.width is None else args.width
+        result = export_checkpoint(args.checkpoint, args.onnx, height, width)
     except MissingOnnxError as exc:
         raise CommandError(str(exc)) from exc
     print(

@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--extend-to",
         type=int,
         metavar="STEPS",
-        help="with --resume: train on to this step (a new train.max_steps; the cosine restarts, docs/weights.md)",
+        help="with --resume: train on to this step (a new train.max_steps; the cosine is stretched to it, docs/engine.md)",
     )
 
 

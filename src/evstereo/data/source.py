@@ -197,7 +197,7 @@ class StereoEventSource:
                 events, self.height, self.width, config.num_channels, None, config.tau_us
             )
             tensors[f"{camera}_mes"] = torch.from_numpy(mes)[None].to(device)
-            tensors[f"{camera}_motion"] = torch.from_numpy(motion[:1])[None].to(device)
+            tensors[f"{camera}_motion"] = torch.from_numpy(motion)[None].to(device)
         return {key: tensors[key] for key in NETWORK_INPUTS}
 
     def close(self) -> None:

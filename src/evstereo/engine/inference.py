@@ -89,14 +89,22 @@ class InferenceModel(torch.nn.Module):
         super().__init__()
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-        self.model = model
+        self.network = torch.compile(model, dynamic=False) if compiled else model
         self.device = device
         self.precision = precision
-        self.run = torch.compile(model, dynamic=False) if compiled else model
+        self.compiled = compiled
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Raises ValueError where ``torch.compile`` fails (no C++ compiler, say), saying so."""
         with autocast(self.device, "bf16" if self.precision == "bf16" else "off"):
-            outputs = self.run(batch)
+            try:
+                outputs = self.network(batch)
+            except Exception as exc:
+                if self.compiled and type(exc).__module__.startswith("torch._"):  # dynamo / inductor errors
+                    raise ValueError(
+                        f"torch.compile failed ({type(exc).__name__}: {exc}); run without --compile"
+                    ) from exc
+                raise
         return {**outputs, "disparity": outputs["disparity"].float()}
 
 

@@ -193,6 +193,8 @@ def predict_recording(
             raise ValueError(f"no frame to predict in the shared time range {source.common_range} us")
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
+        # The writer is the innermost context: it finishes before the staging folder is moved in
+        # or discarded.
         with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer:
             writing = None
             for index, timestamp in enumerate(times):

@@ -182,10 +182,11 @@ def prepare_run(
             if differences:
                 raise ConfigError(f"{paths.config}: resume with a different config: {'; '.join(differences)}")
         if extend_to is not None:
-            if saved.train.max_steps is not None and extend_to <= saved.train.max_steps:
+            reached = load_checkpoint(paths.last)["step"] if paths.last.is_file() else 0
+            last_step = max(saved.train.max_steps or 0, reached)
+            if extend_to <= last_step:
                 raise ConfigError(
-                    f"--extend-to {extend_to}: the run's schedule already ends at step {saved.train.max_steps}; "
-                    "give a later step"
+                    f"--extend-to {extend_to}: the run's schedule already reaches step {last_step}; give a later step"
                 )
             saved = dataclasses.replace(saved, train=dataclasses.replace(saved.train, max_steps=extend_to))
         return saved
@@ -212,7 +213,7 @@ def train(
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
-        trainer = _Trainer(config, paths, info)
+        trainer = _Trainer(config, paths, info, extended=extend_to is not None)
         try:
             if info.is_main:
                 paths.lock.acquire()
@@ -226,8 +227,9 @@ def train(
 
 
 class _Trainer:
-    def __init__(self, config: ExperimentConfig, paths: RunDirectory, info: DistInfo):
+    def __init__(self, config: ExperimentConfig, paths: RunDirectory, info: DistInfo, extended: bool = False):
         self.config, self.paths, self.info = config, paths, info
+        self.extended = extended  # train.max_steps was moved later on this resume
         self.device = info.device
         train_cfg = config.train
         if train_cfg.batch_size % info.world_size:
@@ -308,17 +310,24 @@ class _Trainer:
         barrier(self.info)
 
     def _restore(self) -> None:
-        """Continue from last.pt; only ``data.root`` and an extended ``train.max_steps`` may differ
+        """Continue from last.pt; only ``data.root`` (and ``train.max_steps`` when extended) may differ
         from the config it was written with."""
         last = self.paths.last
         state = load_checkpoint(last)
         state["config"] = to_dict(saved_experiment(state["config"]))
-        check_config(state, to_dict(self.config), last, ignore=("data.root", "train.max_steps"))
+        ignore = ("data.root", "train.max_steps") if self.extended else ("data.root",)
+        check_config(state, to_dict(self.config), last, ignore=ignore)
         load_model_weights(self.model, state, last)
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
         restore_rng_states(state["rng"], last)
         self.epoch, self.step, self.batch_in_epoch = state["epoch"], state["step"], state["batch_in_epoch"]
+        # The next step's learning rate under this run's schedule (the saved one, unless extended).
+        factor = warmup_cosine_factor(
+            self.step, self.warmup_steps, self.total_steps, self.config.optim.min_lr_ratio
+        )
+        for group, base_lr in zip(self.optimizer.param_groups, self.scheduler.base_lrs):
+            group["lr"] = base_lr * factor
         self.best_val_mae = state["metrics"].get("best_val_mae", math.inf)
         self.validation_pending = state["metrics"].get("validation_pending")
         if self.info.is_main:

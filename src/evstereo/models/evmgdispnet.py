@@ -27,8 +27,18 @@ COST_STRIDES = (3, 6, 12)
 
 def stack_padded(left: torch.Tensor, right: torch.Tensor, padding: Padding) -> torch.Tensor:
     """Left and right (B, C, H, W) as one channels-last batch (2B, C, H + bottom, W + right), zero-padded
-    at the bottom and right: ``torch.cat`` then ``F.pad`` then a layout change, in one pass."""
+    at the bottom and right: ``torch.cat`` then ``F.pad`` then a layout change, in one pass.
+
+    Raises:
+        ValueError: the two differ in shape, or are not of the size ``padding`` was made for.
+    """
+    if left.shape != right.shape:
+        raise ValueError(f"left input is {tuple(left.shape)}, right is {tuple(right.shape)}")
     b, c, height, width = left.shape
+    if (height, width) != (padding.height, padding.width):
+        raise ValueError(
+            f"input is {height}x{width}, its padding was made for {padding.height}x{padding.width}"
+        )
     out = torch.empty(
         (2 * b, c, height + padding.bottom, width + padding.right),
         dtype=left.dtype,

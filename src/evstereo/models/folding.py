@@ -20,7 +20,8 @@ def fold_batchnorm(model: nn.Module) -> int:
     pairs were folded.
 
     Raises:
-        ValueError: ``model`` is in training mode (its BatchNorms use batch statistics there).
+        ValueError: ``model`` or one of its modules is in training mode (BatchNorms use batch
+            statistics there).
     """
     if model.training:
         raise ValueError(
@@ -28,7 +29,7 @@ def fold_batchnorm(model: nn.Module) -> int:
         )
     folded = 0
     for container in model.modules():
-        if not isinstance(container, nn.Sequential):
+        if type(container) is not nn.Sequential:  # a subclass may have its own forward
             continue
         names = list(container._modules)
         for first, second in zip(names, names[1:]):
