@@ -5,9 +5,9 @@ evaluates the model on the test sequences of every scene family, of the training
 and of the held-out families together, and on each the baselines of the demo (SGBM tuned on the
 training frames, on its own pixels and hole-filled; the median training disparity) and the model on
 exactly SGBM's pixels. Where ``../shared/data`` holds the real Prophesee Gen3 recording, the model
-also predicts from it given as both the left and the right camera, where every disparity is 0: the
-mean and the 99th percentile of its disparity there say how far it strays on real events without a
-second view. Prints a markdown table and writes the figures as JSON:
+also predicts from it given as both the left and the right camera, where every disparity is 0: its
+disparity there, over every pixel and over the pixels with an event in the window, says how far it
+strays on real events. Prints a markdown table and writes the figures as JSON:
 
     python benchmarks/model_card.py small-synthetic --data data/demo [--out card.json]
 """
@@ -78,21 +78,31 @@ def identical_views(checkpoint: str, frames: int = 8) -> dict | None:
     model, _, rep = load_for_prediction(checkpoint)
     source = StereoEventSource.from_files(REAL_RECORDING, REAL_RECORDING)
     first, last = source.common_range
-    values = []
+    values, with_events = [], []
     with torch.no_grad():
         for k in range(frames):
             timestamp = first + (last - first) * (k + 1) // frames
             if source.window_inside(timestamp, rep):
-                values.append(frame_disparity(model, source.network_input(timestamp, rep), "real").ravel())
+                batch = source.network_input(timestamp, rep)
+                disparity = frame_disparity(model, batch, "real")
+                values.append(disparity.ravel())
+                with_events.append(disparity[(batch["left_mes"][0] != 0).any(dim=0).numpy()])
     source.close()
     if not values:
         return None
-    disparity = np.concatenate(values)
+
+    def stats(d: np.ndarray) -> dict:
+        return {
+            "pixels": d.size,
+            "mean_px": float(d.mean()),
+            "median_px": float(np.median(d)),
+            "above_1px": float((d > 1).mean()),
+        }
+
     return {
         "frames": len(values),
-        "mean_px": float(disparity.mean()),
-        "p99_px": float(np.percentile(disparity, 99)),
-        "above_1px": float((disparity > 1).mean()),
+        "all": stats(np.concatenate(values)),
+        "with_events": stats(np.concatenate(with_events)),
     }
 
 
@@ -131,10 +141,14 @@ def main() -> None:
     same = identical_views(args.checkpoint)
     if same is not None:
         print(
-            f"\nreal Gen3 recording as both cameras ({same['frames']} frames at 480x640, true disparity 0): "
-            f"mean {same['mean_px']:.2f} px, 99th percentile {same['p99_px']:.2f} px, "
-            f"{100 * same['above_1px']:.1f} % of the pixels above 1 px"
+            f"\nreal Gen3 recording as both cameras ({same['frames']} frames at 480x640, true disparity 0):"
         )
+        for name, label in (("all", "every pixel"), ("with_events", "pixels with an event in the window")):
+            e = same[name]
+            print(
+                f"  {label} ({100 * e['pixels'] / same['all']['pixels']:.0f} %): mean {e['mean_px']:.2f} px, "
+                f"median {e['median_px']:.2f} px, {100 * e['above_1px']:.1f} % above 1 px"
+            )
     print(f"\n{time.perf_counter() - start:.0f} s")
     if args.out is not None:
         content = {

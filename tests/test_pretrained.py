@@ -23,6 +23,7 @@ def test_every_shipped_model_is_in_the_package_and_small():
     state = safe_load(path)  # weights_only: nothing in it can run code
     assert set(state) == {"format", "evstereo_version", "config", "model", "step", "metrics"}
     assert state["step"] > 0
+    assert state["config"]["data"]["root"] == ""  # no path of the machine it was trained on
 
 
 def test_load_pretrained_gives_the_trained_small_model_in_eval_mode():
@@ -88,6 +89,7 @@ def test_export_weights_writes_a_checkpoint_without_training_state(untrained_che
     assert main(["export", str(untrained_checkpoint), "--weights", str(out)]) == 0
     state = safe_load(out)
     assert "optimizer" not in state and "rng" not in state
+    assert state["config"]["data"]["root"] == "" and safe_load(untrained_checkpoint)["config"]["data"]["root"]
     original, _, _ = load_trained_model(untrained_checkpoint)
     exported, _, _ = load_trained_model(out)
     for key, value in original.state_dict().items():

@@ -6,7 +6,7 @@
 #   evstereo train configs/pretrain_small.yaml --out runs/pretrain_small
 #   evstereo train --resume runs/pretrain_small          # after a stop: continues exactly
 #   evstereo evaluate runs/pretrain_small/checkpoints/last.pt --data data/demo --split "test:indoor"
-# 4,000 steps took MEASURE on 2 cores of an Intel Xeon @ 2.00 GHz (docs/weights.md).
+# 4,000 steps (22 epochs) took 66 min on 2 cores of an AMD EPYC (docs/weights.md).
 name: pretrain_small
 model:
   preset: small

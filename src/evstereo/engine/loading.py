@@ -85,7 +85,9 @@ def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Pat
 
     The file is a checkpoint (:data:`~evstereo.engine.checkpoint.CHECKPOINT_FORMAT`) with the
     config, the weights, the step and the metrics, and no optimiser, schedule or RNG states: every
-    command that takes a checkpoint reads it, ``train --resume`` does not. Written atomically.
+    command that takes a checkpoint reads it, ``train --resume`` does not. The config keeps no path
+    of the machine it was trained on (``data.root`` and ``data.cache_dir`` are emptied; ``evaluate
+    --data`` gives the data). Written atomically.
 
     Raises:
         UnknownModelError, CheckpointError: as :func:`load_trained_model` (the weights are checked
@@ -94,10 +96,12 @@ def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Pat
     source = resolve_model_file(checkpoint)
     load_trained_model(source)
     state = load_checkpoint(source)
+    config = {**state["config"]}
+    config["data"] = {**config.get("data", {}), "root": "", "cache_dir": ""}
     weights = {
         "format": CHECKPOINT_FORMAT,
         "evstereo_version": state.get("evstereo_version", "unknown"),
-        "config": state["config"],
+        "config": config,
         "model": {key.removeprefix("module."): value for key, value in state["model"].items()},
         "step": int(state.get("step", 0)),
         "metrics": dict(state.get("metrics") or {}),
