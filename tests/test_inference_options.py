@@ -51,9 +51,13 @@ def test_folding_batchnorm_keeps_the_disparity(overrides):
     )
 
 
-def test_folding_refuses_a_training_model():
+def test_folding_refuses_a_model_with_a_module_in_training_mode():
     with pytest.raises(ValueError, match="needs a model in eval mode"):
         fold_batchnorm(create_model("small").train())
+    model = create_model("small").eval()
+    model.refinement.train()
+    with pytest.raises(ValueError, match="needs a model in eval mode"):
+        fold_batchnorm(model)
 
 
 def test_bf16_gives_float32_disparity_close_to_fp32():

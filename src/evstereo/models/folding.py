@@ -23,7 +23,7 @@ def fold_batchnorm(model: nn.Module) -> int:
         ValueError: ``model`` or one of its modules is in training mode (BatchNorms use batch
             statistics there).
     """
-    if model.training:
+    if any(module.training for module in model.modules()):
         raise ValueError(
             "fold_batchnorm needs a model in eval mode: in training BatchNorm uses batch statistics"
         )
