@@ -86,12 +86,10 @@ def stage_times(
 
     with torch.no_grad():
         for index, timestamp in enumerate(timestamps):  # timed() reads index
-            raw = [
-                timed("read events (h5, Blosc)", s.read_newest, rep.num_events, timestamp)
-                for s in source.sources.values()
+            raw = timed("read events (h5, Blosc) + clip", source.raw_windows, timestamp, rep)
+            rectified = [
+                timed("rectify", lookup.apply, events) for lookup, events in zip(source.lookups.values(), raw)
             ]
-            lookups = list(source.lookups.values())
-            rectified = [timed("rectify", lookup.apply, events) for lookup, events in zip(lookups, raw)]
             maps = [
                 timed(
                     "MES + motion map",

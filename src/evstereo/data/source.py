@@ -148,7 +148,13 @@ class StereoEventSource:
         return first <= start and timestamp_us <= last + 1
 
     def windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
-        """The rectified left and right event windows before ``timestamp_us``.
+        """The rectified left and right event windows before ``timestamp_us``
+        (:meth:`raw_windows`, then each camera's rectification)."""
+        left_events, right_events = self.raw_windows(timestamp_us, config)
+        return self.lookups["left"].apply(left_events), self.lookups["right"].apply(right_events)
+
+    def raw_windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
+        """The left and right event windows before ``timestamp_us``, as the sensors gave them.
 
         ``"count"``: the newest ``num_events`` events of each camera before the timestamp, both
         then clipped to the time span both windows cover. ``"time"``: ``[t - window_us, t)``
@@ -169,7 +175,7 @@ class StereoEventSource:
             start = max(timestamp_us - config.window_us, self.common_range[0])
             stop = min(timestamp_us, self.common_range[1] + 1)
             left_events, right_events = left.read_window(start, stop), right.read_window(start, stop)
-        return self.lookups["left"].apply(left_events), self.lookups["right"].apply(right_events)
+        return left_events, right_events
 
     def representation(self, timestamp_us: int, config: RepresentationConfig) -> FrameRepresentation:
         """MES codes and motion maps (H, W) of both cameras' windows before ``timestamp_us``."""

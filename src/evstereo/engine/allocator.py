@@ -5,7 +5,8 @@ the program runs) fresh pages from the kernel and returns them on ``free``, so e
 network's full-resolution feature maps (tens of MB at 480x640) is page-faulted in anew on every
 frame. :func:`keep_freed_memory` raises the threshold and the heap's trim threshold so that freed
 blocks stay in the process and are reused: the ``small`` network's forward at 480x640 took x0.90
-of the time with 2 threads and x0.82 with 1 (``benchmarks/bench_allocator.py``, docs/performance.md). The price is a resident size that stays at its peak. It changes the whole
+of the time with 2 threads and x0.82 with 1 (``benchmarks/bench_allocator.py``,
+docs/performance.md). The price is a resident size that stays at its peak. It changes the whole
 process, so the ``predict`` command calls it, not the library.
 """
 

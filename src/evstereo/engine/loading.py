@@ -38,6 +38,15 @@ def load_trained_model(
     """
     path = resolve_model_file(path)
     state = load_checkpoint(path)
+    model, config = model_of_checkpoint(state, path, inference)
+    return model.to(device).eval(), config, state.get("metrics", {})
+
+
+def model_of_checkpoint(
+    state: dict, path: str | os.PathLike, inference: str | None = None
+) -> tuple[torch.nn.Module, ExperimentConfig]:
+    """The model (on the CPU) and experiment config of a checkpoint read by :func:`load_checkpoint`
+    from ``path`` (named in errors); raises :class:`CheckpointError` as :func:`load_trained_model`."""
     try:
         config = saved_experiment(state["config"])
     except ConfigError as exc:
@@ -50,7 +59,7 @@ def load_trained_model(
     )
     model = create_model(model_config)
     load_model_weights(model, state, path)
-    return model.to(device).eval(), config, state.get("metrics", {})
+    return model, config
 
 
 def load_for_prediction(
@@ -94,8 +103,8 @@ def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Pat
             against the model their config builds before anything is written).
     """
     source = resolve_model_file(checkpoint)
-    load_trained_model(source)
     state = load_checkpoint(source)
+    model_of_checkpoint(state, source)  # the weights fit the model their config builds
     config = {**state["config"]}
     config["data"] = {**config.get("data", {}), "root": "", "cache_dir": ""}
     weights = {
