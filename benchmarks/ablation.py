@@ -28,15 +28,15 @@ from pathlib import Path
 import torch
 
 from common import machine_description
+from evstereo.apps.demo import demo_config
+from evstereo.apps.report import consistency_summary
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
-from evstereo.engine.demo import demo_config
-from evstereo.engine.inference import evaluate_model
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.report import consistency_summary
-from evstereo.engine.trainer import TrainingDiverged, train
+from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import json_text
 from evstereo.synthetic import generate, read_meta
+from evstereo.training.evaluation import evaluate_model
+from evstereo.training.trainer import TrainingDiverged, train
 
 ROWS = {
     "EV-MGDispNet": [],

@@ -1,6 +1,6 @@
 """Benchmark: the network's forward at 480x640 with and without glibc keeping freed memory.
 
-:func:`evstereo.engine.allocator.keep_freed_memory` changes the whole process, so each measurement
+:func:`evstereo.inference.allocator.keep_freed_memory` changes the whole process, so each measurement
 runs in a process of its own, the two settings alternating; each process times 5 eval forwards of
 the shipped ``small-synthetic`` model (BatchNorm folded, as ``predict`` runs it) on a random
 480x640 input after a warm-up and prints the median. Prints every round, the medians and the
@@ -22,7 +22,7 @@ from common import machine_description
 WORKER = """
 import statistics, sys, time, torch
 if sys.argv[1] == "keep":
-    from evstereo.engine.allocator import keep_freed_memory
+    from evstereo.inference.allocator import keep_freed_memory
     keep_freed_memory()
 from evstereo.models import load_pretrained, random_batch
 from evstereo.models.folding import fold_batchnorm

@@ -41,12 +41,13 @@ import torch
 from torch.utils.data import DataLoader
 
 from common import export_revision, machine_description
+from evstereo.apps.demo import demo_config
 from evstereo.data import DsecStereo, expand_mes_batch
-from evstereo.engine.demo import demo_config
-from evstereo.engine.inference import autocast, predict_frames, to_device
+from evstereo.experiment.device import autocast, to_device
 from evstereo.losses import LossConfig, compute_loss
 from evstereo.models import create_model, random_batch
 from evstereo.synthetic import generate
+from evstereo.training.evaluation import predict_frames
 
 WARMUP_STEPS = 3
 

@@ -22,8 +22,8 @@ import torch
 
 from common import machine_description
 from evstereo.data.config import RepresentationConfig
-from evstereo.engine.onnx_export import export_model, verification_input
-from evstereo.engine.onnx_runtime import OnnxDisparityModel
+from evstereo.inference.onnx_export import export_model, verification_input
+from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.models import create_model
 
 

@@ -12,7 +12,7 @@ calibration there:
         [--precision fp32 bf16] [--compile] [--allocator keep|default]
 
 ``--allocator keep`` (the default) sets glibc's allocator as ``evstereo predict`` does
-(:func:`evstereo.engine.allocator.keep_freed_memory`); ``default`` leaves it as it is, for comparison.
+(:func:`evstereo.inference.allocator.keep_freed_memory`); ``default`` leaves it as it is, for comparison.
 ``--compile`` adds a run of the float32 network through ``torch.compile`` (stages only: every
 ``predict_recording`` call would compile again).
 
@@ -45,11 +45,10 @@ from common import export_revision, machine_description
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
-from evstereo.engine.allocator import keep_freed_memory
-from evstereo.engine.inference import PRECISIONS, frame_disparity
-from evstereo.engine.loading import load_for_prediction
-from evstereo.engine.predict import predict_recording, write_frame
 from evstereo.events import mes_and_motion
+from evstereo.inference.allocator import keep_freed_memory
+from evstereo.inference.predict import predict_recording, write_frame
+from evstereo.inference.predictor import PRECISIONS, frame_disparity, load_for_prediction
 from evstereo.models.pretrained import shipped_names, shipped_path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -139,11 +138,11 @@ import json, sys, tempfile, time
 from pathlib import Path
 import torch
 try:
-    from evstereo.engine.allocator import keep_freed_memory
+    from evstereo.inference.allocator import keep_freed_memory
     keep_freed_memory()
 except ImportError:
     pass
-from evstereo.engine.predict import predict_recording
+from evstereo.inference.predict import predict_recording
 checkpoint, threads, timestamps, recording, maps, calibration = sys.argv[1:7]
 torch.set_num_threads(int(threads))
 timestamps = json.loads(timestamps)

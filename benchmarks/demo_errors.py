@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from evstereo.data import DsecStereo
-from evstereo.engine.inference import predict_frames
-from evstereo.engine.loading import load_trained_model
+from evstereo.experiment.loading import load_trained_model
+from evstereo.training.evaluation import predict_frames
 
 STEP_PX = 1.0
 BAND_RADIUS = 3

@@ -24,12 +24,12 @@ import numpy as np
 import torch
 
 from common import machine_description
+from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
 from evstereo.data import DsecStereo
 from evstereo.data.source import StereoEventSource
 from evstereo.data.splits import split_families
-from evstereo.engine.demo import baseline_tables, evaluate_with_maps, tune_baselines
-from evstereo.engine.inference import frame_disparity
-from evstereo.engine.loading import load_for_prediction, load_trained_model
+from evstereo.experiment.loading import load_trained_model
+from evstereo.inference.predictor import frame_disparity, load_for_prediction
 from evstereo.synthetic.config import FAMILIES
 
 METHODS = {

@@ -23,8 +23,8 @@ import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from common import machine_description
-from evstereo.engine.demo import demo_config
-from evstereo.engine.inference import autocast
+from evstereo.apps.demo import demo_config
+from evstereo.experiment.device import autocast
 from evstereo.losses import compute_loss
 from evstereo.models import create_model, random_batch
 from evstereo.models import evmgdispnet as network_module

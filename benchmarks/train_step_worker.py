@@ -25,10 +25,10 @@ import torch
 
 def main(spec: dict) -> None:
     import evstereo
-    from evstereo.engine.demo import demo_config
-    from evstereo.engine.distributed import DistInfo
-    from evstereo.engine.run_dir import RunDirectory
-    from evstereo.engine.trainer import _Trainer
+    from evstereo.apps.demo import demo_config
+    from evstereo.training.distributed import DistInfo
+    from evstereo.training.run_dir import RunDirectory
+    from evstereo.training.trainer import _Trainer
 
     if not Path(evstereo.__file__).resolve().is_relative_to(Path(spec["src"]).resolve()):
         raise RuntimeError(f"imported {evstereo.__file__}, not the revision under {spec['src']}")
@@ -36,7 +36,7 @@ def main(spec: dict) -> None:
     config = demo_config()
     config = dataclasses.replace(config, data=dataclasses.replace(config.data, root=spec["data"]))
     try:  # revisions since the one-owner-per-parameter change fill in derived values here
-        from evstereo.engine.config import resolve
+        from evstereo.experiment.config import resolve
     except ImportError:
         pass
     else:

@@ -35,13 +35,13 @@ import torch
 
 from ablation import train_to_completion
 from common import machine_description
+from evstereo.apps.demo import baseline_tables, demo_config, tune_baselines
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
-from evstereo.engine.demo import baseline_tables, demo_config, tune_baselines
-from evstereo.engine.inference import evaluate_model
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.trainer import TrainingDiverged
+from evstereo.experiment.loading import load_trained_model
 from evstereo.synthetic import FAMILIES, generate, read_meta
+from evstereo.training.evaluation import evaluate_model
+from evstereo.training.trainer import TrainingDiverged
 
 METRICS = ("mae", "1pe")
 BASELINES = ("sgbm", "sgbm_filled", "median")

@@ -48,10 +48,10 @@ def random_events(n: int, height: int, width: int, seed: int = 0, duration_us: i
 def untrained_checkpoint(tiny_tree, tmp_path_factory) -> Path:
     """A real checkpoint of the ``tiny`` config (fresh weights, no training): fast to make."""
     from evstereo.config import to_dict
-    from evstereo.engine.checkpoint import save_checkpoint
-    from evstereo.engine.config import load_experiment
-    from evstereo.engine.trainer import resolve
+    from evstereo.experiment.checkpoint import save_checkpoint
+    from evstereo.experiment.config import load_experiment
     from evstereo.models import create_model
+    from evstereo.training.trainer import resolve
 
     config = resolve(load_experiment(REPO_ROOT / "configs" / "tiny.yaml", [f"data.root={tiny_tree}"]))
     torch.manual_seed(0)

@@ -12,8 +12,6 @@ import torch
 from conftest import random_events
 from evstereo.data import DsecStereo, RepresentationConfig, StereoEventSource
 from evstereo.data.rectification import RectifyLookup
-from evstereo.engine.loading import load_for_prediction
-from evstereo.engine.predict import predict_recording
 from evstereo.events import (
     DsecEventReader,
     EventSource,
@@ -26,6 +24,8 @@ from evstereo.events import (
     rectify_events,
     write_rectify_map,
 )
+from evstereo.inference.predict import predict_recording
+from evstereo.inference.predictor import load_for_prediction
 from test_data_helpers import HEIGHT, SHIFTED_MAP_SEQUENCE, TRAIN, WIDTH, build_tree
 
 SEQUENCE = TRAIN[2]  # rectified below with a map that moves, scales and drops events

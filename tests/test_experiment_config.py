@@ -12,19 +12,19 @@ import yaml
 
 from conftest import REPO_ROOT
 from evstereo.config import ConfigError, to_dict
-from evstereo.engine.checkpoint import save_checkpoint
-from evstereo.engine.config import (
+from evstereo.experiment.checkpoint import save_checkpoint
+from evstereo.experiment.config import (
     ExperimentConfig,
     experiment_from_dict,
     load_experiment,
     resolve,
     saved_experiment,
 )
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.trainer import parameter_groups
+from evstereo.experiment.loading import load_trained_model
 from evstereo.models import EVMGDispNet, create_model
 from evstereo.models.mga import MultiScaleDeformableAttention
 from evstereo.models.ops import ModulatedDeformConv2d
+from evstereo.training.trainer import parameter_groups
 
 PACKAGED = ("demo.yaml", "dsec.yaml", "tiny.yaml")
 

@@ -23,9 +23,9 @@ import torch
 from conftest import REPO_ROOT, folder_state, random_events, swap_neighbours_in_one_millisecond
 from evstereo.cli import main
 from evstereo.config import save_yaml
-from evstereo.engine.config import load_experiment
-from evstereo.engine.trainer import resolve
 from evstereo.events import write_npz
+from evstereo.experiment.config import load_experiment
+from evstereo.training.trainer import resolve
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 NO_CUDA = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA where there is none")

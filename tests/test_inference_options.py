@@ -11,7 +11,7 @@ import warnings
 import pytest
 import torch
 
-from evstereo.engine.inference import InferenceModel
+from evstereo.inference.predictor import InferenceModel
 from evstereo.models import create_model, random_batch
 from evstereo.models.folding import fold_batchnorm
 
@@ -80,7 +80,7 @@ def test_an_unknown_precision_is_refused():
 def test_keeping_freed_memory_is_set_where_the_c_library_is_glibc():
     """In a process of its own (the setting is process-wide): set once, and tensors still work."""
     script = (
-        "import torch; from evstereo.engine.allocator import keep_freed_memory as keep\n"
+        "import torch; from evstereo.inference.allocator import keep_freed_memory as keep\n"
         "kept = keep(); assert keep() is kept\n"
         "for _ in range(3): assert float(torch.ones(4096, 4096).sum()) == 4096 * 4096\n"
         "print(kept)"

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from evstereo.cli import main
-from evstereo.engine.checkpoint import safe_load
-from evstereo.engine.loading import load_trained_model
+from evstereo.experiment.checkpoint import safe_load
+from evstereo.experiment.loading import load_trained_model
 from evstereo.models import load_pretrained, shipped_names
 from evstereo.models.pretrained import UnknownModelError, shipped_path
 

@@ -25,17 +25,17 @@ from evstereo.cli import main
 from evstereo.config import save_yaml
 from evstereo.data import DataConfig
 from evstereo.data.catalog import split_sequence_names
-from evstereo.engine.checkpoint import (
+from evstereo.events import DsecEventReader, EventFileError, summarize_event_file
+from evstereo.experiment.checkpoint import (
     CheckpointError,
     load_checkpoint,
     restore_rng_states,
     safe_load,
     save_checkpoint,
 )
-from evstereo.engine.config import load_experiment
-from evstereo.engine.run_dir import read_metrics
-from evstereo.engine.trainer import resolve
-from evstereo.events import DsecEventReader, EventFileError, summarize_event_file
+from evstereo.experiment.config import load_experiment
+from evstereo.training.run_dir import read_metrics
+from evstereo.training.trainer import resolve
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 

@@ -137,7 +137,7 @@ def result_panels(
 
 
 class FrameArrays(Protocol):
-    """One predicted frame, as the figures read it (:class:`evstereo.engine.inference.FramePrediction`).
+    """One predicted frame, as the figures read it (:class:`evstereo.training.evaluation.FramePrediction`).
 
     ``left_mes`` (L, H, W); ``disparity``, ``left_motion`` (H, W); ``eaa_left`` (H, W) or None;
     ``target``, ``valid`` (H, W) or None (no ground truth).

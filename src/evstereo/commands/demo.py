@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from evstereo.apps.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
 from evstereo.commands import CommandError, add_override_option
-from evstereo.engine.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.apps.evaluate import evaluate_checkpoint
 from evstereo.commands import add_override_option
-from evstereo.engine.evaluate import evaluate_checkpoint
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"

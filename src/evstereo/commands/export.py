@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 
 from evstereo.commands import CommandError
-from evstereo.engine.loading import export_weights
-from evstereo.engine.onnx_export import TOLERANCE_PX, export_checkpoint
-from evstereo.engine.onnx_runtime import MissingOnnxError
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
+from evstereo.experiment.loading import export_weights
+from evstereo.inference.onnx_export import TOLERANCE_PX, export_checkpoint
+from evstereo.inference.onnx_runtime import MissingOnnxError
 
 HELP = "export a trained model to ONNX (verified against PyTorch with onnxruntime) or to a weights file"
 

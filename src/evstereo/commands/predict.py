@@ -8,11 +8,11 @@ from pathlib import Path
 import torch
 
 from evstereo.commands import CommandError
-from evstereo.engine.allocator import keep_freed_memory
-from evstereo.engine.follow import follow_recording
-from evstereo.engine.inference import PRECISIONS
-from evstereo.engine.onnx_runtime import MissingOnnxError
-from evstereo.engine.predict import predict_recording
+from evstereo.inference.allocator import keep_freed_memory
+from evstereo.inference.follow import follow_recording
+from evstereo.inference.onnx_runtime import MissingOnnxError
+from evstereo.inference.predict import predict_recording
+from evstereo.inference.predictor import PRECISIONS
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"

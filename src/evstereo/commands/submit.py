@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from evstereo.engine.submit import make_submission
+from evstereo.apps.submit import make_submission
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict the DSEC test sequences and write a validated benchmark submission zip"

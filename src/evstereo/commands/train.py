@@ -15,8 +15,8 @@ import argparse
 from pathlib import Path
 
 from evstereo.commands import CommandError, add_override_option
-from evstereo.engine.config import load_experiment
-from evstereo.engine.trainer import TrainingDiverged, train
+from evstereo.experiment.config import load_experiment
+from evstereo.training.trainer import TrainingDiverged, train
 
 HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP through torchrun"
 

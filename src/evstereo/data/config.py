@@ -17,7 +17,7 @@ Defaults and where they come from:
 * ``crop = (432, 576)`` and ``vflip_probability = 0.5``: the Concentration Net training config.
 * ``pad_multiple = None``: in an experiment, the multiple the model pads its input to
   (``EVMGDispNet.size_multiple``, 24: its pyramid lies at 1/3, 1/6 and 1/12), filled in by
-  :func:`evstereo.engine.config.resolve`, so the model never pads again; 480x640 becomes 480x648,
+  :func:`evstereo.experiment.config.resolve`, so the model never pads again; 480x640 becomes 480x648,
   the size the Concentration Net test config uses. A data set built alone does not pad.
 * Night sequences: the DSEC night recordings named in paper section "Dataset Selection".
 """

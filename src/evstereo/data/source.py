@@ -10,7 +10,7 @@ model's input batch (:meth:`~StereoEventSource.network_input`). The data set's s
 events through it, so they see the same windows.
 
 Building one reads the two time ranges and nothing else (the rectification tables are built by
-the caller, once per camera). A source whose events grow (:class:`~evstereo.stream.StereoStream`,
+the caller, once per camera). A source whose events grow (:class:`~evstereo.inference.stream.StereoStream`,
 which appends packets to an :class:`~evstereo.events.InMemoryEventSource` per camera) builds a new
 ``StereoEventSource`` over the same buffers and lookups when it wants the grown time range, giving
 the time both cameras recorded since its buffers drop their oldest events; the windows and the

@@ -20,6 +20,10 @@ from pathlib import Path
 
 import torch
 
+from evstereo.config import from_dict
+from evstereo.models.config import ModelConfig
+from evstereo.models.evmgdispnet import EVMGDispNet
+
 #: name -> file in ``evstereo/models/weights``.
 SHIPPED = {"small-synthetic": "small-synthetic.pt"}
 
@@ -68,7 +72,10 @@ def load_pretrained(name: str, device: torch.device | str = "cpu", inference: st
     Raises:
         UnknownModelError: ``name`` is not a shipped model (listing those that are).
     """
-    from evstereo.engine.loading import load_trained_model  # the engine builds on the models
-
-    model, _, _ = load_trained_model(shipped_path(name), device, inference)
-    return model
+    state = torch.load(shipped_path(name), map_location="cpu", weights_only=True)
+    settings = dict(state["config"]["model"])
+    if inference is not None:
+        settings["inference"] = inference
+    model = EVMGDispNet(from_dict(ModelConfig, settings, "model").resolved())
+    model.load_state_dict(state["model"])
+    return model.to(device).eval()

@@ -8,7 +8,6 @@ log intensity it adds the same amount everywhere: both cameras see it, it carrie
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
@@ -95,10 +94,3 @@ class Scene:
     rig_motion: RigTrajectory
     duration_s: float
     lighting: Lighting = field(default_factory=Lighting)
-
-    @functools.cached_property
-    def packed(self):
-        """The scene as the ray caster's arrays (:class:`evstereo.synthetic.renderer.PackedScene`), built once."""
-        from evstereo.synthetic.renderer import pack_scene
-
-        return pack_scene(self)

@@ -17,6 +17,7 @@ import numpy as np
 from evstereo.events.container import Events, concatenate
 from evstereo.synthetic.config import EventConfig, MotionConfig
 from evstereo.synthetic.event_simulator import EventSimulator
+from evstereo.synthetic.packing import packed_scene
 from evstereo.synthetic.renderer import View, max_displacement, render_view
 from evstereo.synthetic.rig import CAMERAS, StereoRig
 from evstereo.synthetic.scene import Scene
@@ -56,7 +57,7 @@ def ground_truth_disparity(scene: Scene, rig: StereoRig, t_s: float) -> np.ndarr
     """
     view = render_view(scene, rig, "left", t_s, with_intensity=False)
     disparity = rig.disparity_from_depth(view.depth)
-    without = ~scene.packed.ground_truth
+    without = ~packed_scene(scene).ground_truth
     if without.any():
         disparity[(view.surface >= 0) & without[np.maximum(view.surface, 0)]] = 0.0
     columns = np.arange(rig.width, dtype=np.float64)[None, :]

@@ -9,6 +9,7 @@ import numpy as np
 
 from evstereo.synthetic.config import MIN_STORABLE_DISPARITY_PX, AppearanceConfig
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath, rotation_matrix
+from evstereo.synthetic.packing import packed_scene
 from evstereo.synthetic.primitives import Cylinder, PlanarSurface, RigidMotion
 from evstereo.synthetic.renderer import render_view
 from evstereo.synthetic.rig import CAMERAS, StereoRig
@@ -164,7 +165,7 @@ def enforce_disparity_limit(
                     raise SceneError(f"{what}: some pixel sees no surface at t = {t:.2f} s")
                 disparity = rig.focal_baseline / view.depth
                 # Surfaces without ground truth (a car's hood) may be as near as they are.
-                counted = scene.packed.ground_truth[view.surface]
+                counted = packed_scene(scene).ground_truth[view.surface]
                 if disparity[counted].min() < 2 * MIN_STORABLE_DISPARITY_PX:
                     raise SceneError(f"{what}: a disparity of {disparity.min():.4f} px is too small to store")
                 offending.update(

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -12,100 +9,11 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from evstereo.engine.distributed import DistInfo, gather_objects
+from evstereo.experiment.device import autocast, to_device
 from evstereo.metrics import ImageErrors, MetricsTable, consistency_scores, image_errors
 from evstereo.models.warp import warp_right_to_left
 from evstereo.padding import Padding, unpad
-
-TENSOR_KEYS = ("left_mes", "right_mes", "left_motion", "right_motion", "disparity", "valid")
-
-
-def to_device(batch: dict, device: torch.device) -> dict:
-    """The batch with its tensors on ``device`` (strings and numbers left as they are)."""
-    non_blocking = device.type == "cuda"
-    return {k: v.to(device, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in batch.items()}
-
-
-def autocast(device: torch.device, amp: str):
-    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``).
-
-    CUDA: ``auto`` is bfloat16 where supported, else float16. CPU: only an explicit ``bf16``
-    turns autocast on (``auto`` and ``fp16`` are no-ops there, so CPU runs stay float32 unless asked);
-    it pays only on CPUs with native bfloat16 (AVX512-BF16, AMX), and a warning says so elsewhere.
-    """
-    if amp == "off":
-        return contextlib.nullcontext()
-    if device.type == "cpu":
-        if amp != "bf16":
-            return contextlib.nullcontext()
-        if cpu_bf16_support() is False:
-            warnings.warn(
-                "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
-                "autocast is emulated and slower than float32",
-                stacklevel=2,
-            )
-        return torch.autocast("cpu", dtype=torch.bfloat16)
-    if device.type != "cuda":
-        return contextlib.nullcontext()
-    if amp == "fp16":
-        dtype = torch.float16
-    elif amp == "bf16" or torch.cuda.is_bf16_supported():
-        dtype = torch.bfloat16
-    else:
-        dtype = torch.float16
-    return torch.autocast("cuda", dtype=dtype)
-
-
-@functools.cache
-def cpu_bf16_support() -> bool | None:
-    """Whether this CPU computes bfloat16 natively (``avx512_bf16`` or ``amx_bf16`` in /proc/cpuinfo);
-    None where that cannot be read."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    flags = set(line.split(":", 1)[1].split())
-                    return bool(flags & {"avx512_bf16", "amx_bf16"})
-    except OSError:
-        pass
-    return None
-
-
-#: How ``predict`` and the stream may run the network: float32, or bfloat16 autocast (its error and
-#: speed are measured in docs/performance.md; it pays only on CPUs with native bfloat16).
-PRECISIONS = ("fp32", "bf16")
-
-
-class InferenceModel(torch.nn.Module):
-    """A model in eval mode run as ``predict`` runs it: under bfloat16 autocast for ``bf16``,
-    through ``torch.compile`` when ``compiled``; the disparity always comes back in float32.
-
-    Shapes: the model's own (a batch dict in, a dict with ``disparity`` (B, 1, H, W) out).
-    """
-
-    def __init__(
-        self, model: torch.nn.Module, device: torch.device, precision: str = "fp32", compiled: bool = False
-    ):
-        super().__init__()
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-        self.network = torch.compile(model, dynamic=False) if compiled else model
-        self.device = device
-        self.precision = precision
-        self.compiled = compiled
-
-    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """Raises ValueError where ``torch.compile`` fails (no C++ compiler, say), saying so."""
-        with autocast(self.device, "bf16" if self.precision == "bf16" else "off"):
-            try:
-                outputs = self.network(batch)
-            except Exception as exc:
-                if self.compiled and type(exc).__module__.startswith("torch._"):  # dynamo / inductor errors
-                    raise ValueError(
-                        f"torch.compile failed ({type(exc).__name__}: {exc}); run without --compile"
-                    ) from exc
-                raise
-        return {**outputs, "disparity": outputs["disparity"].float()}
+from evstereo.training.distributed import DistInfo, gather_objects
 
 
 @dataclass
@@ -166,32 +74,6 @@ def predict_frames(
                 )
     finally:
         model.train(was_training)
-
-
-@torch.no_grad()
-def frame_disparity(model: torch.nn.Module, batch: dict[str, torch.Tensor], frame: str) -> np.ndarray:
-    """The disparity of one frame, what ``predict`` writes and the stream yields.
-
-    Args:
-        model: in eval mode, or an :class:`~evstereo.engine.onnx_runtime.OnnxDisparityModel`
-            (anything that maps the batch to a dict with ``disparity`` (1, 1, H, W)).
-        batch: a batch of one, :meth:`~evstereo.data.StereoEventSource.network_input`.
-        frame: what the error calls the frame.
-
-    Returns:
-        float32 (H, W) on the CPU, negative values set to 0.
-
-    Raises:
-        ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``).
-    """
-    disparity = model(batch)["disparity"][0, 0].float().cpu().numpy()
-    bad = int(np.count_nonzero(~np.isfinite(disparity)))
-    if bad:
-        raise ValueError(
-            f"{frame}: the model's disparity is NaN or infinite at {bad} of {disparity.size} pixels "
-            "(damaged weights or a diverged training?)"
-        )
-    return np.maximum(disparity, 0.0)
 
 
 def _optional(outputs: dict, key: str, padding: Padding) -> np.ndarray | None:

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from evstereo.config import ConfigError
-from evstereo.engine.threads import THREADS_ENV, apply_thread_policy, choose_threads
+from evstereo.training.threads import THREADS_ENV, apply_thread_policy, choose_threads
 
 
 @pytest.fixture(autouse=True)

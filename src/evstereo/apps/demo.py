@@ -29,22 +29,22 @@ import numpy as np
 import torch
 
 import evstereo
+from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides, from_dict
 from evstereo.data import DsecStereo, split_families
-from evstereo.engine.config import ExperimentConfig
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.evaluate import frame_figure, network_input_figure
-from evstereo.engine.inference import FramePrediction, evaluate_model
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.report import consistency_summary, disparity_summary
-from evstereo.engine.run_dir import read_metrics
-from evstereo.engine.trainer import train
 from evstereo.events import event_count_images
+from evstereo.experiment.config import ExperimentConfig
+from evstereo.experiment.device import resolve_device
+from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, atomic_write_text, json_text
 from evstereo.metrics import MetricsTable, image_errors
 from evstereo.synthetic import generate, read_meta
 from evstereo.system_info import machine_description
+from evstereo.training.evaluation import FramePrediction, evaluate_model
+from evstereo.training.run_dir import read_metrics
+from evstereo.training.trainer import train
+from evstereo.viz import frame_figure, network_input_figure
 
 #: The default training budget in minutes of each synthetic preset, on CPU and on a GPU.
 DEFAULT_MINUTES = {"demo": {"cpu": 10.0, "cuda": 20.0}, "tiny": {"cpu": 1.0, "cuda": 1.0}}

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from evstereo.experiment.device import resolve_device
+
 
 @dataclass(frozen=True)
 class DistInfo:
@@ -34,38 +36,6 @@ class DistInfo:
     @property
     def enabled(self) -> bool:
         return self.world_size > 1
-
-
-class DeviceError(ValueError):
-    """A device name that is unknown, or names a device this machine or this torch build lacks."""
-
-
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """``"auto"`` (CUDA when available, else CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
-
-    Raises:
-        DeviceError: naming the device: not one of those, CUDA asked for but not available, or a
-            GPU index this machine does not have.
-    """
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError, ValueError):
-        raise DeviceError(f"unknown device {name!r}: expected auto, cpu, cuda or cuda:N") from None
-    if device.type not in ("cpu", "cuda"):
-        raise DeviceError(f"device {name!r}: evstereo runs on auto, cpu, cuda or cuda:N")
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            why = (
-                "this torch build has no CUDA support" if torch.version.cuda is None else "no GPU is visible"
-            )
-            raise DeviceError(f"device {name!r} asked for, but CUDA is not available ({why})")
-        if device.index is None:
-            device = torch.device("cuda", local_rank)
-        if device.index >= torch.cuda.device_count():
-            raise DeviceError(f"device {name!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
-    return device
 
 
 def init_distributed(device_name: str = "auto") -> DistInfo:

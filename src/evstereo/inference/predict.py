@@ -37,10 +37,9 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.inference import frame_disparity
-from evstereo.engine.loading import load_for_prediction
-from evstereo.engine.onnx_runtime import OnnxDisparityModel
+from evstereo.experiment.device import resolve_device
+from evstereo.inference.onnx_runtime import OnnxDisparityModel
+from evstereo.inference.predictor import frame_disparity, load_for_prediction
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
@@ -167,7 +166,7 @@ def predict_recording(
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
         onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the
             network runs in onnxruntime on the CPU (the checkpoint still gives the representation).
-        precision: ``"fp32"`` or ``"bf16"`` (autocast; :data:`~evstereo.engine.inference.PRECISIONS`).
+        precision: ``"fp32"`` or ``"bf16"`` (autocast; :data:`~evstereo.inference.predictor.PRECISIONS`).
         compiled: run the network through ``torch.compile`` (the first frame then takes minutes).
     """
     check_prediction_arguments(None if timestamps else rate_hz, sensor_size, max_frames)

@@ -24,13 +24,12 @@ from evstereo.data.config import RepresentationConfig
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource, rectification_from_calibration
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.inference import frame_disparity
-from evstereo.engine.loading import load_for_prediction
-from evstereo.engine.predict import rate_frame_time, rate_frames_until
 from evstereo.events import InMemoryEventSource, identity_rectify_map, load_rectify_map
-from evstereo.stream.buffer import CameraBuffer
-from evstereo.stream.packets import packet_events
+from evstereo.experiment.device import resolve_device
+from evstereo.inference.predict import rate_frame_time, rate_frames_until
+from evstereo.inference.predictor import frame_disparity, load_for_prediction
+from evstereo.inference.stream.buffer import CameraBuffer
+from evstereo.inference.stream.packets import packet_events
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,7 +135,7 @@ class StereoStream:
             representation: changes to the checkpoint's representation config, e.g.
                 ``{"window": "time", "window_us": 50000}``.
             inference: ``"soft"``, ``"local"`` or ``"wta"``, to override how disparity is read.
-            precision, compiled: as for ``predict`` (:class:`~evstereo.engine.inference.InferenceModel`).
+            precision, compiled: as for ``predict`` (:class:`~evstereo.inference.predictor.InferenceModel`).
         """
         torch_device = resolve_device(device)
         model, _, rep = load_for_prediction(
@@ -167,7 +166,7 @@ class StereoStream:
 
         Args:
             camera: ``"left"`` or ``"right"``.
-            packet: the camera's next events (:func:`~evstereo.stream.packets.packet_events`), in
+            packet: the camera's next events (:func:`~evstereo.inference.stream.packets.packet_events`), in
                 time order and not before the camera's previous packet; may be empty.
 
         Raises:

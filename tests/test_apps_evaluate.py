@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from evstereo.apps.evaluate import evaluate_checkpoint
 from evstereo.cli import main
 from evstereo.data import DsecStereo
-from evstereo.engine.evaluate import evaluate_checkpoint
-from evstereo.engine.loading import load_trained_model
+from evstereo.experiment.loading import load_trained_model
 
 
 def test_representation_overrides_change_what_the_model_sees(untrained_checkpoint, tiny_tree, monkeypatch):

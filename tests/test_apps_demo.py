@@ -63,7 +63,7 @@ def test_demo_refuses_a_data_set_of_another_preset(tiny_tree, tmp_path, capsys):
 
 
 def test_held_out_split_follows_the_training_split():
-    from evstereo.engine.demo import held_out_split
+    from evstereo.apps.demo import held_out_split
 
     assert held_out_split("train:-indoor", "test:-indoor") == "test:indoor"
     assert held_out_split("ablation_train:-indoor+driving", "test") == "test:indoor+driving"

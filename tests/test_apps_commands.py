@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
+from evstereo.apps.submit import SubmissionError, validate_submission
 from evstereo.cli import main
 from evstereo.disparity_io import read_disparity_png
-from evstereo.engine.submit import SubmissionError, validate_submission
 from evstereo.events import read_events, write_npz
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")

@@ -1,6 +1,6 @@
 """An exported ONNX model run through onnxruntime, called like the PyTorch model in ``predict``.
 
-The graph's contract (what :mod:`evstereo.engine.onnx_export` writes):
+The graph's contract (what :mod:`evstereo.inference.onnx_export` writes):
 
 =================  =============  ==========================================================
 name               dtype          shape

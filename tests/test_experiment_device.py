@@ -9,8 +9,8 @@ import torch
 
 from conftest import REPO_ROOT
 from evstereo.cli import main
-from evstereo.engine.inference import autocast
-from evstereo.engine.run_dir import read_metrics
+from evstereo.experiment.device import autocast
+from evstereo.training.run_dir import read_metrics
 
 CPU = torch.device("cpu")
 

@@ -21,11 +21,11 @@ import numpy as np
 from evstereo.data import DsecStereo
 from evstereo.data.splits import OFFICIAL_TEST_SEQUENCES
 from evstereo.disparity_io import write_disparity_png
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.inference import predict_frames
-from evstereo.engine.loading import load_trained_model
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
+from evstereo.experiment.device import resolve_device
+from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, check_output_path
+from evstereo.training.evaluation import predict_frames
 
 DSEC_SHAPE = (DSEC_HEIGHT, DSEC_WIDTH)
 

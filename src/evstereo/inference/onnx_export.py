@@ -1,7 +1,7 @@
 """``evstereo export``: a trained model as an ONNX graph, verified against PyTorch before it is kept.
 
 The graph maps the four input tensors of the model's contract to the disparity
-(:mod:`evstereo.engine.onnx_runtime` lists names and shapes). It is exported with
+(:mod:`evstereo.inference.onnx_runtime` lists names and shapes). It is exported with
 ``torch.onnx.export(dynamo=True)`` inside :func:`~evstereo.models.ops.export_mode`, so the
 deformable attention takes its gather formulation. The file is written beside ``OUT`` under a
 temporary name, run through onnxruntime on the representation of a random event window and compared
@@ -22,9 +22,9 @@ import torch.nn as nn
 
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.representation import camera_representation, network_tensors
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH, Events
+from evstereo.experiment.loading import load_trained_model
+from evstereo.inference.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
 from evstereo.io_utils import atomic_output
 from evstereo.models import EVMGDispNet
 from evstereo.models.ops import export_mode

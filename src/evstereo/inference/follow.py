@@ -1,7 +1,7 @@
 """``predict --follow``: frames from two EVT 2.0 ``.raw`` files while the cameras still write them.
 
 Both files are read as they grow (:class:`~evstereo.events.Evt2Follower`) and their new events
-pushed into a :class:`~evstereo.stream.StereoStream`; each frame is written into the output folder
+pushed into a :class:`~evstereo.inference.stream.StereoStream`; each frame is written into the output folder
 as soon as the stream makes it, in ``predict``'s layout (``disparity/``, ``color/``, ``depth/``,
 ``timestamps.csv`` rewritten after each frame), every file atomically. Following stops when
 neither file has grown for ``idle_s`` seconds, or after ``max_frames`` frames; the frames are then
@@ -18,18 +18,18 @@ from pathlib import Path
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import choose_rectification
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.loading import load_for_prediction
-from evstereo.engine.predict import (
+from evstereo.events import Evt2Follower
+from evstereo.experiment.device import resolve_device
+from evstereo.inference.predict import (
     PredictionSummary,
     check_prediction_arguments,
     write_frame,
     write_timestamps,
 )
-from evstereo.events import Evt2Follower
+from evstereo.inference.predictor import load_for_prediction
+from evstereo.inference.stream import StereoStream
 from evstereo.io_utils import check_output_path
 from evstereo.output_folder import OutputFolderError
-from evstereo.stream import StereoStream
 
 
 def follow_recording(
@@ -52,7 +52,7 @@ def follow_recording(
 ) -> PredictionSummary:
     """Follow two growing ``.raw`` files and write each frame as it comes (see the module doc).
 
-    Args are those of :func:`~evstereo.engine.predict.predict_recording`, plus:
+    Args are those of :func:`~evstereo.inference.predict.predict_recording`, plus:
         idle_s: stop once neither file has grown for this many seconds.
         poll_s: how long to wait before looking at the files again when they did not grow.
 

@@ -11,7 +11,7 @@ import torch.multiprocessing as mp
 import torch.nn as nn
 from torch.nn.parallel import DistributedDataParallel
 
-from evstereo.engine.sync_batchnorm import ProcessGroupBatchNorm2d, convert_sync_batchnorm
+from evstereo.training.sync_batchnorm import ProcessGroupBatchNorm2d, convert_sync_batchnorm
 
 WORLD_SIZE = 2
 BATCH = (3, 5)  # samples of each process: unequal shares

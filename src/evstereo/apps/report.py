@@ -6,8 +6,8 @@ import math
 from collections.abc import Iterable
 
 from evstereo.data.splits import CITY_GROUPS, city_of
-from evstereo.engine.inference import ConsistencyScore, EvaluationResult
 from evstereo.metrics import MetricsTable
+from evstereo.training.evaluation import ConsistencyScore, EvaluationResult
 
 ALL = "All"
 _SHORT = {"Interlaken": "Inter", "Thun": "Thun", "Zurich City": "City"}

@@ -11,7 +11,7 @@ import torch
 
 from conftest import REPO_ROOT
 from evstereo.cli import main
-from evstereo.engine.checkpoint import load_checkpoint
+from evstereo.experiment.checkpoint import load_checkpoint
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 

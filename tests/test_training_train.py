@@ -12,9 +12,9 @@ import torch
 
 from conftest import REPO_ROOT
 from evstereo.cli import error_message, main
-from evstereo.engine import trainer as trainer_module
-from evstereo.engine.checkpoint import load_checkpoint
-from evstereo.engine.run_dir import read_metrics
+from evstereo.experiment.checkpoint import load_checkpoint
+from evstereo.training import trainer as trainer_module
+from evstereo.training.run_dir import read_metrics
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 
@@ -171,7 +171,7 @@ def test_a_failing_checkpoint_write_keeps_the_previous_checkpoint(tiny_tree, tmp
     assert main(train_args(tiny_tree, run)) == 0
     last = run / "checkpoints" / "last.pt"
     before = last.read_bytes()
-    from evstereo.engine import checkpoint as checkpoint_module
+    from evstereo.experiment import checkpoint as checkpoint_module
 
     def open_on_a_full_disk(path, mode="r", *args, **kwargs):
         # the real torch writer, writing to a device that is always full: a real ENOSPC

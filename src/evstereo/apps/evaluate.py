@@ -1,6 +1,6 @@
 """``evaluate``: metrics of a checkpoint on a split, as JSON, markdown tables and Fig. 4-style panels.
 
-The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.engine.report`.
+The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.apps.report`.
 """
 
 from __future__ import annotations
@@ -10,20 +10,17 @@ import dataclasses
 import os
 from pathlib import Path
 
+from evstereo.apps.report import consistency_summary, disparity_summary, evaluation_markdown
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
-from evstereo.engine.config import check_input_channels
-from evstereo.engine.distributed import resolve_device
-from evstereo.engine.inference import FramePrediction, evaluate_model
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.report import consistency_summary, disparity_summary, evaluation_markdown
+from evstereo.experiment.config import check_input_channels
+from evstereo.experiment.device import resolve_device
+from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.output_folder import OutputFolder
-from evstereo.viz import frame_figure, network_input_figure
-
-# network_input_figure is imported from here by engine/demo.py until it imports it from evstereo.viz.
-__all__ = ["EVALUATE_OUTPUTS", "check_counts", "evaluate_checkpoint", "frame_figure", "network_input_figure"]
+from evstereo.training.evaluation import FramePrediction, evaluate_model
+from evstereo.viz import frame_figure
 
 #: What ``evaluate --out`` writes into its folder (and ``force`` replaces).
 EVALUATE_OUTPUTS = ("metrics.json", "report.md", "figures/*.png")

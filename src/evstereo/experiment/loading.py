@@ -9,13 +9,15 @@ from pathlib import Path
 import torch
 
 from evstereo.config import ConfigError
-from evstereo.data import RepresentationConfig
-from evstereo.engine.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint, load_model_weights
-from evstereo.engine.config import ExperimentConfig, check_input_channels, saved_experiment
-from evstereo.engine.inference import InferenceModel
+from evstereo.experiment.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    load_checkpoint,
+    load_model_weights,
+)
+from evstereo.experiment.config import ExperimentConfig, saved_experiment
 from evstereo.io_utils import atomic_output
 from evstereo.models import create_model
-from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file
 
 
@@ -62,37 +64,10 @@ def model_of_checkpoint(
     return model, config
 
 
-def load_for_prediction(
-    path: str | os.PathLike,
-    device: torch.device | str = "cpu",
-    inference: str | None = None,
-    representation: dict | None = None,
-    precision: str = "fp32",
-    compiled: bool = False,
-) -> tuple[torch.nn.Module, ExperimentConfig, RepresentationConfig]:
-    """What ``predict`` and the stream run: the model of a checkpoint in eval mode
-    (:func:`load_trained_model`) with its BatchNorms folded into its convolutions
-    (:func:`~evstereo.models.folding.fold_batchnorm`), run at ``precision`` and compiled if asked
-    (:class:`~evstereo.engine.inference.InferenceModel`); its experiment config; and its
-    representation config with ``representation``'s changes (``{"window": "time", "window_us": 50000}``, say).
-
-    Raises:
-        CheckpointError: as :func:`load_trained_model`.
-        ConfigError: changes that make an impossible representation, or one whose number of MES
-            channels the model was not built for.
-        ValueError: an unknown ``precision``.
-    """
-    model, config, _ = load_trained_model(path, device, inference)
-    rep = dataclasses.replace(config.data.representation, **(representation or {}))
-    check_input_channels(config.model, rep)
-    fold_batchnorm(model)
-    return InferenceModel(model, torch.device(device), precision, compiled).eval(), config, rep
-
-
 def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Path:
     """Write the model of ``checkpoint`` to ``out`` without its training state (what the package ships).
 
-    The file is a checkpoint (:data:`~evstereo.engine.checkpoint.CHECKPOINT_FORMAT`) with the
+    The file is a checkpoint (:data:`~evstereo.experiment.checkpoint.CHECKPOINT_FORMAT`) with the
     config, the weights, the step and the metrics, and no optimiser, schedule or RNG states: every
     command that takes a checkpoint reads it, ``train --resume`` does not. The config keeps no path
     of the machine it was trained on (``data.root`` and ``data.cache_dir`` are emptied; ``evaluate

@@ -18,10 +18,10 @@ import torch
 
 from evstereo.cli import main
 from evstereo.disparity_io import read_disparity_png
-from evstereo.engine import onnx_export
-from evstereo.engine.loading import load_trained_model
-from evstereo.engine.onnx_export import TOLERANCE_PX, verification_input
-from evstereo.engine.onnx_runtime import OnnxDisparityModel
+from evstereo.experiment.loading import load_trained_model
+from evstereo.inference import onnx_export
+from evstereo.inference.onnx_export import TOLERANCE_PX, verification_input
+from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.models import create_model, random_batch
 from evstereo.models.ops import export_mode, ms_deform_attn
 from evstereo.models.ops.export import exporting

@@ -24,15 +24,19 @@ from tqdm import tqdm
 
 from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch
-from evstereo.engine.checkpoint import (
+from evstereo.experiment.checkpoint import (
     check_config,
     load_checkpoint,
     load_model_weights,
     restore_rng_states,
     save_checkpoint,
 )
-from evstereo.engine.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
-from evstereo.engine.distributed import (
+from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
+from evstereo.experiment.device import autocast, to_device
+from evstereo.io_utils import atomic_write_text, json_text
+from evstereo.losses import compute_loss
+from evstereo.models import EVMGDispNet, create_model
+from evstereo.training.distributed import (
     DistInfo,
     any_true,
     barrier,
@@ -40,14 +44,11 @@ from evstereo.engine.distributed import (
     mean_over_ranks,
     shutdown_distributed,
 )
-from evstereo.engine.inference import autocast, evaluate_model, to_device
-from evstereo.engine.run_dir import RunDirectory, read_metrics
-from evstereo.engine.schedule import warmup_cosine_factor
-from evstereo.engine.sync_batchnorm import convert_sync_batchnorm
-from evstereo.engine.threads import apply_thread_policy
-from evstereo.io_utils import atomic_write_text, json_text
-from evstereo.losses import compute_loss
-from evstereo.models import EVMGDispNet, create_model
+from evstereo.training.evaluation import evaluate_model
+from evstereo.training.run_dir import RunDirectory, read_metrics
+from evstereo.training.schedule import warmup_cosine_factor
+from evstereo.training.sync_batchnorm import convert_sync_batchnorm
+from evstereo.training.threads import apply_thread_policy
 
 #: With a time budget (and no max_steps) the speed is measured over steps 5 to 25 of the run, and
 #: this share of the remaining time is planned for (validation and checkpoints take the rest).
@@ -202,7 +203,7 @@ def train(
     data_root: str | os.PathLike | None = None,
     extend_to: int | None = None,
 ) -> TrainResult:
-    """Train as ``config`` says, writing the run to ``run_dir`` (see :mod:`evstereo.engine.run_dir`).
+    """Train as ``config`` says, writing the run to ``run_dir`` (see :mod:`evstereo.training.run_dir`).
 
     The main process holds the run folder's lock from before it writes anything until it returns; a
     second run into the same folder is refused (:class:`~evstereo.locking.FolderInUseError`). With

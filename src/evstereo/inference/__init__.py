@@ -1,0 +1,1 @@
+"""Prediction on recordings: the predictor, ``predict``, ``--follow``, the live stream and ONNX."""
