@@ -14,6 +14,39 @@ from evstereo.events import Events
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+NO_CUDA = "no CUDA device here: the GPU cases run where torch.cuda.is_available()"
+
+#: The devices and dtypes every operator is tested on (``device_dtype``); CUDA cases skip on a CPU.
+DEVICE_DTYPES = [
+    pytest.param(("cpu", torch.float64), id="cpu-float64"),
+    pytest.param(("cpu", torch.float32), id="cpu-float32"),
+    pytest.param(("cpu", torch.bfloat16), id="cpu-bfloat16"),
+    pytest.param(
+        ("cuda", torch.float32),
+        id="cuda-float32",
+        marks=pytest.mark.skipif(not torch.cuda.is_available(), reason=NO_CUDA),
+    ),
+    pytest.param(
+        ("cuda", torch.bfloat16),
+        id="cuda-bfloat16",
+        marks=pytest.mark.skipif(not torch.cuda.is_available(), reason=NO_CUDA),
+    ),
+]
+
+
+@pytest.fixture(params=DEVICE_DTYPES)
+def device_dtype(request) -> tuple[torch.device, torch.dtype]:
+    """(device, dtype) to run an operator on; compare against a float64 CPU reference with
+    :func:`dtype_tolerance`."""
+    name, dtype = request.param
+    return torch.device(name), dtype
+
+
+def dtype_tolerance(dtype: torch.dtype) -> float:
+    """Absolute tolerance, relative to the reference's magnitude, for results computed in ``dtype``."""
+    return {torch.float64: 1e-10, torch.float32: 1e-5, torch.bfloat16: 2e-2}[dtype]
+
+
 def shared_data_dir() -> Path:
     """``$EVSTEREO_SHARED_DATA`` or ``../shared/data`` beside the repository."""
     return Path(os.environ.get("EVSTEREO_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
