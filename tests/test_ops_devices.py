@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import dtype_tolerance
 
+from conftest import dtype_tolerance
 from evstereo.losses.census import census_transform
 from evstereo.models.cost import correlation_volume
 from evstereo.models.ops import modulated_deform_conv2d, ms_deform_attn
