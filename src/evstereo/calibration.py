@@ -15,10 +15,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from evstereo.errors import EvstereoError, InvalidArgumentError
+
 CAMERA_PAIRS = {"event": ("cam0", "cam3", "cams_03"), "frame": ("cam1", "cam2", "cams_12")}
 
 
-class CalibrationError(ValueError):
+class CalibrationError(EvstereoError, ValueError):
     """A calibration file that lacks a field or holds an impossible value."""
 
 
@@ -92,7 +94,7 @@ class StereoCalibration:
             cameras: ``"event"`` (cameras 0 and 3) or ``"frame"`` (1 and 2).
         """
         if cameras not in CAMERA_PAIRS:
-            raise ValueError(f"cameras must be one of {sorted(CAMERA_PAIRS)}, got {cameras!r}")
+            raise InvalidArgumentError(f"cameras must be one of {sorted(CAMERA_PAIRS)}, got {cameras!r}")
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"calibration file not found: {path}")

@@ -2,6 +2,10 @@
 
 A subcommand module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 Modules are found by name, so adding a file to ``evstereo/commands/`` adds a subcommand.
+
+The error boundary: an :class:`~evstereo.errors.EvstereoError` (the package refusing its input) or
+an ``OSError`` (a file that cannot be read or written) becomes one line on stderr and exit code 2;
+any other exception is a defect and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import sys
 
 import evstereo
 import evstereo.commands
-from evstereo.commands import CommandError
+from evstereo.errors import EvstereoError
 
 
 def _command_modules() -> dict:
@@ -53,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args._run(args) or 0)
-    except (CommandError, ValueError, OSError) as exc:
+    except (EvstereoError, OSError) as exc:
         print(f"evstereo {args.command}: error: {error_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

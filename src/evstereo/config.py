@@ -32,12 +32,13 @@ from typing import Any, TypeVar
 
 import yaml
 
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_write_text
 
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(EvstereoError, ValueError):
     """A configuration value or key that does not fit the typed configuration."""
 
 

@@ -8,13 +8,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_output
 
 DISPARITY_SCALE = 256.0
 MAX_DISPARITY_PNG = 65535 / DISPARITY_SCALE
 
 
-class DisparityFileError(ValueError):
+class DisparityFileError(EvstereoError, ValueError):
     """A disparity PNG that is missing, not 16-bit, or of the wrong size."""
 
 

@@ -18,12 +18,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from evstereo.errors import EvstereoError
+
 #: The lock file of a folder that a command owns while it runs (a training run folder).
 LOCK_FILE = ".lock"
 PARTIAL_INFIX = ".partial-"
 
 
-class FolderInUseError(OSError):
+class FolderInUseError(EvstereoError, OSError):
     """Another process holds the lock; the message names the folder and that process's PID."""
 
 

@@ -15,11 +15,12 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import check_output_path
 from evstereo.locking import StagingFolder, remove_abandoned_staging
 
 
-class OutputFolderError(FileExistsError):
+class OutputFolderError(EvstereoError, FileExistsError):
     """An output folder that holds files and may not be replaced (no ``--force``)."""
 
 

@@ -33,6 +33,8 @@ from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides, from_dict
 from evstereo.data import DsecStereo, split_families
+from evstereo.data.errors import DatasetError
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import event_count_images
 from evstereo.experiment.config import ExperimentConfig
 from evstereo.experiment.device import resolve_device
@@ -61,7 +63,9 @@ def demo_config(preset: str = "demo") -> ExperimentConfig:
     import yaml
 
     if preset not in PRESET_CONFIGS:
-        raise ValueError(f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}")
+        raise InvalidArgumentError(
+            f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}"
+        )
     text = resources.files("evstereo").joinpath(PRESET_CONFIGS[preset]).read_text()
     return from_dict(ExperimentConfig, yaml.safe_load(text))
 
@@ -71,7 +75,7 @@ def _ensure_data(root: Path, preset: str, seed: int) -> tuple[Path, float]:
     if (root / "meta.yaml").is_file():
         meta = read_meta(root)
         if meta.config.name != preset:
-            raise ValueError(f"{root} holds the synthetic preset {meta.config.name!r}, not {preset!r}")
+            raise DatasetError(f"{root} holds the synthetic preset {meta.config.name!r}, not {preset!r}")
         return root, 0.0
     start = time.perf_counter()
     generate(preset, root, seed=seed)

@@ -14,6 +14,8 @@ from evstereo.apps.report import consistency_summary, disparity_summary, evaluat
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
+from evstereo.data.errors import DatasetError
+from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
@@ -27,10 +29,10 @@ EVALUATE_OUTPUTS = ("metrics.json", "report.md", "figures/*.png")
 
 
 def check_counts(**values: tuple[int, int]) -> None:
-    """Raise ValueError naming the first ``name=(value, minimum)`` whose value is below its minimum."""
+    """Raise InvalidArgumentError naming the first ``name=(value, minimum)`` whose value is below its minimum."""
     for name, (value, minimum) in values.items():
         if value < minimum:
-            raise ValueError(f"{name.replace('_', '-')} must be >= {minimum}, got {value}")
+            raise InvalidArgumentError(f"{name.replace('_', '-')} must be >= {minimum}, got {value}")
 
 
 def evaluate_checkpoint(
@@ -74,7 +76,7 @@ def evaluate_checkpoint(
     check_input_channels(config.model, data_config.representation)
     dataset = DsecStereo.from_config(data_config, split, augment=False)
     if not dataset.has_ground_truth:
-        raise ValueError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
+        raise DatasetError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
     with output if output is not None else contextlib.nullcontext() as staging:
         drawn = []
 

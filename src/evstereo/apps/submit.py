@@ -1,6 +1,6 @@
 """``submit``: a DSEC disparity benchmark submission, validated before it is zipped.
 
-Layout of the zip: ``<sequence>/<file_index:06d>.png`` for every row of every test sequence's csv,
+Layout of the zip: ``<sequence>/<file_index:06d>.png`` (:func:`~evstereo.data.layout.disparity_file_name`) for every row of every test sequence's csv,
 uint16 PNGs of DSEC's 480x640 (H x W) holding ``round(disparity * 256)``. On a tree holding DSEC's official test
 sequences all 12 must be present; on any other tree (a synthetic one) every test sequence found
 is written and validated the same way, and the result says it is not an official submission.
@@ -19,18 +19,17 @@ import cv2
 import numpy as np
 
 from evstereo.data import DsecStereo
+from evstereo.data.layout import SENSOR_SIZE, disparity_file_name
 from evstereo.data.splits import OFFICIAL_TEST_SEQUENCES
 from evstereo.disparity_io import write_disparity_png
-from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
+from evstereo.errors import EvstereoError
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, check_output_path
 from evstereo.training.evaluation import predict_frames
 
-DSEC_SHAPE = (DSEC_HEIGHT, DSEC_WIDTH)
 
-
-class SubmissionError(ValueError):
+class SubmissionError(EvstereoError, ValueError):
     """A submission that would not pass the benchmark's checks; names what is wrong."""
 
 
@@ -51,7 +50,7 @@ def validate_submission(folder: Path, expected: dict[str, list[int]], shape: tup
     for sequence, indices in expected.items():
         directory = folder / sequence
         present = sorted(p.name for p in directory.glob("*.png")) if directory.is_dir() else []
-        wanted = [f"{i:06d}.png" for i in indices]
+        wanted = [disparity_file_name(i) for i in indices]
         if present != sorted(wanted):
             missing = sorted(set(wanted) - set(present))[:3]
             extra = sorted(set(present) - set(wanted))[:3]
@@ -97,7 +96,7 @@ def make_submission(
         missing = [name for name in OFFICIAL_TEST_SEQUENCES if name not in expected]
         if missing:
             raise SubmissionError(f"{dsec_root}: official test sequences missing: {missing}")
-        shape = DSEC_SHAPE
+        shape = SENSOR_SIZE
     else:
         shape = (dataset.height, dataset.width)
     with tempfile.TemporaryDirectory(prefix="evstereo-submit-") as tmp:
@@ -110,12 +109,12 @@ def make_submission(
                     f"{frame.sequence}/{frame.file_index:06d}; no submission written"
                 )
             disparity = np.maximum(frame.disparity, 0.0)
-            write_disparity_png(folder / frame.sequence / f"{frame.file_index:06d}.png", disparity)
+            write_disparity_png(folder / frame.sequence / disparity_file_name(frame.file_index), disparity)
         validate_submission(folder, expected, shape)
         with atomic_output(out_zip) as tmp_zip:
             with zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as archive:
                 for sequence, indices in expected.items():
                     for index in indices:
-                        name = f"{sequence}/{index:06d}.png"
+                        name = f"{sequence}/{disparity_file_name(index)}"
                         archive.write(folder / name, name)
     return Submission(out_zip, {k: len(v) for k, v in expected.items()}, official)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.errors import EvstereoError
 
-class CommandError(Exception):
+
+class CommandError(EvstereoError):
     """An error to report to the user in one line, without a traceback (exit code 2)."""
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from evstereo.commands import CommandError
-from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
+from evstereo.data.layout import SENSOR_SIZE
 from evstereo.experiment.loading import export_weights
 from evstereo.inference.onnx_export import TOLERANCE_PX, export_checkpoint
 from evstereo.inference.onnx_runtime import MissingOnnxError
@@ -33,8 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="OUT.pt",
         help="write the model's config and weights without the training state (docs/weights.md)",
     )
-    parser.add_argument("--height", type=int, help=f"ONNX input height (default {DSEC_HEIGHT}, DSEC)")
-    parser.add_argument("--width", type=int, help=f"ONNX input width (default {DSEC_WIDTH}, DSEC)")
+    parser.add_argument("--height", type=int, help=f"ONNX input height (default {SENSOR_SIZE[0]}, DSEC)")
+    parser.add_argument("--width", type=int, help=f"ONNX input width (default {SENSOR_SIZE[1]}, DSEC)")
     parser.add_argument(
         "--dynamic",
         action="store_true",
@@ -45,17 +45,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.weights is not None:
         if args.dynamic or args.height is not None or args.width is not None:
-            raise ValueError(
+            raise CommandError(
                 "--height, --width and --dynamic are ONNX options: a weights file fits every input size"
             )
         path = export_weights(args.checkpoint, args.weights)
         print(f"{path}: model weights and config, {path.stat().st_size / 1e6:.2f} MB")
         return 0
     if args.dynamic:
-        raise ValueError(DYNAMIC_REFUSAL)
+        raise CommandError(DYNAMIC_REFUSAL)
     try:
-        height = DSEC_HEIGHT if args.height is None else args.height
-        width = DSEC_WIDTH if args.width is None else args.width
+        height = SENSOR_SIZE[0] if args.height is None else args.height
+        width = SENSOR_SIZE[1] if args.width is None else args.width
         result = export_checkpoint(args.checkpoint, args.onnx, height, width)
     except MissingOnnxError as exc:
         raise CommandError(str(exc)) from exc

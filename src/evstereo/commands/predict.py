@@ -106,16 +106,16 @@ def read_timestamps_file(path: Path) -> list[int]:
     try:
         timestamps = [_whole_number(v) for v in path.read_text().split()]
     except ValueError as exc:
-        raise ValueError(f"{path}: expected one integer timestamp (µs) per line ({exc})") from exc
+        raise CommandError(f"{path}: expected one integer timestamp (µs) per line ({exc})") from exc
     if not timestamps:
-        raise ValueError(f"{path}: lists no timestamps")
+        raise CommandError(f"{path}: lists no timestamps")
     return timestamps
 
 
 def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
         if args.threads < 1:
-            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+            raise CommandError(f"--threads must be >= 1, got {args.threads}")
         torch.set_num_threads(args.threads)
     keep_freed_memory()
     timestamps = args.timestamps
@@ -146,9 +146,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.follow:
         if timestamps is not None or args.force:
-            raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
+            raise CommandError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
         if args.onnx is not None:
-            raise ValueError("--follow runs the PyTorch model: no --onnx")
+            raise CommandError("--follow runs the PyTorch model: no --onnx")
         summary = follow_recording(*recording, **options, idle_s=args.follow_idle)
     else:
         try:

@@ -57,7 +57,8 @@ from evstereo.data.cache import RepresentationCache
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import DatasetError
-from evstereo.data.representation import CAMERAS, FrameRepresentation, expand_mes_codes, network_tensors
+from evstereo.data.layout import CAMERAS
+from evstereo.data.representation import FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
 
 logger = logging.getLogger(__name__)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from evstereo.errors import EvstereoError
 
-class DatasetError(ValueError):
+
+class DatasetError(EvstereoError, ValueError):
     """A data set that cannot be built: no such root or split folder, an empty split, mixed frame sizes."""
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evstereo.events import Events
+from evstereo.events import Events, EventsError
 
 OUTSIDE_COLUMN = np.iinfo(np.uint16).max
 
@@ -38,7 +38,7 @@ class RectifyLookup:
         self.height = self.raw_height if height is None else int(height)
         self.width = self.raw_width if width is None else int(width)
         if self.width >= OUTSIDE_COLUMN or self.height > OUTSIDE_COLUMN:
-            raise ValueError(
+            raise EventsError(
                 f"rectified image {self.height}x{self.width} is too large for uint16 coordinates"
             )
         # Same rounding and bounds as evstereo.events.rectify_events, done once per pixel.
@@ -57,7 +57,7 @@ class RectifyLookup:
     def apply(self, events: Events) -> Events:
         """Rectified events, in order; ``dropped_outside`` counts those that land outside the image."""
         if (events.height, events.width) != (self.raw_height, self.raw_width):
-            raise ValueError(
+            raise EventsError(
                 f"rectify map is {self.raw_height}x{self.raw_width} but the events come from a "
                 f"{events.height}x{events.width} sensor"
             )

@@ -19,9 +19,8 @@ import numpy as np
 import torch
 
 from evstereo.data.config import RepresentationConfig
+from evstereo.data.layout import CAMERAS
 from evstereo.events import Events, mes_and_motion
-
-CAMERAS = ("left", "right")
 
 
 @dataclass(frozen=True)

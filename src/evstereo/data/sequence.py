@@ -1,17 +1,14 @@
 """One sequence folder of a DSEC-layout tree: its stereo event source, frames and ground truth.
 
-Layout of ``ROOT/<train|test>/<name>/`` (DSEC as the Concentration Net code arranges it, and the
-synthetic generator's output)::
+The folder ``ROOT/<train|test>/<name>/`` is laid out as :mod:`evstereo.data.layout` says (DSEC as
+the Concentration Net code arranges it, and the synthetic generator's output): per camera
+``events.h5`` and ``rectify_map.h5``, ``disparity/timestamps.txt`` with one timestamp (µs, the
+events' clock) per ground-truth map, ``disparity/event/NNNNNN.png`` (the i-th file belongs to the
+i-th timestamp) and, optionally (only for depth), ``calibration/cam_to_cam.yaml``.
 
-    events/left/events.h5          events/left/rectify_map.h5
-    events/right/events.h5         events/right/rectify_map.h5
-    disparity/timestamps.txt       one timestamp (µs, the events' clock) per ground-truth map
-    disparity/event/NNNNNN.png     16-bit, disparity * 256, 0 = invalid; i-th file <-> i-th timestamp
-    calibration/cam_to_cam.yaml    (optional; only for depth)
-
-Test sequences list the frames to predict in a csv (``# timestamp_us, file_index``), found at
-``ROOT/test/<name>/<name>.csv`` or ``ROOT/test_disparity_timestamps/<name>.csv`` (DSEC's own
-download layout); their ground truth is used when ``disparity/event/`` exists (synthetic trees).
+Test sequences list the frames to predict in a csv (``# timestamp_us, file_index``), found where
+:func:`~evstereo.data.layout.test_csv_candidates` says; their ground truth is used when
+``disparity/event/`` exists (synthetic trees).
 
 Frames before the first event both cameras recorded (always the first DSEC map) have no events:
 training sequences drop them, test sequences keep them (with empty representations) so that a
@@ -32,10 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from evstereo.calibration import CalibrationError, StereoCalibration
+from evstereo.data import layout
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.errors import SequenceError
+from evstereo.data.layout import CAMERAS
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.representation import CAMERAS, FrameRepresentation
+from evstereo.data.representation import FrameRepresentation
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import DisparityFileError, read_disparity_png
 from evstereo.events import DsecEventReader, EventFileError, Events, EventsError, load_rectify_map
@@ -76,19 +75,19 @@ class DsecSequence:
         self.name = name
         self.split_dir = split_dir
         self.root = Path(root)
-        self.directory = self.root / split_dir / name
+        self.directory = layout.sequence_path(self.root, split_dir, name)
         if not self.directory.is_dir():
             raise self._error(self.directory, "sequence folder not found")
         maps = {camera: self._rectify_map(camera) for camera in CAMERAS}
         if maps["left"].shape != maps["right"].shape:
             raise self._error(
-                self._camera_dir("right") / "rectify_map.h5",
+                layout.rectify_map_path(self.directory, "right"),
                 f"rectify map has shape {maps['right'].shape}, the left one {maps['left'].shape}",
             )
         self.height, self.width = (int(v) for v in maps["left"].shape[:2])
         self.readers = {
             camera: _CheckedReader(
-                DsecEventReader(self._camera_dir(camera) / "events.h5", self.height, self.width), name
+                DsecEventReader(layout.events_path(self.directory, camera), self.height, self.width), name
             )
             for camera in CAMERAS
         }
@@ -123,7 +122,7 @@ class DsecSequence:
     def disparity(self, index: int) -> np.ndarray:
         """Ground-truth disparity of frame ``index``: float32 (H, W) pixels, 0 where invalid."""
         if self._gt_paths is None:
-            raise self._error(self.directory / "disparity" / "event", "this sequence has no ground truth")
+            raise self._error(layout.disparity_folder(self.directory), "this sequence has no ground truth")
         path = self._gt_paths[index]
         try:
             return read_disparity_png(path, (self.height, self.width))
@@ -142,7 +141,7 @@ class DsecSequence:
     # -- calibration ---------------------------------------------------------------------------
     @property
     def calibration_path(self) -> Path:
-        return self.directory / "calibration" / "cam_to_cam.yaml"
+        return layout.calibration_path(self.directory)
 
     def load_calibration(self) -> StereoCalibration:
         """The sequence's ``calibration/cam_to_cam.yaml`` (event cameras 0 and 3)."""
@@ -159,17 +158,15 @@ class DsecSequence:
         readers = [self.readers[camera] for camera in CAMERAS]
         lookups = [RectifyLookup(maps[camera]) for camera in CAMERAS]
         try:
-            return StereoEventSource(*readers, *lookups, rectification="rectify_map.h5 of each camera")
+            rectification = f"{layout.RECTIFY_MAP_FILE} of each camera"
+            return StereoEventSource(*readers, *lookups, rectification=rectification)
         except SequenceError:
             raise
         except ValueError as exc:  # the cameras' recordings do not overlap
             raise self._error(self.readers["right"].path, str(exc)) from exc
 
-    def _camera_dir(self, camera: str) -> Path:
-        return self.directory / "events" / camera
-
     def _rectify_map(self, camera: str) -> np.ndarray:
-        path = self._camera_dir(camera) / "rectify_map.h5"
+        path = layout.rectify_map_path(self.directory, camera)
         try:
             return load_rectify_map(path)
         except EventFileError as exc:
@@ -184,17 +181,17 @@ class DsecSequence:
 
     def _frames(self) -> tuple[np.ndarray, np.ndarray, list[Path] | None, Path]:
         """Timestamps, file indices, ground-truth PNGs (or None) and the file that listed the frames."""
-        gt_dir = self.directory / "disparity" / "event"
+        gt_dir = layout.disparity_folder(self.directory)
         if self.split_dir == "test":
             csv_path = self._test_csv()
             timestamps, file_indices = _read_csv(csv_path, self.name)
             gt_paths = None
             if gt_dir.is_dir():
-                gt_paths = [gt_dir / f"{index:06d}.png" for index in file_indices]
+                gt_paths = [layout.disparity_path(self.directory, index) for index in file_indices]
                 for path in gt_paths:
                     self._check_png(path)
             return timestamps, file_indices, gt_paths, csv_path
-        timestamps_path = self.directory / "disparity" / "timestamps.txt"
+        timestamps_path = layout.timestamps_path(self.directory)
         timestamps = _read_timestamps(timestamps_path, self.name)
         if not gt_dir.is_dir():
             raise self._error(gt_dir, "ground-truth folder not found")
@@ -212,10 +209,7 @@ class DsecSequence:
         return timestamps, file_indices, gt_paths, timestamps_path
 
     def _test_csv(self) -> Path:
-        candidates = (
-            self.directory / f"{self.name}.csv",
-            self.root / "test_disparity_timestamps" / f"{self.name}.csv",
-        )
+        candidates = layout.test_csv_candidates(self.root, self.name)
         for path in candidates:
             if path.is_file():
                 return path

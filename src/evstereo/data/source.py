@@ -27,10 +27,12 @@ import torch
 
 from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
+from evstereo.data.layout import CAMERAS, EVENTS_FILE, RECTIFY_MAP_FILE, rectify_map_beside
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.representation import CAMERAS, FrameRepresentation, camera_representation
+from evstereo.data.representation import FrameRepresentation, camera_representation
 from evstereo.events import (
     Events,
+    EventsError,
     EventSource,
     common_time_range,
     identity_rectify_map,
@@ -63,7 +65,7 @@ class StereoEventSource:
         rectification: as given.
 
     Raises:
-        ValueError: sensors of different sizes, a rectification that does not fit its sensor, a
+        EventsError: sensors of different sizes, a rectification that does not fit its sensor, a
             source without events, or sources that do not overlap in time (naming the source).
     """
 
@@ -77,7 +79,7 @@ class StereoEventSource:
         common_range: tuple[int, int] | None = None,
     ):
         if (left.height, left.width) != (right.height, right.width):
-            raise ValueError(
+            raise EventsError(
                 f"left sensor is {left.height}x{left.width}, right is {right.height}x{right.width}"
             )
         self.sources = {"left": left, "right": right}
@@ -91,13 +93,13 @@ class StereoEventSource:
         for camera in CAMERAS:
             source, lookup = self.sources[camera], self.lookups[camera]
             if (lookup.raw_height, lookup.raw_width) != (source.height, source.width):
-                raise ValueError(
+                raise EventsError(
                     f"{source.name}: sensor is {source.height}x{source.width}, its rectify map "
                     f"{lookup.raw_height}x{lookup.raw_width}"
                 )
         sizes = {camera: (lookup.height, lookup.width) for camera, lookup in self.lookups.items()}
         if sizes["left"] != sizes["right"]:
-            raise ValueError(
+            raise EventsError(
                 f"the rectified images differ in size: left {sizes['left'][0]}x{sizes['left'][1]}, "
                 f"right {sizes['right'][0]}x{sizes['right'][1]}"
             )
@@ -123,7 +125,9 @@ class StereoEventSource:
         """
         paths = (Path(left_path), Path(right_path))
         if paths[0].suffix.lower() != paths[1].suffix.lower():
-            raise ValueError(f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}")
+            raise EventsError(
+                f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}"
+            )
         maps, how = choose_rectification(paths, rectify_maps, calibration)
         if sensor_size is None and maps is not None:
             sensor_size = maps[0].shape[:2]
@@ -215,7 +219,7 @@ class StereoEventSource:
 
 
 def _beside_maps(paths: tuple[Path, Path]) -> tuple[Path, Path] | None:
-    beside = tuple(p.parent / "rectify_map.h5" for p in paths)
+    beside = tuple(rectify_map_beside(p) for p in paths)
     if all(p.suffix.lower() in (".h5", ".hdf5") and b.is_file() for p, b in zip(paths, beside)):
         return beside
     return None
@@ -235,7 +239,7 @@ def choose_rectification(
         return (
             load_rectify_map(beside[0]),
             load_rectify_map(beside[1]),
-        ), "rectify_map.h5 beside each events.h5"
+        ), f"{RECTIFY_MAP_FILE} beside each {EVENTS_FILE}"
     return rectification_from_calibration(calibration)
 
 

@@ -35,6 +35,9 @@ from __future__ import annotations
 import hashlib
 import math
 
+from evstereo.data.errors import DatasetError
+from evstereo.data.layout import SYNTHETIC_PREFIX, parse_synthetic_name
+
 OFFICIAL_TEST_SEQUENCES = (
     "interlaken_00_a",
     "interlaken_00_b",
@@ -117,7 +120,7 @@ _CITY_PREFIXES = {
     "interlaken_": "Interlaken",
     "thun_": "Thun",
     "zurich_city_": "Zurich City",
-    "synth_": SYNTHETIC_GROUP,  # the names evstereo.synthetic gives: synth_planes_train_00, synth_indoor_test_00, ...
+    SYNTHETIC_PREFIX: SYNTHETIC_GROUP,  # the names evstereo.synthetic gives (evstereo.data.layout)
 }
 
 
@@ -136,24 +139,19 @@ def is_night(sequence: str, night_sequences: tuple[str, ...] | list[str] = DEFAU
 
 
 FAMILY_SEPARATOR = ":"
-SYNTHETIC_PREFIX = "synth_"
 
 
 def family_of(sequence: str) -> str | None:
     """The synthetic scene family of a sequence named ``synth_<family>_<split>_<NN>``, else None."""
-    if not sequence.startswith(SYNTHETIC_PREFIX):
-        return None
-    parts = sequence[len(SYNTHETIC_PREFIX) :].split("_")
-    if len(parts) != 3 or parts[1] not in ("train", "test") or not parts[0].isalpha():
-        return None
-    return parts[0]
+    parts = parse_synthetic_name(sequence)
+    return None if parts is None else parts.family
 
 
 def split_families(split: str) -> tuple[tuple[str, ...] | None, tuple[str, ...]]:
     """The family filter of a split name: ``(kept, excluded)``.
 
     ``"test:indoor"`` -> ``(("indoor",), ())``; ``"train:-indoor"`` -> ``(None, ("indoor",))``;
-    ``"train"`` -> ``(None, ())`` (no filter). Raises ValueError for a malformed filter.
+    ``"train"`` -> ``(None, ())`` (no filter). Raises DatasetError for a malformed filter.
     """
     if FAMILY_SEPARATOR not in split:
         return None, ()
@@ -161,7 +159,7 @@ def split_families(split: str) -> tuple[tuple[str, ...] | None, tuple[str, ...]]
     exclude = text.startswith("-")
     names = tuple(text[1:].split("+") if exclude else text.split("+"))
     if not all(name.isalpha() and name.islower() for name in names):
-        raise ValueError(
+        raise DatasetError(
             f"split {split!r}: the family filter after ':' must be FAMILY[+FAMILY...] or -FAMILY[+FAMILY...] "
             f"(lower-case family names, e.g. test:indoor, train:-indoor)"
         )
@@ -170,11 +168,11 @@ def split_families(split: str) -> tuple[tuple[str, ...] | None, tuple[str, ...]]
 
 def parse_split(split: str) -> tuple[str, bool]:
     """``"ablation_val_night"`` -> ``("ablation_val", True)`` (a family filter, ``":indoor"``, is
-    checked and set aside); raises ValueError for an unknown name."""
+    checked and set aside); raises DatasetError for an unknown name."""
     split_families(split)
     base = split.split(FAMILY_SEPARATOR, 1)[0]
     if base not in SPLIT_NAMES:
-        raise ValueError(
+        raise DatasetError(
             f"unknown split {split!r}; known splits: {', '.join(SPLIT_NAMES)}, each optionally with a "
             f"family filter such as ':indoor' or ':-indoor'"
         )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from evstereo.data.errors import DatasetError
 from evstereo.padding import Padding, apply_padding, padding_for
 
 Frame = dict[str, np.ndarray]
@@ -29,7 +30,7 @@ def frame_size(frame: Frame) -> tuple[int, int]:
     """(H, W) of a frame's maps (all must agree)."""
     sizes = {array.shape for array in frame.values()}
     if len(sizes) != 1:
-        raise ValueError(f"the maps of a frame differ in size: {sorted(sizes)}")
+        raise DatasetError(f"the maps of a frame differ in size: {sorted(sizes)}")
     height, width = sizes.pop()
     return height, width
 
@@ -39,7 +40,7 @@ def random_crop_origin(
 ) -> tuple[int, int]:
     """A uniformly random (top, left) for a ``crop_height x crop_width`` window inside ``height x width``."""
     if crop_height > height or crop_width > width:
-        raise ValueError(f"crop {crop_height}x{crop_width} is larger than the {height}x{width} frame")
+        raise DatasetError(f"crop {crop_height}x{crop_width} is larger than the {height}x{width} frame")
     top = int(torch.randint(0, height - crop_height + 1, (1,), generator=generator))
     left = int(torch.randint(0, width - crop_width + 1, (1,), generator=generator))
     return top, left

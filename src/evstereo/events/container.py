@@ -11,12 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evstereo.errors import EvstereoError, InvalidArgumentError
+
 COORD_DTYPE = np.uint16
 TIME_DTYPE = np.int64
 POLARITY_DTYPE = np.uint8
 
 
-class EventsError(ValueError):
+class EventsError(EvstereoError, ValueError):
     """Invalid event arrays: unequal lengths, unsorted time, bad coordinates or polarities."""
 
 
@@ -72,7 +74,7 @@ class Events:
             EventsError: naming ``source``, the field and the first offending index.
         """
         if on_outside not in ("raise", "drop"):
-            raise ValueError(f"on_outside must be 'raise' or 'drop', got {on_outside!r}")
+            raise InvalidArgumentError(f"on_outside must be 'raise' or 'drop', got {on_outside!r}")
         if height <= 0 or width <= 0:
             raise EventsError(f"{source}: sensor size must be positive, got {height}x{width}")
         arrays = {name: np.asarray(a) for name, a in zip("xytp", (x, y, t, p))}
@@ -192,7 +194,7 @@ class Events:
     def newest(self, count: int, before: int | None = None) -> Events:
         """The newest ``count`` events with ``t < before`` (all events when ``before`` is None)."""
         if count < 0:
-            raise ValueError(f"count must be >= 0, got {count}")
+            raise InvalidArgumentError(f"count must be >= 0, got {count}")
         end = len(self) if before is None else int(np.searchsorted(self.t, before, side="left"))
         return self[max(0, end - count) : end]
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.events.container import Events, EventsError
 from evstereo.io_utils import atomic_output
 
@@ -48,7 +49,7 @@ _HDF5PLUGIN_HINT = (
 )
 
 
-class EventFileError(OSError):
+class EventFileError(EvstereoError, OSError):
     """An event file that cannot be read: missing, corrupt, wrong layout, or an absent HDF5 filter."""
 
 

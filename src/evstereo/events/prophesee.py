@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.events.container import Events
 
 EVT2_CD_OFF = 0x0
@@ -30,7 +31,7 @@ GEN3_VGA = (480, 640)
 _CHUNK_WORDS = 1 << 24
 
 
-class RawFormatError(ValueError):
+class RawFormatError(EvstereoError, ValueError):
     """A ``.raw`` file that is not EVT 2.0 or is truncated; the message gives the byte offset."""
 
 

@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 
 from evstereo.calibration import CameraCalibration
-from evstereo.events.container import Events
+from evstereo.events.container import Events, EventsError
 from evstereo.events.dsec_h5 import EventFileError
 from evstereo.io_utils import atomic_output
 
@@ -85,7 +85,7 @@ def rectify_events(
     """
     map_h, map_w = rectify_map.shape[:2]
     if (events.height, events.width) != (map_h, map_w):
-        raise ValueError(
+        raise EventsError(
             f"rectify map is {map_h}x{map_w} but the events come from a {events.height}x{events.width} sensor"
         )
     height = map_h if height is None else height

@@ -19,6 +19,7 @@ import warnings
 import numba
 import numpy as np
 
+from evstereo.errors import InvalidArgumentError
 from evstereo.events.container import Events
 
 BACKENDS = ("numba", "numpy")
@@ -81,11 +82,11 @@ def mes_and_motion(
     With ``tau_us=None`` the motion map is not computed and ``None`` is returned in its place.
     """
     if num_channels < 1:
-        raise ValueError(f"num_channels must be >= 1, got {num_channels}")
+        raise InvalidArgumentError(f"num_channels must be >= 1, got {num_channels}")
     if tau_us is not None and not tau_us > 0:
-        raise ValueError(f"tau_us must be > 0, got {tau_us}")
+        raise InvalidArgumentError(f"tau_us must be > 0, got {tau_us}")
     if num_events is not None and num_events < 1:
-        raise ValueError(f"num_events must be >= 1, got {num_events}")
+        raise InvalidArgumentError(f"num_events must be >= 1, got {num_events}")
     events = _inside(events, height, width)
     n = len(events)
     if n == 0:
@@ -124,7 +125,7 @@ def event_count_images(events: Events, height: int, width: int) -> np.ndarray:
 def newest_event_index(events: Events, height: int, width: int, backend: str = "numba") -> np.ndarray:
     """Index (into ``events``) of the newest event at each pixel, -1 where none: int64 (H * W,)."""
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        raise InvalidArgumentError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "numba":
         return _last_index_numba(events.x, events.y, width, height * width)
     linear = events.y.astype(np.int64) * width + events.x

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
-from evstereo.events.container import Events
+from evstereo.events.container import Events, EventsError
 from evstereo.events.dsec_h5 import DSEC_HEIGHT, DSEC_WIDTH, DsecEventReader
 from evstereo.events.files import read_events
 
@@ -72,7 +72,7 @@ class InMemoryEventSource:
 
     def time_range(self) -> tuple[int, int]:
         if not len(self.events):
-            raise ValueError(f"{self.name}: holds no events")
+            raise EventsError(f"{self.name}: holds no events")
         return int(self.events.t[0]), int(self.events.t[-1])
 
     def read_window(self, t0_us: int, t1_us: int) -> Events:
@@ -98,16 +98,16 @@ def common_time_range(left: EventSource, right: EventSource) -> tuple[int, int]:
     """(first, last) µs that both sources recorded.
 
     Raises:
-        ValueError: naming the source that holds no events, or, when the two do not overlap, the
+        EventsError: naming the source that holds no events, or, when the two do not overlap, the
             left one (the message is about the right one's range).
     """
     for source in (left, right):
         if len(source) == 0:
-            raise ValueError(f"{source.name}: holds no events")
+            raise EventsError(f"{source.name}: holds no events")
     (l0, l1), (r0, r1) = left.time_range(), right.time_range()
     first, last = max(l0, r0), min(l1, r1)
     if first > last:
-        raise ValueError(
+        raise EventsError(
             f"the right events [{r0}, {r1}] us do not overlap the left events [{l0}, {l1}] us of {left.name}"
         )
     return first, last

@@ -29,6 +29,7 @@ import torch
 
 import evstereo
 from evstereo.config import diff
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_output
 
 CHECKPOINT_FORMAT = 2
@@ -36,7 +37,7 @@ _UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL (\S+)")
 _UNPICKLER_ERROR = re.compile(r"WeightsUnpickler error:\s*(.+?)(?:\n\s*\n|$)", re.DOTALL)
 
 
-class CheckpointError(ValueError):
+class CheckpointError(EvstereoError, ValueError):
     """A checkpoint that is missing, unreadable, or made for another configuration or version."""
 
 

@@ -8,8 +8,10 @@ import warnings
 
 import torch
 
+from evstereo.errors import EvstereoError
 
-class DeviceError(ValueError):
+
+class DeviceError(EvstereoError, ValueError):
     """A device name that is unknown, or names a device this machine or this torch build lacks."""
 
 

@@ -18,7 +18,8 @@ from pathlib import Path
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import choose_rectification
-from evstereo.events import Evt2Follower
+from evstereo.errors import InvalidArgumentError
+from evstereo.events import EventsError, Evt2Follower
 from evstereo.experiment.device import resolve_device
 from evstereo.inference.predict import (
     PredictionSummary,
@@ -64,11 +65,13 @@ def follow_recording(
     """
     check_prediction_arguments(rate_hz, sensor_size, max_frames)
     if not (math.isfinite(idle_s) and idle_s > 0):
-        raise ValueError(f"--follow-idle must be a positive number of seconds, got {idle_s}")
+        raise InvalidArgumentError(f"--follow-idle must be a positive number of seconds, got {idle_s}")
     paths = (Path(left_path), Path(right_path))
     for path in paths:
         if path.suffix.lower() != ".raw":
-            raise ValueError(f"--follow reads Prophesee EVT 2.0 .raw files as they grow; got {path}")
+            raise InvalidArgumentError(
+                f"--follow reads Prophesee EVT 2.0 .raw files as they grow; got {path}"
+            )
     target = check_output_path(out_dir, "folder").absolute()
     if target.is_dir() and any(target.iterdir()):
         raise OutputFolderError(
@@ -86,7 +89,7 @@ def follow_recording(
     followers = dict(zip(CAMERAS, (Evt2Follower(path, *(sensor_size or (None, None))) for path in paths)))
     left, right = followers["left"], followers["right"]
     if (left.height, left.width) != (right.height, right.width):
-        raise ValueError(f"left sensor is {left.height}x{left.width}, right is {right.height}x{right.width}")
+        raise EventsError(f"left sensor is {left.height}x{left.width}, right is {right.height}x{right.width}")
     stream = StereoStream(
         model,
         rep,

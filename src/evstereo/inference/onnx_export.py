@@ -21,8 +21,10 @@ import torch
 import torch.nn as nn
 
 from evstereo.data.config import RepresentationConfig
+from evstereo.data.layout import SENSOR_SIZE
 from evstereo.data.representation import camera_representation, network_tensors
-from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH, Events
+from evstereo.errors import EvstereoError, InvalidArgumentError
+from evstereo.events import Events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
 from evstereo.io_utils import atomic_output
@@ -33,7 +35,7 @@ from evstereo.models.ops import export_mode
 TOLERANCE_PX = 1e-3
 
 
-class ExportVerificationError(ValueError):
+class ExportVerificationError(EvstereoError, ValueError):
     """onnxruntime's disparity differs from PyTorch's by more than the tolerance."""
 
 
@@ -72,10 +74,10 @@ def check_export_size(height: int, width: int) -> None:
     """
     if height < 1 or width < 1:
         multiple = EVMGDispNet.size_multiple
-        raise ValueError(
+        raise InvalidArgumentError(
             f"cannot export for {height}x{width}: height and width must be at least 1; any size works "
             f"(padded to a multiple of {multiple} inside the graph), e.g. the sensor's: "
-            f"{DSEC_HEIGHT}x{DSEC_WIDTH} for DSEC"
+            f"{SENSOR_SIZE[0]}x{SENSOR_SIZE[1]} for DSEC"
         )
 
 
@@ -117,8 +119,8 @@ def write_onnx(graph: DisparityGraph, inputs: tuple[torch.Tensor, ...], path: Pa
 def export_checkpoint(
     checkpoint: str | os.PathLike,
     out: str | os.PathLike,
-    height: int = DSEC_HEIGHT,
-    width: int = DSEC_WIDTH,
+    height: int = SENSOR_SIZE[0],
+    width: int = SENSOR_SIZE[1],
     tolerance_px: float = TOLERANCE_PX,
 ) -> ExportResult:
     """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""

@@ -24,12 +24,14 @@ from types import ModuleType
 import numpy as np
 import torch
 
+from evstereo.errors import EvstereoError, InvalidArgumentError
+
 INPUT_NAMES = ("left_mes", "right_mes", "left_motion", "right_motion")
 OUTPUT_NAMES = ("disparity",)
 INSTALL_HINT = "pip install evstereo[onnx]"
 
 
-class MissingOnnxError(ImportError):
+class MissingOnnxError(EvstereoError, ImportError):
     """onnx, onnxscript or onnxruntime is not installed (the message says how to install it)."""
 
 
@@ -63,11 +65,13 @@ class OnnxDisparityModel:
         try:
             self.session = ort.InferenceSession(os.fspath(path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types for unreadable graphs
-            raise ValueError(f"{path}: not an ONNX model onnxruntime can run ({exc})") from exc
+            raise InvalidArgumentError(f"{path}: not an ONNX model onnxruntime can run ({exc})") from exc
         self.path = path
         names = tuple(i.name for i in self.session.get_inputs())
         if names != INPUT_NAMES:
-            raise ValueError(f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)}")
+            raise InvalidArgumentError(
+                f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)}"
+            )
         self.input_shapes = {i.name: tuple(i.shape) for i in self.session.get_inputs()}
 
     def expected_shape(self, name: str) -> tuple:
@@ -80,7 +84,7 @@ class OnnxDisparityModel:
             array = batch[name].detach().to("cpu", torch.float32).numpy()
             expected = self.expected_shape(name)
             if any(isinstance(e, int) and e != a for e, a in zip(expected, array.shape)):
-                raise ValueError(
+                raise InvalidArgumentError(
                     f"{self.path}: exported for {name} of shape {_shape_text(expected)}, got "
                     f"{_shape_text(array.shape)} (export again with --height {array.shape[2]} "
                     f"--width {array.shape[3]})"

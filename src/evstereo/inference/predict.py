@@ -37,6 +37,7 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
+from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.device import resolve_device
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.inference.predictor import frame_disparity, load_for_prediction
@@ -74,13 +75,15 @@ def frame_timestamps(
             outside = [t for t in times if not source.window_inside(t, rep)]
             if outside:
                 window = f"{rep.window_us} us" if rep.window == "time" else f"{rep.num_events}-event"
-                raise ValueError(
+                raise InvalidArgumentError(
                     f"{len(outside)} of {len(times)} timestamps lie outside the recording (first: {outside[0]} us): "
                     f"a frame's {window} window must lie inside [{first}, {last}] us, the time both cameras recorded"
                 )
         return times
     if rate_hz is None or not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"rate must be a positive, finite number of frames per second, got {rate_hz}")
+        raise InvalidArgumentError(
+            f"rate must be a positive, finite number of frames per second, got {rate_hz}"
+        )
     count = rate_frames_until(first, last, rate_hz)
     times = [rate_frame_time(first, rate_hz, number) for number in range(1, count + 1)]
     if rep is not None:
@@ -104,13 +107,15 @@ def check_prediction_arguments(
 ) -> None:
     """Raise ValueError naming the first impossible value (before any file is read)."""
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"--rate must be a positive, finite number of frames per second, got {rate_hz}")
+        raise InvalidArgumentError(
+            f"--rate must be a positive, finite number of frames per second, got {rate_hz}"
+        )
     if sensor_size is not None and min(sensor_size) < 1:
-        raise ValueError(
+        raise InvalidArgumentError(
             f"--sensor-size must be two positive numbers (height width), got {sensor_size[0]} {sensor_size[1]}"
         )
     if max_frames is not None and max_frames < 1:
-        raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
+        raise InvalidArgumentError(f"--max-frames must be >= 1, got {max_frames}")
 
 
 def write_frame(
@@ -173,7 +178,7 @@ def predict_recording(
     if onnx_model is not None and (
         device != "cpu" or inference is not None or precision != "fp32" or compiled
     ):
-        raise ValueError(
+        raise InvalidArgumentError(
             "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
             "no --device, --inference, --precision or --compile"
         )
@@ -189,7 +194,9 @@ def predict_recording(
     try:
         times = frame_timestamps(source, timestamps, rate_hz, rep)[:max_frames]
         if not times:
-            raise ValueError(f"no frame to predict in the shared time range {source.common_range} us")
+            raise InvalidArgumentError(
+                f"no frame to predict in the shared time range {source.common_range} us"
+            )
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
         # The writer is the innermost context: it finishes before the staging folder is moved in

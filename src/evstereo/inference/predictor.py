@@ -9,8 +9,10 @@ import numpy as np
 import torch
 
 from evstereo.data import RepresentationConfig
+from evstereo.errors import InvalidArgumentError
+from evstereo.experiment.checkpoint import CheckpointError
 from evstereo.experiment.config import ExperimentConfig, check_input_channels
-from evstereo.experiment.device import autocast
+from evstereo.experiment.device import DeviceError, autocast
 from evstereo.experiment.loading import load_trained_model
 from evstereo.models.folding import fold_batchnorm
 
@@ -31,7 +33,7 @@ class InferenceModel(torch.nn.Module):
     ):
         super().__init__()
         if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+            raise InvalidArgumentError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         self.network = torch.compile(model, dynamic=False) if compiled else model
         self.device = device
         self.precision = precision
@@ -44,7 +46,7 @@ class InferenceModel(torch.nn.Module):
                 outputs = self.network(batch)
             except Exception as exc:
                 if self.compiled and type(exc).__module__.startswith("torch._"):  # dynamo / inductor errors
-                    raise ValueError(
+                    raise DeviceError(
                         f"torch.compile failed ({type(exc).__name__}: {exc}); run without --compile"
                     ) from exc
                 raise
@@ -70,7 +72,7 @@ def frame_disparity(model: torch.nn.Module, batch: dict[str, torch.Tensor], fram
     disparity = model(batch)["disparity"][0, 0].float().cpu().numpy()
     bad = int(np.count_nonzero(~np.isfinite(disparity)))
     if bad:
-        raise ValueError(
+        raise CheckpointError(
             f"{frame}: the model's disparity is NaN or infinite at {bad} of {disparity.size} pixels "
             "(damaged weights or a diverged training?)"
         )

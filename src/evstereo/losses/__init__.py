@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 
 from evstereo.config import ConfigError
+from evstereo.errors import InvalidArgumentError
 from evstereo.losses.census import census_loss, census_transform, smooth_sign
 from evstereo.losses.distribution import distribution_loss, target_distribution
 from evstereo.losses.pyramid import pyramid_loss, upsample_disparity
@@ -103,7 +104,7 @@ def compute_loss(
     if "pyramid" not in outputs:
         raise KeyError("outputs have no 'pyramid': call the model in training mode (model.train())")
     if not max_disparity > 0:
-        raise ValueError(f"max_disparity must be > 0, got {max_disparity!r}")
+        raise InvalidArgumentError(f"max_disparity must be > 0, got {max_disparity!r}")
     mask = supervision_mask(batch, max_disparity)
     disparity_term, errors = pyramid_loss(
         outputs["pyramid"], outputs["pyramid_strides"], batch["disparity"], mask, config.pyramid_weights

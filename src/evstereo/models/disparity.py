@@ -20,6 +20,8 @@ import functools
 
 import torch
 
+from evstereo.errors import InvalidArgumentError
+
 #: Candidates either side of the best one that the local soft arg-max reads by default.
 DEFAULT_LOCAL_RADIUS = 2
 
@@ -66,4 +68,4 @@ def estimator(name: str, local_radius: int = DEFAULT_LOCAL_RADIUS):
         return functools.partial(local_soft_argmax, radius=local_radius)
     if name == "wta":
         return winner_take_all
-    raise ValueError(f"unknown disparity estimator {name!r}; known: {', '.join(ESTIMATORS)}")
+    raise InvalidArgumentError(f"unknown disparity estimator {name!r}; known: {', '.join(ESTIMATORS)}")

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from evstereo.config import from_dict
+from evstereo.errors import EvstereoError
 from evstereo.models.config import ModelConfig
 from evstereo.models.evmgdispnet import EVMGDispNet
 
@@ -28,7 +29,7 @@ from evstereo.models.evmgdispnet import EVMGDispNet
 SHIPPED = {"small-synthetic": "small-synthetic.pt"}
 
 
-class UnknownModelError(ValueError):
+class UnknownModelError(EvstereoError, ValueError):
     """A name that is neither a file nor a shipped model."""
 
 

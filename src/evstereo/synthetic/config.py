@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field, fields, is_dataclass
 
 from evstereo.disparity_io import MAX_DISPARITY_PNG
+from evstereo.errors import EvstereoError
 
 FAMILIES = ("planes", "flying", "driving", "indoor")
 TEXTURE_MODELS = ("pattern", "dead_leaves", "power_law", "photo")
@@ -20,7 +21,7 @@ TEXTURE_MODELS = ("pattern", "dead_leaves", "power_law", "photo")
 MIN_STORABLE_DISPARITY_PX = 1.0 / 256
 
 
-class SynthConfigError(ValueError):
+class SynthConfigError(EvstereoError, ValueError):
     """A generation parameter with an impossible value; the message names the parameter."""
 
 

@@ -8,7 +8,8 @@ worker processes end with their parent). ``force`` replaces only a folder that h
 what a generation wrote (:mod:`evstereo.synthetic.ownership`).
 
 Sequences: each split is shared among the scene families by ``config.families`` (largest
-remainders); sequence ``i`` of family ``f`` in split ``s`` is named ``synth_<f>_<s>_<i>``, e.g.
+remainders); sequence ``i`` of family ``f`` in split ``s`` is named ``synth_<f>_<s>_<i>``
+(:func:`evstereo.data.layout.synthetic_sequence_name`), e.g.
 ``synth_indoor_test_00``, and draws its randomness from ``SeedSequence(seed, spawn_key=(s, f, i))``,
 so it depends only on the seed, its split, its family and its index: not on the number of workers,
 nor on the other families' weights (a one-family data set holds the same sequences of that family).
@@ -32,6 +33,8 @@ from tqdm import tqdm
 
 import evstereo
 from evstereo.config import from_dict, to_dict
+from evstereo.data import layout
+from evstereo.data.layout import CAMERAS
 from evstereo.io_utils import atomic_write_text
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
@@ -40,11 +43,10 @@ from evstereo.synthetic.families import family_rig, sample_family
 from evstereo.synthetic.ownership import foreign_entries
 from evstereo.synthetic.presets import get_preset
 from evstereo.synthetic.preview import write_overview, write_preview
-from evstereo.synthetic.rig import CAMERAS
 from evstereo.synthetic.sequence import SequenceData, simulate_sequence
-from evstereo.synthetic.writer import FILE_INDEX_STEP, write_sequence
+from evstereo.synthetic.writer import write_sequence
 
-SPLITS = ("train", "test")
+SPLITS = layout.SPLIT_FOLDERS
 META_FILE = "meta.yaml"
 META_FORMAT = "evstereo-synthetic"
 META_FORMAT_VERSION = 2
@@ -118,7 +120,8 @@ def sequence_jobs(config: SynthConfig) -> list[SequenceJob]:
         for family, number in family_counts(weights, count).items():
             digits = max(2, len(str(number - 1)))
             jobs.extend(
-                SequenceJob(split, i, f"synth_{family}_{split}_{i:0{digits}d}", family) for i in range(number)
+                SequenceJob(split, i, layout.synthetic_sequence_name(family, split, i, digits), family)
+                for i in range(number)
             )
     return jobs
 
@@ -159,7 +162,7 @@ def _sequence_summary(job: SequenceJob, data: SequenceData) -> dict:
         "family": job.family,
         "t_offset_us": int(data.gt_timestamps_us[0]),
         "num_disparity_maps": int(len(data.gt_timestamps_us)),
-        "last_file_index": FILE_INDEX_STEP * (len(data.gt_timestamps_us) - 1),
+        "last_file_index": layout.file_index(len(data.gt_timestamps_us) - 1),
         "duration_s": round(duration_s, 6),
         "num_subframes": int(data.num_subframes),
         "largest_subframe_shift_px": round(float(data.largest_subframe_shift_px), 4),

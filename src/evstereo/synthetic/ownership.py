@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: What a generated sequence folder holds at its top level, besides ``<seq>.csv``.
-SEQUENCE_ENTRIES = ("events", "disparity", "calibration")
+from evstereo.data.layout import SEQUENCE_ENTRIES, test_csv_path
 
 
 def foreign_entries(
@@ -42,7 +41,7 @@ def foreign_entries(
                 ):
                     foreign.append(sequence)
                     continue
-                allowed = {*SEQUENCE_ENTRIES, f"{sequence.name}.csv"}
+                allowed = {*SEQUENCE_ENTRIES, test_csv_path(sequence).name}
                 foreign.extend(e for e in sequence.iterdir() if e.name not in allowed)
             continue
         if entry.name == preview_dir and entry.is_dir() and not entry.is_symlink():

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 
+from evstereo.data.layout import SENSOR_SIZE
 from evstereo.synthetic.config import (
     AppearanceConfig,
     DatasetConfig,
@@ -28,7 +29,7 @@ from evstereo.synthetic.config import (
 
 DSEC_FOCAL_PX = 583.3
 DSEC_BASELINE_M = 0.6
-DSEC_WIDTH, DSEC_HEIGHT = 640, 480
+DSEC_HEIGHT, DSEC_WIDTH = SENSOR_SIZE
 
 
 def _rig(width: int, height: int) -> RigConfig:

@@ -12,11 +12,11 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
+from evstereo.data import layout
+from evstereo.data.layout import CAMERAS
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import DsecEventReader, event_count_images
 from evstereo.io_utils import atomic_output
-from evstereo.synthetic.rig import CAMERAS
-from evstereo.synthetic.writer import disparity_dir, disparity_file_name, events_path, timestamps_path
 
 PREVIEW_WINDOW_US = 50_000
 PREVIEW_ROWS = 3
@@ -48,12 +48,12 @@ def write_preview(
     Columns: left events, right events (both from the ``window_us`` before the map), disparity.
     """
     sequence_dir = Path(sequence_dir)
-    timestamps = np.loadtxt(timestamps_path(sequence_dir), dtype=np.int64, ndmin=1)
+    timestamps = np.loadtxt(layout.timestamps_path(sequence_dir), dtype=np.int64, ndmin=1)
     numbers = np.unique(
         np.linspace(1, len(timestamps) - 1, min(num_rows, len(timestamps) - 1)).round().astype(int)
     )
     readers = {
-        camera: DsecEventReader(events_path(sequence_dir, camera), height, width) for camera in CAMERAS
+        camera: DsecEventReader(layout.events_path(sequence_dir, camera), height, width) for camera in CAMERAS
     }
     panel = 3.0
     aspect = height / width
@@ -68,7 +68,7 @@ def write_preview(
             ax.imshow(event_image(event_count_images(events, height, width)), interpolation="nearest")
             ax.set_title(f"{camera}: {len(events)} events, {window_us // 1000} ms", fontsize=8)
         disparity = read_disparity_png(
-            disparity_dir(sequence_dir) / disparity_file_name(number), (height, width)
+            layout.disparity_path(sequence_dir, layout.file_index(number)), (height, width)
         )
         shown = row[2].imshow(np.ma.masked_equal(disparity, 0), cmap=colormap, interpolation="nearest")
         row[2].set_title(f"disparity (px) at t = {t} us", fontsize=8)
@@ -103,14 +103,14 @@ def write_overview(
     colormap = matplotlib.colormaps["turbo"].with_extremes(bad="black")
     for row, (family, relative) in zip(axes, rows):
         sequence_dir = root / relative
-        timestamps = np.loadtxt(timestamps_path(sequence_dir), dtype=np.int64, ndmin=1)
+        timestamps = np.loadtxt(layout.timestamps_path(sequence_dir), dtype=np.int64, ndmin=1)
         number = max(1, len(timestamps) // 2)
         t = int(timestamps[number])
-        disparity_file = disparity_dir(sequence_dir) / disparity_file_name(number)
+        disparity_file = layout.disparity_path(sequence_dir, layout.file_index(number))
         raw = cv2_shape(disparity_file)
         height, width = raw
         for ax, camera in zip(row[:2], CAMERAS):
-            with DsecEventReader(events_path(sequence_dir, camera), height, width) as reader:
+            with DsecEventReader(layout.events_path(sequence_dir, camera), height, width) as reader:
                 events = reader.read_window(t - window_us, t)
             ax.imshow(event_image(event_count_images(events, height, width)), interpolation="nearest")
             ax.set_title(f"{family}: {camera}, {len(events)} events", fontsize=8)

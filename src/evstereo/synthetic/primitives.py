@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.synthetic.motion import SmoothPath, rotation_matrix
 
 # Kind codes of the ray-casting kernels (raycast.py).
@@ -47,7 +48,7 @@ MAX_WAVES = 4
 NUM_SHAPE_PARAMS = 3 + 4 * MAX_WAVES
 
 
-class PrimitiveError(ValueError):
+class PrimitiveError(EvstereoError, ValueError):
     """A primitive with an impossible shape (a non-positive size, a bad outline); the message names it."""
 
 

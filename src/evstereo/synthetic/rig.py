@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
+from evstereo.data.layout import CAMERAS
 from evstereo.synthetic.config import RigConfig
-
-CAMERAS = ("left", "right")
 
 
 @dataclass(frozen=True)

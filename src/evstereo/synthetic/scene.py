@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.synthetic.motion import RigTrajectory
 from evstereo.synthetic.primitives import Primitive
 
 
-class SceneError(ValueError):
+class SceneError(EvstereoError, ValueError):
     """No scene fits the parameters (for example a disparity range too narrow for the motion)."""
 
 

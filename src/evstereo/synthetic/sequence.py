@@ -14,12 +14,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from evstereo.data.layout import CAMERAS
 from evstereo.events.container import Events, concatenate
 from evstereo.synthetic.config import EventConfig, MotionConfig
 from evstereo.synthetic.event_simulator import EventSimulator
 from evstereo.synthetic.packing import packed_scene
 from evstereo.synthetic.renderer import View, max_displacement, render_view
-from evstereo.synthetic.rig import CAMERAS, StereoRig
+from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 
 # Intensities are clipped from below before the log (no surface, or a black texel).

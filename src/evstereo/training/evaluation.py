@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
+from evstereo.data.errors import DatasetError
 from evstereo.experiment.device import autocast, to_device
 from evstereo.metrics import ImageErrors, MetricsTable, consistency_scores, image_errors
 from evstereo.models.warp import warp_right_to_left
@@ -144,7 +145,9 @@ def evaluate_model(
     errors, consistency = [], []
     for frame in predict_frames(model, dataset, device, batch_size, num_workers, amp, indices):
         if frame.target is None:
-            raise ValueError("evaluation needs ground truth, but the data set has none (a DSEC test split?)")
+            raise DatasetError(
+                "evaluation needs ground truth, but the data set has none (a DSEC test split?)"
+            )
         errors.append(frame_errors(frame))
         score = frame_consistency(frame)
         if score is not None:

@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch
+from evstereo.errors import EvstereoError
 from evstereo.experiment.checkpoint import (
     check_config,
     load_checkpoint,
@@ -57,11 +58,11 @@ BUDGET_CALIBRATION_STEPS = 20
 BUDGET_SAFETY = 0.95
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDiverged(EvstereoError, RuntimeError):
     """The loss became NaN or infinite; the run stopped and kept its last good checkpoint."""
 
 
-class ValidationFailed(ValueError):
+class ValidationFailed(EvstereoError, ValueError):
     """Validation could not run (damaged validation data, say); the training state was saved first."""
 
 

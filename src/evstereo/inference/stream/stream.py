@@ -24,6 +24,7 @@ from evstereo.data.config import RepresentationConfig
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource, rectification_from_calibration
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import InMemoryEventSource, identity_rectify_map, load_rectify_map
 from evstereo.experiment.device import resolve_device
 from evstereo.inference.predict import rate_frame_time, rate_frames_until
@@ -88,13 +89,15 @@ class StereoStream:
         device: torch.device | str = "cpu",
     ):
         if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ValueError(f"rate must be a positive, finite number of frames per second, got {rate_hz}")
+            raise InvalidArgumentError(
+                f"rate must be a positive, finite number of frames per second, got {rate_hz}"
+            )
         self.rectification = "given rectify maps"
         if rectify_maps is None:
             rectify_maps, self.rectification = rectification_from_calibration(calibration)
         if sensor_size is None:
             if rectify_maps is None:
-                raise ValueError(
+                raise InvalidArgumentError(
                     "a stream needs the sensor size (height, width) when no rectify maps are given"
                 )
             sensor_size = rectify_maps[0].shape[:2]
@@ -176,7 +179,7 @@ class StereoStream:
                 packet is kept and the frame is tried again on the next push).
         """
         if camera not in self._buffers:
-            raise ValueError(f"camera must be 'left' or 'right', got {camera!r}")
+            raise InvalidArgumentError(f"camera must be 'left' or 'right', got {camera!r}")
         buffer = self._buffers[camera]
         source = f"{buffer.name}, packet {buffer.packets}"
         events = packet_events(packet, buffer.height, buffer.width, source)

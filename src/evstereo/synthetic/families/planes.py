@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from evstereo.data.layout import CAMERAS
 from evstereo.synthetic.config import MotionConfig, PlanesConfig, SynthConfig
 from evstereo.synthetic.families.common import bank_side, random_lighting
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import PlanarSurface
-from evstereo.synthetic.rig import CAMERAS, StereoRig
+from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Lighting, Scene, SceneError
 from evstereo.synthetic.textures import TextureBank
 
