@@ -21,9 +21,8 @@ from evstereo.synthetic import (
     ground_truth_disparity,
     make_texture,
     render_view,
-    sample_scene,
 )
-from evstereo.synthetic.families.planes import random_outline
+from evstereo.synthetic.families.planes import random_outline, sample_scene
 from evstereo.synthetic.primitives import inside_star_polygon
 
 

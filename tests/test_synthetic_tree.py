@@ -12,7 +12,8 @@ import pytest
 
 import evstereo.synthetic.generator as generator_module
 from evstereo.calibration import StereoCalibration
-from evstereo.cli import CommandError, main
+from evstereo.cli import main
+from evstereo.commands import CommandError
 from evstereo.commands import synth as synth_command
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import DsecEventReader, check_ms_to_idx, identity_rectify_map, load_rectify_map

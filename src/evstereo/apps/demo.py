@@ -31,12 +31,12 @@ import torch
 import evstereo
 from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
-from evstereo.config import apply_overrides, from_dict
+from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo, split_families
 from evstereo.data.errors import DatasetError
 from evstereo.errors import InvalidArgumentError
 from evstereo.events import event_count_images
-from evstereo.experiment.config import ExperimentConfig
+from evstereo.experiment.config import ExperimentConfig, load_experiment
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, atomic_write_text, json_text
@@ -59,15 +59,14 @@ PRESET_CONFIGS = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
 
 
 def demo_config(preset: str = "demo") -> ExperimentConfig:
-    """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``)."""
-    import yaml
-
+    """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``),
+    read by :func:`~evstereo.experiment.config.load_experiment` as every experiment file is."""
     if preset not in PRESET_CONFIGS:
         raise InvalidArgumentError(
             f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}"
         )
-    text = resources.files("evstereo").joinpath(PRESET_CONFIGS[preset]).read_text()
-    return from_dict(ExperimentConfig, yaml.safe_load(text))
+    with resources.as_file(resources.files("evstereo").joinpath(PRESET_CONFIGS[preset])) as path:
+        return load_experiment(path)
 
 
 def _ensure_data(root: Path, preset: str, seed: int) -> tuple[Path, float]:

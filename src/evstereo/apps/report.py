@@ -77,7 +77,7 @@ def table1_markdown(
     columns = [_SHORT.get(g, g) for g in groups] + [ALL]
     cells = [summary["cities"].get(g, {}).get(kind, {}) for g in groups] + [summary[ALL][kind]]
 
-    def block(first: str, second: str, unit: str) -> list[str]:
+    def block(first: str, second: str) -> list[str]:
         header = "| Method | " + " | ".join(f"{first} {c}" for c in columns) + " | "
         header += " | ".join(f"{second} {c}" for c in columns) + " |"
         rule = "|---" * (1 + 2 * len(columns)) + "|"
@@ -85,7 +85,7 @@ def table1_markdown(
         row += " | ".join(_fmt(c.get(second.lower())) for c in cells) + " |"
         return [header, rule, row]
 
-    lines = block("MAE", "RMSE", "px") + [""] + block("1PE", "2PE", "%")
+    lines = block("MAE", "RMSE") + [""] + block("1PE", "2PE")
     return "\n".join(lines)
 
 

@@ -23,7 +23,6 @@ import numpy as np
 from evstereo.errors import EvstereoError
 from evstereo.events.container import Events
 
-EVT2_CD_OFF = 0x0
 EVT2_CD_ON = 0x1
 EVT2_TIME_HIGH = 0x8
 EVT2_SKIPPED = (0xA, 0xE, 0xF)

@@ -23,8 +23,6 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-METRIC_NAMES = ("mae", "rmse", "1pe", "2pe")
-
 
 @dataclass(frozen=True)
 class ImageErrors:

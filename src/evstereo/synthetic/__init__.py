@@ -30,7 +30,6 @@ from evstereo.synthetic.config import (
 )
 from evstereo.synthetic.event_simulator import EventSimulator
 from evstereo.synthetic.families import family_rig, sample_family
-from evstereo.synthetic.families.planes import sample_scene
 from evstereo.synthetic.generator import (
     META_FILE,
     SequenceJob,
@@ -111,7 +110,6 @@ __all__ = [
     "render_view",
     "resolve_config",
     "sample_family",
-    "sample_scene",
     "sensor_preset",
     "sequence_jobs",
     "simulate_job",

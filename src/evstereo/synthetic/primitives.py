@@ -41,7 +41,6 @@ from evstereo.synthetic.motion import SmoothPath, rotation_matrix
 
 # Kind codes of the ray-casting kernels (raycast.py).
 PLANE, ELLIPSOID, CYLINDER, BOX, HEIGHT_FIELD, LATTICE = range(6)
-KIND_NAMES = ("plane", "ellipsoid", "cylinder", "box", "height_field", "lattice")
 # Cylinder ends.
 OPEN, FLAT, ROUND = 0, 1, 2
 MAX_WAVES = 4
@@ -159,12 +158,6 @@ class PlanarSurface:
         base = np.stack([self.axis_u, self.axis_v, self.normal], axis=1)
         spin = SmoothPath.fixed(np.zeros(3)) if self.spin is None else self.spin
         return RigidMotion(self.path, spin, base)
-
-    def contains(self, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Whether plane points ``(s, t)`` (arrays of one shape, metres) lie inside the outline."""
-        if self.outline is None:
-            return np.ones(np.shape(s), bool)
-        return inside_star_polygon(self.outline, s, t)
 
     def shape_params(self) -> np.ndarray:
         """Squared radii of the circles inside and around the outline, and the half side of the square

@@ -97,7 +97,7 @@ def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, durati
         surfaces += _parked_cars(rng, bank, d, side, road_half, z_far, shading_range)
         surfaces += _fences(rng, bank, d, side, outer, z_far, shading_range)
         surfaces += _terrain(rng, bank, side, outer, height, z_far, shading_range)
-    surfaces += _moving_cars(rng, bank, d, num_lanes, road_half, speed, z_far, shading_range)
+    surfaces += _moving_cars(rng, bank, d, num_lanes, road_half, z_far, shading_range)
     if d.hood_fraction > 0:
         surfaces.append(_hood(rng, rig, bank, d.hood_fraction, shading_range))
     scene = Scene(tuple(surfaces), rig_motion, float(duration_s), lighting)
@@ -340,7 +340,7 @@ def _parked_cars(rng, bank, d, side, road_half, z_far, shading_range):
     return cars
 
 
-def _moving_cars(rng, bank, d, num_lanes, road_half, rig_speed, z_far, shading_range):
+def _moving_cars(rng, bank, d, num_lanes, road_half, z_far, shading_range):
     cars = []
     other_lanes = [k for k in range(num_lanes - 1)]  # the rig drives in the last (rightmost) lane
     for _ in range(int(rng.integers(d.moving_cars[0], d.moving_cars[1] + 1))):
