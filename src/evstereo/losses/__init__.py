@@ -28,7 +28,7 @@ PART_NAMES = ("disparity_1_12", "disparity_1_6", "disparity_1_3", "disparity_1_2
 DISTRIBUTION_PART_NAMES = ("distribution_1_12", "distribution_1_6", "distribution_1_3")
 
 
-@dataclass
+@dataclass(frozen=True)
 class LossConfig:
     """Weights and constants of the total loss (Eq. 23).
 
@@ -54,7 +54,6 @@ class LossConfig:
     distribution_width: float = 1.0
 
     def __post_init__(self):
-        self.pyramid_weights = tuple(self.pyramid_weights)
         if self.census_weight < 0:
             raise ConfigError(f"census_weight: must be >= 0, got {self.census_weight!r}")
         if (
@@ -67,9 +66,13 @@ class LossConfig:
             raise ConfigError(f"census_sign_constant: must be > 0, got {self.census_sign_constant!r}")
         if self.charbonnier_eps <= 0:
             raise ConfigError(f"charbonnier_eps: must be > 0, got {self.charbonnier_eps!r}")
-        if len(self.pyramid_weights) != len(PART_NAMES) or any(w < 0 for w in self.pyramid_weights):
+        if (
+            not isinstance(self.pyramid_weights, tuple)
+            or len(self.pyramid_weights) != len(PART_NAMES)
+            or any(w < 0 for w in self.pyramid_weights)
+        ):
             raise ConfigError(
-                f"pyramid_weights: must be {len(PART_NAMES)} non-negative numbers, got {self.pyramid_weights!r}"
+                f"pyramid_weights: must be a tuple of {len(PART_NAMES)} non-negative numbers, got {self.pyramid_weights!r}"
             )
         if not self.distribution_weight >= 0:
             raise ConfigError(f"distribution_weight: must be >= 0, got {self.distribution_weight!r}")

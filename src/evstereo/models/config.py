@@ -23,7 +23,7 @@ from evstereo.models.disparity import DEFAULT_LOCAL_RADIUS, ESTIMATORS
 DISPARITY_DIVISOR = 12
 
 
-@dataclass
+@dataclass(frozen=True)
 class ModelConfig:
     """What to build. Fields at ``None`` come from the preset (see :data:`PRESETS`).
 
@@ -90,8 +90,6 @@ class ModelConfig:
             or self.local_radius < 1
         ):
             raise ConfigError(f"local_radius: must be a positive integer, got {self.local_radius!r}")
-        if self.feature_blocks is not None:
-            self.feature_blocks = tuple(self.feature_blocks)
         _check(self)
 
     def resolved(self) -> ModelConfig:
@@ -175,9 +173,13 @@ def _check(config: ModelConfig) -> None:
             f"1/3, 1/6 and 1/12), got {config.max_disparity!r}"
         )
     if config.feature_blocks is not None and (
-        len(config.feature_blocks) != 3 or any(not isinstance(b, int) or b < 1 for b in config.feature_blocks)
+        not isinstance(config.feature_blocks, tuple)
+        or len(config.feature_blocks) != 3
+        or any(not isinstance(b, int) or b < 1 for b in config.feature_blocks)
     ):
-        raise ConfigError(f"feature_blocks: must be three positive integers, got {config.feature_blocks!r}")
+        raise ConfigError(
+            f"feature_blocks: must be a tuple of three positive integers, got {config.feature_blocks!r}"
+        )
     if config.refinement_channels is not None and (
         not isinstance(config.refinement_channels, int)
         or config.refinement_channels < 2

@@ -35,6 +35,7 @@ import evstereo
 from evstereo.config import from_dict, to_dict
 from evstereo.data import layout
 from evstereo.data.layout import CAMERAS
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_write_text
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
@@ -56,6 +57,10 @@ OVERVIEW_FILE = "families.png"
 WINDOW_50MS_US = 50_000
 # Sequence clocks start at a random microsecond in this range, like the system clocks of DSEC.
 CLOCK_START_RANGE_US = (10**9, 6 * 10**10)
+
+
+class MetaFormatError(EvstereoError, ValueError):
+    """A ``meta.yaml`` that does not describe an evstereo synthetic data set this version reads."""
 
 
 @dataclass(frozen=True)
@@ -382,9 +387,9 @@ def read_meta(root: str | os.PathLike) -> SyntheticMeta:
         raise FileNotFoundError(f"{path}: not found (is {root} a synthetic data set?)")
     meta = yaml.safe_load(path.read_text())
     if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
-        raise ValueError(f"{path}: not an evstereo synthetic data set description")
+        raise MetaFormatError(f"{path}: not an evstereo synthetic data set description")
     if meta.get("format_version") != META_FORMAT_VERSION:
-        raise ValueError(
+        raise MetaFormatError(
             f"{path}: a synthetic data set of format version {meta.get('format_version')!r}, written by "
             f"evstereo {meta.get('evstereo_version')}; this version reads version {META_FORMAT_VERSION} "
             f"(scene families): generate it again"
