@@ -19,6 +19,7 @@ each in turn, so that a change of load hits them alike.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -32,14 +33,13 @@ from evstereo.synthetic.generator import GT_INTERVAL_US
 
 _REFERENCE_SCRIPT = """
 import json, sys, time
+from evstereo.config import apply_overrides
 from evstereo.synthetic import get_preset, simulate_job
 from evstereo.synthetic.generator import sequence_jobs
 preset, index, frames = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-config = get_preset(preset)
-config.dataset.frames_per_sequence = frames
-config.dataset.num_train_sequences, config.dataset.num_test_sequences = index + 1, 0
-warm = get_preset("tiny")
-warm.dataset.frames_per_sequence = 2
+config = apply_overrides(get_preset(preset), [f"dataset.frames_per_sequence={frames}",
+    f"dataset.num_train_sequences={index + 1}", "dataset.num_test_sequences=0"])
+warm = apply_overrides(get_preset("tiny"), ["dataset.frames_per_sequence=2"])
 simulate_job(warm, sequence_jobs(warm)[0], seed=0)
 job = sequence_jobs(config)[index]
 start = time.perf_counter()
@@ -50,10 +50,10 @@ print(json.dumps({"seconds": time.perf_counter() - start, "subframes": int(data.
 
 def family_config(preset: str, family: str, sequences: int, frames: int):
     config = get_preset(preset)
-    config.families = type(config.families).only(family)
-    config.dataset.frames_per_sequence = frames
-    config.dataset.num_train_sequences, config.dataset.num_test_sequences = sequences, 0
-    return config
+    dataset = dataclasses.replace(
+        config.dataset, frames_per_sequence=frames, num_train_sequences=sequences, num_test_sequences=0
+    )
+    return dataclasses.replace(config, families=type(config.families).only(family), dataset=dataset)
 
 
 def run_family_sequence(preset: str, family: str, index: int, frames: int, folder: str) -> dict:

@@ -308,10 +308,9 @@ def test_timestamp_jitter_moves_events_by_its_standard_deviation_and_keeps_them_
 def test_sensor_parameters_out_of_their_physical_range_are_named(field, value, message):
     from evstereo.synthetic import SynthConfigError, get_preset
 
-    config = get_preset("tiny")
-    setattr(config.events, field, value)
+    events = get_preset("tiny").events
     with pytest.raises(SynthConfigError, match=message):
-        config.validate()
+        dataclasses.replace(events, **{field: value})
 
 
 def test_the_clean_and_realistic_sensor_presets():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -133,9 +135,8 @@ def test_sequences_are_shared_among_families_by_weight():
 
 def test_a_family_sequence_does_not_depend_on_the_other_families():
     mixture = get_preset("tiny")
-    alone = get_preset("tiny")
-    alone.families = FamilyWeights.only("indoor")
-    alone.dataset.num_train_sequences, alone.dataset.num_test_sequences = 1, 0
+    dataset = dataclasses.replace(mixture.dataset, num_train_sequences=1, num_test_sequences=0)
+    alone = dataclasses.replace(mixture, families=FamilyWeights.only("indoor"), dataset=dataset)
     job = next(j for j in sequence_jobs(mixture) if j.family == "indoor" and j.split == "train")
     assert job == sequence_jobs(alone)[0]
     a, b = simulate_job(mixture, job, seed=4), simulate_job(alone, job, seed=4)
@@ -145,10 +146,11 @@ def test_a_family_sequence_does_not_depend_on_the_other_families():
 
 @pytest.mark.parametrize("family", FAMILIES)
 def test_each_family_generates_a_tree_that_records_its_family(family, tmp_path):
-    config = get_preset("tiny")
-    config.families = FamilyWeights.only(family)
-    config.dataset.num_train_sequences, config.dataset.num_test_sequences = 1, 0
-    config.dataset.frames_per_sequence = 3
+    tiny = get_preset("tiny")
+    dataset = dataclasses.replace(
+        tiny.dataset, num_train_sequences=1, num_test_sequences=0, frames_per_sequence=3
+    )
+    config = dataclasses.replace(tiny, families=FamilyWeights.only(family), dataset=dataset)
     root = generate(config, tmp_path / family, seed=2, workers=1, progress=False)
     meta = read_meta(root)
     (summary,) = meta.sequences

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from evstereo.calibration import StereoCalibration
+from evstereo.config import apply_overrides
 from evstereo.synthetic import (
     PATTERNS,
     PRESET_NAMES,
@@ -22,6 +23,7 @@ from evstereo.synthetic import (
     make_texture,
     render_view,
 )
+from evstereo.synthetic.config import SynthConfig
 from evstereo.synthetic.families.planes import random_outline, sample_scene
 from evstereo.synthetic.primitives import inside_star_polygon
 
@@ -120,11 +122,15 @@ def test_texture_features_have_the_same_image_size_at_every_depth():
 
 
 def test_an_impossible_disparity_range_is_reported():
-    config = get_preset("tiny")
-    config.planes.disparity_range_px = (2.0, 2.2)
-    config.planes.background_disparity_px = (2.0, 2.2)
-    config.planes.object_disparity_px = (2.0, 2.2)
-    config.motion.ego_speed_mps = (0.0, 0.0, 5.0)
+    config = apply_overrides(
+        get_preset("tiny"),
+        [
+            "planes.disparity_range_px=[2.0, 2.2]",
+            "planes.background_disparity_px=[2.0, 2.2]",
+            "planes.object_disparity_px=[2.0, 2.2]",
+            "motion.ego_speed_mps=[0.0, 0.0, 5.0]",
+        ],
+    )
     rig = StereoRig.from_config(config.rig)
     with pytest.raises(SceneError, match="disparity_range_px"):
         sample_scene(np.random.default_rng(0), rig, config.planes, config.motion, 2.0)
@@ -150,8 +156,7 @@ def test_cam_to_cam_yaml_gives_the_rig_back_through_the_calibration_reader(tmp_p
 def test_presets_are_valid_and_sized_as_documented():
     assert PRESET_NAMES == ("tiny", "demo", "dsec")
     for name in PRESET_NAMES:
-        config = get_preset(name).validate()
-        assert config.name == name
+        assert get_preset(name).name == name
     dsec = get_preset("dsec")
     assert (dsec.rig.height, dsec.rig.width) == (480, 640)
     assert dsec.rig.focal_px * dsec.rig.baseline_m == pytest.approx(350, rel=0.01)
@@ -163,8 +168,9 @@ def test_presets_are_valid_and_sized_as_documented():
     assert tiny.rig.height * tiny.rig.width <= 64 * 64 and tiny.dataset.frames_per_sequence <= 5
 
 
-def test_get_preset_returns_independent_copies_and_names_unknown_presets():
-    get_preset("demo").rig.width = 1
+def test_presets_are_frozen_and_unknown_presets_are_named():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        get_preset("demo").rig.width = 1
     assert get_preset("demo").rig.width == 192
     with pytest.raises(SynthConfigError, match=r"unknown synthetic preset 'kitti'.*tiny, demo, dsec"):
         get_preset("kitti")
@@ -197,7 +203,7 @@ def test_get_preset_returns_independent_copies_and_names_unknown_presets():
         (
             "planes",
             "disparity_range_px",
-            (2.0, 70.0),
+            (1.0, 70.0),
             r"planes.disparity_range_px must be below the image width",
         ),
         (
@@ -224,32 +230,32 @@ def test_get_preset_returns_independent_copies_and_names_unknown_presets():
 )
 def test_bad_parameters_are_named(section, field, value, message):
     config = get_preset("tiny")
-    setattr(getattr(config, section), field, value)
+
+    def changed() -> SynthConfig:
+        part = dataclasses.replace(getattr(config, section), **{field: value})
+        return dataclasses.replace(config, **{section: part})
+
     if message is None:  # a value that is fine on its own
-        config.validate()
+        assert getattr(getattr(changed(), section), field) == value
         return
     with pytest.raises(SynthConfigError, match=message):
-        config.validate()
+        changed()
 
 
 def test_a_data_set_needs_at_least_one_sequence():
-    config = get_preset("tiny")
-    config.dataset = dataclasses.replace(config.dataset, num_train_sequences=0, num_test_sequences=0)
     with pytest.raises(
         SynthConfigError, match="num_train_sequences \\+ dataset.num_test_sequences must be >= 1"
     ):
-        config.validate()
+        apply_overrides(get_preset("tiny"), ["dataset.num_train_sequences=0", "dataset.num_test_sequences=0"])
 
 
 def test_a_mixture_whose_weights_do_not_sum_to_a_positive_number_is_refused():
     from evstereo.synthetic import FamilyWeights
 
-    config = get_preset("tiny")
-    config.families = FamilyWeights(planes=0.0, flying=0.0, driving=0.0, indoor=0.0)
     with pytest.raises(
         SynthConfigError, match=r"families must be weights that sum to a positive number, got \{'planes': 0.0"
     ):
-        config.validate()
+        FamilyWeights(planes=0.0, flying=0.0, driving=0.0, indoor=0.0)
     with pytest.raises(
         SynthConfigError,
         match=r"unknown scene family 'kitchen'; known families: planes, flying, driving, indoor",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -13,8 +14,8 @@ import pytest
 import evstereo.synthetic.generator as generator_module
 from evstereo.calibration import StereoCalibration
 from evstereo.cli import main
-from evstereo.commands import CommandError
 from evstereo.commands import synth as synth_command
+from evstereo.config import ConfigError
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import DsecEventReader, check_ms_to_idx, identity_rectify_map, load_rectify_map
 from evstereo.synthetic import SynthConfigError, generate, get_preset, read_meta
@@ -161,10 +162,11 @@ def test_worker_processes_give_the_same_data_as_one_process(tree, tmp_path):
 
 
 def small_config():
-    config = get_preset("tiny")
-    config.dataset.num_train_sequences, config.dataset.num_test_sequences = 1, 0
-    config.dataset.frames_per_sequence = 2
-    return config
+    tiny = get_preset("tiny")
+    dataset = dataclasses.replace(
+        tiny.dataset, num_train_sequences=1, num_test_sequences=0, frames_per_sequence=2
+    )
+    return dataclasses.replace(tiny, dataset=dataset)
 
 
 def test_refuses_to_write_into_a_non_empty_folder(tmp_path):
@@ -240,7 +242,7 @@ def test_command_line_generates_with_overrides(tmp_path, capsys):
 
 
 def test_command_line_errors_are_one_line_messages(tmp_path):
-    with pytest.raises(CommandError, match="unknown config key 'dataset.sequences'"):
+    with pytest.raises(ConfigError, match="unknown config key 'dataset.sequences'"):
         run_cli("--preset", "tiny", "--out", str(tmp_path / "x"), "--set", "dataset.sequences=3")
     with pytest.raises(SynthConfigError, match="unknown synthetic preset 'nope'"):
         run_cli("--preset", "nope", "--out", str(tmp_path / "x"))

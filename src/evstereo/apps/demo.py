@@ -55,17 +55,17 @@ NUM_PANELS = 4
 
 
 #: The experiment config each synthetic preset is trained with (``tiny``: a smoke run of a minute).
-PRESET_CONFIGS = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
+EXPERIMENT_FILES = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
 
 
 def demo_config(preset: str = "demo") -> ExperimentConfig:
     """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``),
     read by :func:`~evstereo.experiment.config.load_experiment` as every experiment file is."""
-    if preset not in PRESET_CONFIGS:
+    if preset not in EXPERIMENT_FILES:
         raise InvalidArgumentError(
-            f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}"
+            f"the demo runs on the synthetic presets {sorted(EXPERIMENT_FILES)}, not {preset!r}"
         )
-    with resources.as_file(resources.files("evstereo").joinpath(PRESET_CONFIGS[preset])) as path:
+    with resources.as_file(resources.files("evstereo").joinpath(EXPERIMENT_FILES[preset])) as path:
         return load_experiment(path)
 
 
@@ -327,7 +327,7 @@ def run_demo(
         "evstereo_version": evstereo.__version__,
         "machine": f"{machine_description()}; trained on {torch_device}",
         "preset": preset,
-        "config": PRESET_CONFIGS[preset],
+        "config": EXPERIMENT_FILES[preset],
         "model_method": model_method,
         "data": str(root),
         "train_split": trained_config.data.train_split,

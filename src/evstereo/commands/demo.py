@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from evstereo.apps.demo import DEFAULT_MINUTES, PRESET_CONFIGS, run_demo
+from evstereo.apps.demo import DEFAULT_MINUTES, EXPERIMENT_FILES, run_demo
 from evstereo.commands import CommandError, add_override_option
 
 HELP = "generate synthetic stereo events, train EV-MGDispNet for a few minutes, compare with SGBM, report"
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--preset",
-        choices=sorted(PRESET_CONFIGS),
+        choices=sorted(EXPERIMENT_FILES),
         default="demo",
         help="synthetic preset (tiny: a smoke run)",
     )

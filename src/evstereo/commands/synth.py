@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
-from evstereo.commands import CommandError, add_override_option
-from evstereo.config import ConfigError, apply_overrides
+from evstereo.commands import add_override_option
+from evstereo.config import apply_overrides
 from evstereo.synthetic import PRESET_NAMES, SENSOR_PRESETS, generate, get_preset, read_meta, sensor_preset
 
 HELP = "generate a synthetic stereo event data set with exact disparity, in the DSEC layout"
@@ -37,13 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        config = get_preset(args.preset)
-        if args.sensor:
-            config.events = sensor_preset(args.sensor)
-        config = apply_overrides(config, args.overrides)
-    except ConfigError as exc:
-        raise CommandError(str(exc)) from exc
+    config = get_preset(args.preset)
+    if args.sensor:
+        config = dataclasses.replace(config, events=sensor_preset(args.sensor))
+    config = apply_overrides(config, args.overrides)
     start = time.perf_counter()
     root = generate(
         config,

@@ -31,7 +31,7 @@ import numba
 import numpy as np
 
 from evstereo.events.container import COORD_DTYPE, POLARITY_DTYPE, TIME_DTYPE, Events
-from evstereo.synthetic.config import EventConfig
+from evstereo.synthetic.sections import EventConfig
 
 
 class EventSimulator:

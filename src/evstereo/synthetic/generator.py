@@ -17,7 +17,6 @@ nor on the other families' weights (a one-family data set holds the same sequenc
 
 from __future__ import annotations
 
-import copy
 import multiprocessing
 import os
 import shutil
@@ -93,14 +92,12 @@ class SyntheticMeta:
 
 
 def resolve_config(preset_or_config: str | SynthConfig) -> SynthConfig:
-    """A validated copy of the configuration named or given."""
+    """The configuration named or given (a SynthConfig checks itself when it is built)."""
     if isinstance(preset_or_config, str):
-        config = get_preset(preset_or_config)
-    elif isinstance(preset_or_config, SynthConfig):
-        config = copy.deepcopy(preset_or_config)
-    else:
-        raise TypeError(f"expected a preset name or a SynthConfig, got {type(preset_or_config).__name__}")
-    return config.validate()
+        return get_preset(preset_or_config)
+    if isinstance(preset_or_config, SynthConfig):
+        return preset_or_config
+    raise TypeError(f"expected a preset name or a SynthConfig, got {type(preset_or_config).__name__}")
 
 
 def family_counts(weights: dict[str, float], count: int) -> dict[str, int]:

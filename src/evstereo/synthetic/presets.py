@@ -11,8 +11,6 @@ in seconds.
 
 from __future__ import annotations
 
-import copy
-
 from evstereo.data.layout import SENSOR_SIZE
 from evstereo.synthetic.config import (
     AppearanceConfig,
@@ -97,7 +95,8 @@ PRESET_NAMES = tuple(_PRESETS)
 
 
 def get_preset(name: str) -> SynthConfig:
-    """A fresh copy of preset ``name`` (one of :data:`PRESET_NAMES`)."""
+    """The preset ``name`` (one of :data:`PRESET_NAMES`); frozen, so change it with :func:`dataclasses.replace`
+    or :func:`~evstereo.config.apply_overrides`."""
     if name not in _PRESETS:
         raise SynthConfigError(f"unknown synthetic preset {name!r}; known presets: {', '.join(PRESET_NAMES)}")
-    return copy.deepcopy(_PRESETS[name])
+    return _PRESETS[name]

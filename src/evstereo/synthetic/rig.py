@@ -13,7 +13,7 @@ import numpy as np
 import yaml
 
 from evstereo.data.layout import CAMERAS
-from evstereo.synthetic.config import RigConfig
+from evstereo.synthetic.sections import RigConfig
 
 
 @dataclass(frozen=True)

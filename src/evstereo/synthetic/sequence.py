@@ -16,12 +16,12 @@ import numpy as np
 
 from evstereo.data.layout import CAMERAS
 from evstereo.events.container import Events, concatenate
-from evstereo.synthetic.config import EventConfig, MotionConfig
 from evstereo.synthetic.event_simulator import EventSimulator
 from evstereo.synthetic.packing import packed_scene
 from evstereo.synthetic.renderer import View, max_displacement, render_view
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
+from evstereo.synthetic.sections import EventConfig, MotionConfig
 
 # Intensities are clipped from below before the log (no surface, or a black texel).
 MIN_INTENSITY = 1e-4

@@ -10,6 +10,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from evstereo.synthetic import natural
+from evstereo.synthetic.sections import TEXTURE_MODELS
+
 PATTERNS = ("noise", "stripes", "checkers", "blobs", "lines")
 # Periodic patterns are rarer: a surface that repeats is a hard case for matching, not the usual one.
 PATTERN_PROBABILITIES = (0.3, 0.15, 0.15, 0.25, 0.15)
@@ -192,8 +195,6 @@ class TextureBank:
     """
 
     def __init__(self, rng: np.random.Generator, appearance, side: int = BANK_SIDE):
-        from evstereo.synthetic.config import TEXTURE_MODELS
-
         self._rng = rng
         self._appearance = appearance
         self._models = TEXTURE_MODELS
@@ -203,8 +204,6 @@ class TextureBank:
         self._side = int(side)
 
     def _base(self, model: str, group: str | None) -> np.ndarray:
-        from evstereo.synthetic import natural
-
         key = (model, group if model == "photo" else None)
         if key not in self._bases:
             rng, side = self._rng, self._side

@@ -8,13 +8,14 @@ import math
 import numpy as np
 
 from evstereo.data.layout import CAMERAS
-from evstereo.synthetic.config import MIN_STORABLE_DISPARITY_PX, AppearanceConfig
+from evstereo.synthetic.checks import MIN_STORABLE_DISPARITY_PX
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath, rotation_matrix
 from evstereo.synthetic.packing import packed_scene
 from evstereo.synthetic.primitives import Cylinder, PlanarSurface, RigidMotion
 from evstereo.synthetic.renderer import render_view
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import ExposureStep, Lighting, Scene, SceneError
+from evstereo.synthetic.sections import AppearanceConfig
 from evstereo.synthetic.textures import MAX_TEXTURE_SIDE, MAX_TEXTURE_TEXELS, TextureBank
 
 CHECK_TIMES = 6

@@ -20,11 +20,23 @@ exceed ``max_disparity_px``), with yaw, pitch and roll wobble. The street:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from evstereo.synthetic.config import SynthConfig
+from evstereo.synthetic.checks import (
+    MIN_STORABLE_DISPARITY_PX,
+    check_finite,
+    count_range,
+    fail,
+    fraction,
+    non_negative,
+    positive,
+    value_range,
+)
 from evstereo.synthetic.families import common
+from evstereo.synthetic.families.family import SceneFamily
 from evstereo.synthetic.families.planes import random_outline
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import (
@@ -39,6 +51,100 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
+
+if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
+    from evstereo.synthetic.config import SynthConfig
+
+
+@dataclass(frozen=True)
+class DrivingConfig:
+    """The ``driving`` family: a street as DSEC's car sees it (Gehrig et al., RA-L 2021).
+
+    A straight road with lane markings between sidewalks, building facades (boxes), poles and
+    signs, parked and moving cars (boxes), trees and bushes (textured ellipsoids on trunks), fences
+    and railings (lattices), terrain beyond the sidewalks (height fields), and the sky (a far plane).
+    The rig drives forward at a speed drawn from ``speed_mps`` with yaw and pitch wobble.
+
+    Attributes:
+        speed_mps: forward speed of the rig (log-uniform: city traffic is slow more often than fast).
+        yaw_wobble_dps, pitch_wobble_dps, roll_wobble_dps: largest angular speed of the wobble.
+        wobble_period_s: periods of the wobble (sinusoids).
+        camera_height_m: height of the cameras above the road.
+        camera_pitch_deg: pitch of the optical axis (negative: looking down).
+        lane_width_m, num_lanes: the road.
+        sidewalk_width_m: sidewalks on both sides.
+        building_height_m: facades (boxes) along both sides, with gaps between them.
+        building_gap_fraction: probability of a gap instead of a building.
+        pole_spacing_m: distance between poles along each side.
+        parked_car_fraction: probability that a parking slot (every 6 m) holds a car.
+        moving_cars: inclusive range of the number of cars driving on the road.
+        tree_spacing_m: distance between trees along each side.
+        fence_fraction: probability that a stretch of sidewalk has a fence or railing.
+        sky_distance_m: distance of the sky plane (disparity f b / distance: a fraction of a pixel).
+        view_distance_m: how far ahead of the rig's last position the street is built.
+        hood_fraction: fraction of the image height, at the bottom, that the car's own hood covers
+            (it moves with the cameras; its pixels have no ground truth, as a lidar-based ground
+            truth has none on the car itself). 0: no hood.
+    """
+
+    speed_mps: tuple[float, float] = (3.0, 15.0)
+    yaw_wobble_dps: float = 4.0
+    pitch_wobble_dps: float = 1.5
+    roll_wobble_dps: float = 0.5
+    wobble_period_s: tuple[float, float] = (0.4, 2.5)
+    camera_height_m: tuple[float, float] = (1.2, 1.6)
+    camera_pitch_deg: tuple[float, float] = (-2.5, 1.0)
+    lane_width_m: float = 3.5
+    num_lanes: tuple[int, int] = (2, 4)
+    sidewalk_width_m: tuple[float, float] = (1.5, 4.0)
+    building_height_m: tuple[float, float] = (5.0, 25.0)
+    building_gap_fraction: float = 0.25
+    pole_spacing_m: tuple[float, float] = (10.0, 30.0)
+    parked_car_fraction: float = 0.4
+    moving_cars: tuple[int, int] = (0, 4)
+    tree_spacing_m: tuple[float, float] = (8.0, 25.0)
+    fence_fraction: float = 0.3
+    sky_distance_m: tuple[float, float] = (300.0, 3000.0)
+    view_distance_m: float = 150.0
+    hood_fraction: float = 0.15
+
+    def __post_init__(self):
+        check_finite(self, "driving.")
+        value_range("driving.speed_mps", self.speed_mps)
+        non_negative("driving.speed_mps", self.speed_mps[0])
+        for name in ("yaw_wobble_dps", "pitch_wobble_dps", "roll_wobble_dps"):
+            non_negative(f"driving.{name}", getattr(self, name))
+        for name in ("wobble_period_s", "camera_height_m", "sidewalk_width_m", "building_height_m"):
+            value_range(f"driving.{name}", getattr(self, name), 0)
+        value_range("driving.pole_spacing_m", self.pole_spacing_m, 0)
+        value_range("driving.tree_spacing_m", self.tree_spacing_m, 0)
+        value_range("driving.camera_pitch_deg", self.camera_pitch_deg)
+        if not (-30 < self.camera_pitch_deg[0] and self.camera_pitch_deg[1] < 30):
+            fail("driving.camera_pitch_deg", self.camera_pitch_deg, "inside (-30, 30)")
+        positive("driving.lane_width_m", self.lane_width_m)
+        value_range("driving.num_lanes", self.num_lanes)
+        positive("driving.num_lanes", self.num_lanes[0])
+        count_range("driving.moving_cars", self.moving_cars)
+        for name in ("building_gap_fraction", "parked_car_fraction", "fence_fraction"):
+            fraction(f"driving.{name}", getattr(self, name))
+        if not 0 <= self.hood_fraction <= 0.4:
+            fail("driving.hood_fraction", self.hood_fraction, "in [0, 0.4]")
+        value_range("driving.sky_distance_m", self.sky_distance_m, 0)
+        positive("driving.view_distance_m", self.view_distance_m)
+
+
+def check(config: SynthConfig) -> None:
+    """The sky's disparity with the configured rig is still stored by the ground-truth PNG."""
+    sky = config.driving.sky_distance_m
+    far_disparity = config.rig.focal_px * config.rig.baseline_m / sky[1]
+    if far_disparity < 2 * MIN_STORABLE_DISPARITY_PX:
+        fail(
+            "driving.sky_distance_m",
+            sky,
+            f"near enough that the sky's disparity f b / distance ({far_disparity:.4f} px) stays "
+            f">= {2 * MIN_STORABLE_DISPARITY_PX:.4f} px (the PNG stores round(256 d), 0 = invalid)",
+        )
+
 
 TILE_LENGTH_M = 15.0
 PARKING_WIDTH_M = 2.2
@@ -416,3 +522,6 @@ def _terrain(rng, bank, side, outer, camera_height, z_far, shading_range):
             )
         )
     return patches
+
+
+FAMILY = SceneFamily("driving", DrivingConfig, sample, check)

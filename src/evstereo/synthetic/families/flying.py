@@ -11,10 +11,22 @@ moves as in ``planes``. The background's disparity is log-uniform, down to a fra
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from evstereo.synthetic.config import MIN_STORABLE_DISPARITY_PX, SynthConfig
+from evstereo.synthetic.checks import (
+    MIN_STORABLE_DISPARITY_PX,
+    check_finite,
+    count_range,
+    fail,
+    fraction,
+    non_negative,
+    value_range,
+)
 from evstereo.synthetic.families import common
+from evstereo.synthetic.families.family import SceneFamily
 from evstereo.synthetic.families.planes import _try, background_surface, place_background, random_outline
 from evstereo.synthetic.motion import SmoothPath
 from evstereo.synthetic.primitives import (
@@ -29,6 +41,69 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
+
+if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
+    from evstereo.synthetic.config import SynthConfig
+
+
+@dataclass(frozen=True)
+class FlyingConfig:
+    """The ``flying`` family: objects of every shape at random depths, each with its own 6-DoF motion,
+    in front of a textured background (as FlyingThings3D, Mayer et al., CVPR 2016).
+
+    Attributes:
+        num_objects: inclusive range of the number of objects.
+        background_disparity_px: disparity of the background on the optical axis (log-uniform: many
+            far backgrounds, down to a fraction of a pixel).
+        background_max_slant_deg: largest slant of the background.
+        object_disparity_px: disparity of an object's centre (uniform), at most ``max_disparity_px``.
+        object_size_fraction: object radius in pixels as a fraction of the image height (log-uniform).
+        thin_fraction: probability that an object is a thin rod or wire.
+        thin_width_px: apparent width of a thin rod where it is placed (log-uniform).
+        object_speed_px_s: largest image speed of an object along each image axis.
+        object_depth_speed_fraction: largest speed along the optical axis, as a fraction of the
+            object's depth per second.
+        object_angular_speed_dps: largest angular speed of an object about each of its axes.
+    """
+
+    num_objects: tuple[int, int] = (10, 40)
+    background_disparity_px: tuple[float, float] = (0.1, 5.0)
+    background_max_slant_deg: float = 30.0
+    object_disparity_px: tuple[float, float] = (2.0, 40.0)
+    object_size_fraction: tuple[float, float] = (0.05, 0.3)
+    thin_fraction: float = 0.15
+    thin_width_px: tuple[float, float] = (1.0, 3.0)
+    object_speed_px_s: tuple[float, float] = (15.0, 100.0)
+    object_depth_speed_fraction: float = 0.2
+    object_angular_speed_dps: float = 90.0
+
+    def __post_init__(self):
+        check_finite(self, "flying.")
+        count_range("flying.num_objects", self.num_objects)
+        value_range("flying.background_disparity_px", self.background_disparity_px, MIN_STORABLE_DISPARITY_PX)
+        value_range("flying.object_disparity_px", self.object_disparity_px, 0)
+        if not 0 <= self.background_max_slant_deg < 60:
+            fail("flying.background_max_slant_deg", self.background_max_slant_deg, "in [0, 60)")
+        value_range("flying.object_size_fraction", self.object_size_fraction, 0)
+        fraction("flying.thin_fraction", self.thin_fraction)
+        value_range("flying.thin_width_px", self.thin_width_px, 0)
+        value_range("flying.object_speed_px_s", self.object_speed_px_s)
+        non_negative("flying.object_speed_px_s", self.object_speed_px_s[0])
+        if not 0 <= self.object_depth_speed_fraction < 1:
+            fail("flying.object_depth_speed_fraction", self.object_depth_speed_fraction, "in [0, 1)")
+        non_negative("flying.object_angular_speed_dps", self.object_angular_speed_dps)
+
+
+def check(config: SynthConfig) -> None:
+    """No object nor the background beyond ``max_disparity_px``."""
+    flying, max_disparity = config.flying, config.max_disparity_px
+    if flying.object_disparity_px[1] > max_disparity or flying.background_disparity_px[1] > max_disparity:
+        fail(
+            "flying.object_disparity_px",
+            flying.object_disparity_px,
+            f"at most max_disparity_px ({max_disparity})",
+        )
+
 
 SHAPES = ("sphere", "ellipsoid", "box", "cylinder", "capsule", "sheet", "lattice", "cutout")
 SHAPE_WEIGHTS = (0.14, 0.12, 0.18, 0.1, 0.1, 0.1, 0.1, 0.16)
@@ -183,3 +258,6 @@ def _rod(rng, rig, bank, flying, centre, depth, texel_m, shading, t_mid) -> Cyli
     )
     motion = RigidMotion(position, rotation, base)
     return common.thin_rod(rng, bank, centre, base, radius, half, texel_m, shading, motion)
+
+
+FAMILY = SceneFamily("flying", FlyingConfig, sample, check)

@@ -11,11 +11,16 @@ railing back) and things on the floor and on a shelf.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from evstereo.synthetic.config import SynthConfig
+from evstereo.synthetic.checks import check_finite, count_range, fail, non_negative, positive, value_range
 from evstereo.synthetic.families import common
 from evstereo.synthetic.families.driving import UPRIGHT
+from evstereo.synthetic.families.family import SceneFamily, no_cross_checks
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import (
     Box,
@@ -29,6 +34,63 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
+
+if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
+    from evstereo.synthetic.config import SynthConfig
+
+
+@dataclass(frozen=True)
+class IndoorConfig:
+    """The ``indoor`` family: a room, a table with clutter, a hand-held rig.
+
+    Attributes:
+        baseline_m: the rig's baseline in this family (a hand-held pair: MVSEC's stereo DAVIS rig
+            has about 10 cm; Zhu et al., RA-L 2018), replacing ``rig.baseline_m``.
+        room_width_m, room_depth_m, room_height_m: the room (walls, floor, ceiling: a box seen from inside).
+        clutter_distance_m: distance from the camera of the clutter (objects on and around the table).
+        num_clutter: inclusive range of the number of clutter objects.
+        speed_mps: largest speed of the hand-held rig along each axis.
+        angular_speed_dps: largest angular speed about its x (pitch), y (yaw), z (roll) axes.
+        motion_period_s: periods of the hand's motion (sinusoids).
+    """
+
+    baseline_m: float = 0.1
+    room_width_m: tuple[float, float] = (3.5, 7.0)
+    room_depth_m: tuple[float, float] = (4.0, 8.0)
+    room_height_m: tuple[float, float] = (2.4, 3.2)
+    clutter_distance_m: tuple[float, float] = (0.5, 4.0)
+    num_clutter: tuple[int, int] = (8, 25)
+    speed_mps: tuple[float, float, float] = (0.3, 0.2, 0.2)
+    angular_speed_dps: tuple[float, float, float] = (15.0, 25.0, 8.0)
+    motion_period_s: tuple[float, float] = (0.3, 2.0)
+
+    def __post_init__(self):
+        check_finite(self, "indoor.")
+        positive("indoor.baseline_m", self.baseline_m)
+        for name in (
+            "room_width_m",
+            "room_depth_m",
+            "room_height_m",
+            "clutter_distance_m",
+            "motion_period_s",
+        ):
+            value_range(f"indoor.{name}", getattr(self, name), 0)
+        if self.room_height_m[0] < 2.0 or self.room_width_m[0] < 2.0 or self.room_depth_m[0] < 2.5:
+            fail(
+                "indoor.room_*_m",
+                (self.room_width_m, self.room_depth_m, self.room_height_m),
+                "rooms of at least 2 m wide, 2.5 m deep, 2 m high",
+            )
+        count_range("indoor.num_clutter", self.num_clutter)
+        for name in ("speed_mps", "angular_speed_dps"):
+            for value in getattr(self, name):
+                non_negative(f"indoor.{name}", value)
+
+
+def hand_held_rig(rig: StereoRig, config: SynthConfig) -> StereoRig:
+    """The configured rig with the hand-held baseline ``indoor.baseline_m``."""
+    return dataclasses.replace(rig, baseline_m=float(config.indoor.baseline_m))
+
 
 TEXEL_M = 0.004
 # Local frame of an upright lattice facing the rig: x along world x, y up, z towards -z (the rig).
@@ -259,3 +321,6 @@ def _chair(rng, bank, table_centre, table_half, shading_range):
         )
     )
     return parts
+
+
+FAMILY = SceneFamily("indoor", IndoorConfig, sample, no_cross_checks, hand_held_rig)

@@ -11,16 +11,25 @@ disparity inside ``planes.disparity_range_px`` and the background fills both vie
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from evstereo.data.layout import CAMERAS
-from evstereo.synthetic.config import MotionConfig, PlanesConfig, SynthConfig
+from evstereo.disparity_io import MAX_DISPARITY_PNG
+from evstereo.synthetic.checks import check_finite, count_range, fail, fraction, value_range
 from evstereo.synthetic.families.common import bank_side, random_lighting
+from evstereo.synthetic.families.family import SceneFamily
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import PlanarSurface
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Lighting, Scene, SceneError
+from evstereo.synthetic.sections import AppearanceConfig, MotionConfig
 from evstereo.synthetic.textures import TextureBank
+
+if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
+    from evstereo.synthetic.config import SynthConfig
 
 PLACEMENT_TRIES = 200
 # Time step of the checks that a placement keeps its disparities in range over the sequence.
@@ -28,6 +37,64 @@ CHECK_STEP_S = 0.01
 TEXTURE_MARGIN_TEXELS = 8
 # The far background's texture is kept below this many texels a side (coarser texels beyond).
 MAX_BACKGROUND_SIDE = 4096
+
+
+@dataclass(frozen=True)
+class PlanesConfig:
+    """The ``planes`` family: a textured background plane and textured planar objects in front of it.
+
+    Attributes:
+        disparity_range_px: every surface point in view keeps its disparity inside this range for the
+            whole sequence (placements that leave it are drawn again).
+        background_disparity_px: disparity of the background where the optical axis meets it.
+        background_max_slant_deg: largest angle between the background's normal and the optical axis.
+        num_objects: inclusive range of the number of objects per sequence.
+        object_radius_fraction: object radius in pixels, as a fraction of the image height.
+        object_disparity_px: disparity of an object's centre (uniform in disparity, not depth).
+        slanted_object_fraction: probability that an object is slanted.
+        object_max_slant_deg: largest slant of a slanted object.
+        polygon_fraction: probability that an outline is a polygon with 3-8 straight edges; otherwise
+            it is a smooth random blob.
+    """
+
+    disparity_range_px: tuple[float, float] = (2.0, 40.0)
+    background_disparity_px: tuple[float, float] = (2.5, 6.0)
+    background_max_slant_deg: float = 35.0
+    num_objects: tuple[int, int] = (5, 10)
+    object_radius_fraction: tuple[float, float] = (0.15, 0.5)
+    object_disparity_px: tuple[float, float] = (5.0, 40.0)
+    slanted_object_fraction: float = 0.5
+    object_max_slant_deg: float = 60.0
+    polygon_fraction: float = 0.5
+
+    def __post_init__(self):
+        check_finite(self, "planes.")
+        value_range("planes.disparity_range_px", self.disparity_range_px, 0)
+        d_min, d_max = self.disparity_range_px
+        for name in ("background_disparity_px", "object_disparity_px"):
+            value = getattr(self, name)
+            value_range(f"planes.{name}", value, 0)
+            if value[0] < d_min or value[1] > d_max:
+                fail(f"planes.{name}", value, f"inside planes.disparity_range_px {self.disparity_range_px}")
+        if not 0 <= self.background_max_slant_deg < 60:
+            fail("planes.background_max_slant_deg", self.background_max_slant_deg, "in [0, 60)")
+        if not 0 <= self.object_max_slant_deg < 80:
+            fail("planes.object_max_slant_deg", self.object_max_slant_deg, "in [0, 80)")
+        count_range("planes.num_objects", self.num_objects)
+        value_range("planes.object_radius_fraction", self.object_radius_fraction, 0)
+        for name in ("slanted_object_fraction", "polygon_fraction"):
+            fraction(f"planes.{name}", getattr(self, name))
+
+
+def check(config: SynthConfig) -> None:
+    """The disparity range fits the image and the PNG."""
+    d_max = config.planes.disparity_range_px[1]
+    if d_max >= min(config.rig.width, MAX_DISPARITY_PNG):
+        fail(
+            "planes.disparity_range_px",
+            config.planes.disparity_range_px,
+            f"below the image width ({config.rig.width}) and the PNG limit ({MAX_DISPARITY_PNG:.1f})",
+        )
 
 
 def random_outline(rng: np.random.Generator, radius_m: float, polygon: bool) -> np.ndarray:
@@ -205,8 +272,6 @@ def sample_scene(
         SceneError: when no placement keeps the disparities in range after many tries.
     """
     if bank is None:
-        from evstereo.synthetic.config import AppearanceConfig
-
         bank = TextureBank(rng, AppearanceConfig())
     motion = RigTrajectory(
         SmoothPath.random(rng, motion_cfg.ego_speed_mps, motion_cfg.motion_period_s),
@@ -250,3 +315,6 @@ def _try(place, what: str):
         f"could not place {what} with its disparities inside planes.disparity_range_px in "
         f"{PLACEMENT_TRIES} tries: widen the range or slow down the motion (motion.ego_speed_mps)"
     )
+
+
+FAMILY = SceneFamily("planes", PlanesConfig, sample, check)
