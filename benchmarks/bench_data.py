@@ -1,10 +1,12 @@
 """Benchmark: the DSEC data pipeline at 480x640 with N_e = 5,000,000: samples/s from the raw event
-files and from the cache, with 0 and 2 DataLoader workers, and where the time of a raw sample goes.
+files and from the cache, with 0 and 2 DataLoader workers, through the loader training uses
+(``evstereo.data.make_loader``), and where the time of a raw sample goes.
 
 Two trees, both in the DSEC layout:
 
 * ``random`` (built here): one sequence whose cameras hold enough uniformly random events that every
-  window holds the full 5,000,000, rectified with the real DSEC maps of ``../shared/data`` (or a
+  window holds the full 5,000,000, rectified with the real DSEC maps of the real-data fixtures (``$EVSTEREO_SHARED_DATA``,
+  by default ``../shared/data`` beside the repository; or a
   distorted map when they are absent) - the load of real DSEC.
 * ``synthetic``: the ``dsec`` preset of ``evstereo.synthetic`` (identity rectify maps); its windows
   hold as many events as its sequences have, printed below.
@@ -26,7 +28,7 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from common import machine_description
+from common import machine_description, shared_data_dir
 from evstereo.data import DataConfig, DsecStereo, expand_mes_batch, make_loader, preprocess
 from evstereo.data.representation import camera_representation, decode_mes
 from evstereo.data.transforms import augment, pad_frame
@@ -45,7 +47,7 @@ NUM_EVENTS = 5_000_000
 EVENT_RATE_PER_S = 5_000_000  # per camera; real DSEC driving is of this order
 FRAME_US = 100_000
 T0_US = 10**9
-SHARED_MAPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "dsec_calibration"
+SHARED_MAPS = shared_data_dir() / "dsec_calibration"
 
 
 def rectify_map(side: str) -> tuple[np.ndarray, str]:
@@ -91,10 +93,13 @@ def samples_per_second(
     dataset, batch_size: int, workers: int, min_samples: int, repeats: int
 ) -> tuple[float, float]:
     """(median, best) rate over ``repeats`` timed passes of at least ``min_samples`` samples, after
-    one warm-up pass; the data set is repeated to fill whole batches. Batches of a ``compact_mes``
-    data set are expanded to float32 stacks in this process, as a training loop would."""
+    one warm-up pass, through the loader training uses (``make_loader``: a shuffled order, workers
+    started for every pass as for every epoch); the data set is repeated to fill whole batches.
+    Batches of a ``compact_mes`` data set are expanded to float32 stacks in this process, as a
+    training loop would."""
     repeated = Subset(dataset, [i % len(dataset) for i in range(max(len(dataset), 4 * batch_size))])
-    loader = make_loader(repeated, batch_size, shuffle=True, num_workers=workers, drop_last=True)
+    order = torch.randperm(len(repeated), generator=torch.Generator().manual_seed(0)).tolist()
+    loader = make_loader(repeated, batch_size, order, num_workers=workers)
     passes = max(1, -(-min_samples // (len(loader) * batch_size)))
     for _ in loader:  # starts the workers, compiles, fills the page cache
         pass

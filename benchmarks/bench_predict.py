@@ -4,7 +4,8 @@ Runs the stages of one predicted frame as ``predict_recording`` runs them, each 
 (median over the frames after a warm-up frame), then ``predict_recording`` itself over the same
 frames (steady seconds per frame: its wall time minus the time to load the model and open the
 files, divided by the frames, after a warm-up call) and prints both with the machine. Input: the real Prophesee Gen3
-640x480 recording of ``../shared/data`` as the left and as the right camera (the network's cost
+640x480 recording of the real-data fixtures (``$EVSTEREO_SHARED_DATA``, by default
+``../shared/data`` beside the repository) as the left and as the right camera (the network's cost
 does not depend on what the events show), rectified with the DSEC maps there, depth from the DSEC
 calibration there:
 
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import export_revision, machine_description
+from common import export_revision, machine_description, shared_data_dir
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
@@ -51,7 +52,7 @@ from evstereo.inference.predict import predict_recording, write_frame
 from evstereo.inference.predictor import PRECISIONS, frame_disparity, load_for_prediction
 from evstereo.models.pretrained import shipped_names, shipped_path
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED = shared_data_dir()
 RECORDING = SHARED / "real_gen3_vga" / "events.h5"
 MAPS = tuple(SHARED / "dsec_calibration" / f"rectify_map_{side}.h5" for side in ("left", "right"))
 CALIBRATION = SHARED / "dsec_calibration" / "cam_to_cam.yaml"
@@ -214,7 +215,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="with --compare: rounds per revision")
     args = parser.parse_args()
     if not RECORDING.is_file():
-        raise SystemExit(f"{RECORDING} is missing: this benchmark reads the real recording of ../shared/data")
+        raise SystemExit(
+            f"{RECORDING} is missing: this benchmark reads the real recording of the fixtures (set EVSTEREO_SHARED_DATA)"
+        )
     torch.set_num_threads(args.threads)
     kept = keep_freed_memory() if args.allocator == "keep" else False
     print(machine_description())

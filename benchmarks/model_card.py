@@ -4,7 +4,8 @@ For the checkpoint (a path or a shipped model's name) and a synthetic data set i
 evaluates the model on the test sequences of every scene family, of the training families together
 and of the held-out families together, and on each the baselines of the demo (SGBM tuned on the
 training frames, on its own pixels and hole-filled; the median training disparity) and the model on
-exactly SGBM's pixels. Where ``../shared/data`` holds the real Prophesee Gen3 recording, the model
+exactly SGBM's pixels. Where the real-data fixtures (``$EVSTEREO_SHARED_DATA``, by default ``../shared/data``)
+hold the real Prophesee Gen3 recording, the model
 also predicts from it given as both the left and the right camera, where every disparity is 0: its
 disparity there, over every pixel and over the pixels with an event in the window, says how far it
 strays on real events. Prints a markdown table and writes the figures as JSON:
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import machine_description
+from common import data_provenance, machine_description, shared_data_dir
 from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
 from evstereo.data import DsecStereo
 from evstereo.data.source import StereoEventSource
@@ -68,7 +69,7 @@ def families_in(root: Path) -> list[str]:
     return present
 
 
-REAL_RECORDING = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_gen3_vga" / "events.h5"
+REAL_RECORDING = shared_data_dir() / "real_gen3_vga" / "events.h5"
 
 
 def identical_views(checkpoint: str, frames: int = 8) -> dict | None:
@@ -153,7 +154,7 @@ def main() -> None:
     if args.out is not None:
         content = {
             "checkpoint": str(args.checkpoint),
-            "data": str(args.data),
+            **data_provenance(args.data),
             "train_split": data_config.train_split,
             "sgbm_params": baselines.info["sgbm_params"],
             "median_px": baselines.median_px,

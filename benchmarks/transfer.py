@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 
 from ablation import train_to_completion
-from common import machine_description
+from common import data_provenance, machine_description
 from evstereo.apps.demo import baseline_tables, demo_config, tune_baselines
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
@@ -237,7 +237,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     content = {
         "preset": args.preset,
-        "data": str(data),
+        **data_provenance(data),
         "steps": args.steps,
         "baselines": baselines,
         "runs": results,

@@ -1,4 +1,4 @@
-"""DataLoader use: real worker processes, a DistributedSampler, default collation, pickling."""
+"""The training loader: real worker processes, a DistributedSampler's share, default collation, pickling."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pickle
 
 import pytest
 import torch
-from torch.utils.data import Subset
+from torch.utils.data import DistributedSampler, Subset
 
 from evstereo.data import DsecStereo, make_loader
 from test_data_helpers import HEIGHT, TRAIN, build_tree
@@ -28,24 +28,27 @@ def frames_of(batches) -> list[tuple[str, int]]:
 
 def test_two_workers_collate_whole_batches_of_every_frame(tree):
     data = DsecStereo(tree, "train", augment=True, representation=REPRESENTATION, crop=CROP)
-    batches = list(make_loader(data, batch_size=4, shuffle=True, num_workers=2, seed=3))
+    order = torch.randperm(len(data), generator=torch.Generator().manual_seed(3)).tolist()
+    batches = list(make_loader(data, 4, order, num_workers=2))
     batch = batches[0]
     assert batch["left_mes"].shape == (4, 4, *CROP) and batch["right_motion"].shape == (4, 1, *CROP)
     assert batch["valid"].dtype == torch.bool and batch["padding"].shape == (4, 4)
     assert batch["timestamp_us"].dtype == torch.int64 and isinstance(batch["sequence"], list)
     frames = frames_of(batches)
-    assert len(frames) == len(data) == len(set(frames))
+    whole = len(data) // 4 * 4
+    assert len(frames) == whole == len(set(frames)) and len(data) - whole < 4
+    assert [(data[i]["sequence"], int(data[i]["file_index"])) for i in order[:whole]] == frames
 
 
 def test_distributed_sampler_shares_the_frames_between_processes(tree):
     data = DsecStereo(tree, "train", representation=REPRESENTATION)
     shares = [
         frames_of(
-            make_loader(data, 3, shuffle=True, num_workers=w, distributed=True, num_replicas=2, rank=rank)
+            make_loader(data, 2, list(DistributedSampler(data, 2, rank, drop_last=True)), num_workers=w)
         )
         for rank, w in ((0, 2), (1, 0))
     ]
-    assert len(shares[0]) == len(shares[1]) == len(data) // 2
+    assert len(shares[0]) == len(shares[1]) == len(data) // 2  # 14 frames each: 7 whole batches
     assert not set(shares[0]) & set(shares[1]) and len(set(shares[0]) | set(shares[1])) == len(data)
 
 
@@ -54,10 +57,12 @@ def test_workers_draw_different_augmentations(tree):
         tree, "train", augment=True, representation=REPRESENTATION, crop=CROP, sequences=(TRAIN[0],)
     )
     same_frame = Subset(data, [0] * 8)
-    batches = list(make_loader(same_frame, batch_size=1, num_workers=2, seed=0))
+    torch.manual_seed(0)
+    batches = list(make_loader(same_frame, 1, num_workers=2))
     crops = {batch["left_motion"].numpy().tobytes() for batch in batches}
     assert len(crops) > 2
-    again = list(make_loader(same_frame, batch_size=1, num_workers=2, seed=0))
+    torch.manual_seed(0)
+    again = list(make_loader(same_frame, 1, num_workers=2))
     assert all(torch.equal(a["left_mes"], b["left_mes"]) for a, b in zip(batches, again))
 
 
@@ -67,7 +72,7 @@ def test_seeded_augmentation_depends_on_seed_epoch_and_index_only(tree):
     data.set_epoch(2)
     order = [3, 17, 0, 9]
     by_index = {i: data[i]["left_mes"] for i in order}
-    workers = list(make_loader(Subset(data, order), batch_size=2, num_workers=2))
+    workers = list(make_loader(data, 2, order, num_workers=2))
     assert torch.equal(torch.cat([b["left_mes"] for b in workers]), torch.stack([by_index[i] for i in order]))
     torch.manual_seed(123)  # the global generator plays no part
     assert torch.equal(data[17]["left_mes"], by_index[17])

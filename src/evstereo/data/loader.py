@@ -1,57 +1,60 @@
-"""A DataLoader for :class:`~evstereo.data.dataset.DsecStereo`, plain or distributed."""
+"""The DataLoader that training reads :class:`~evstereo.data.dataset.DsecStereo` through.
+
+The order of the samples is the caller's: training takes one epoch's share of a
+:class:`~torch.utils.data.DistributedSampler` (shuffled with the run's seed, split among the
+processes; on resume, the rest of the interrupted epoch) and hands the indices here.
+
+>>> import torch
+>>> from torch.utils.data import TensorDataset
+>>> loader = make_loader(TensorDataset(torch.arange(10)), batch_size=4, indices=[9, 0, 3, 5, 1])
+>>> [batch[0].tolist() for batch in loader]
+[[9, 0, 3, 5]]
+"""
 
 from __future__ import annotations
 
-import torch
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from collections.abc import Sequence
+
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+
+class IndexSampler(Sampler):
+    """Yields a fixed list of indices, in order."""
+
+    def __init__(self, indices: Sequence[int]):
+        self.indices = list(indices)
+
+    def __iter__(self):
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
 
 
 def make_loader(
     dataset: Dataset,
     batch_size: int,
+    indices: Sequence[int] | None = None,
     *,
-    shuffle: bool = False,
     num_workers: int = 0,
-    distributed: bool = False,
-    drop_last: bool = False,
-    seed: int = 0,
-    num_replicas: int | None = None,
-    rank: int | None = None,
+    pin_memory: bool = False,
 ) -> DataLoader:
-    """A DataLoader with PyTorch's default collation of the sample dicts.
+    """Batches of ``batch_size`` samples of ``dataset`` at ``indices`` (default: all, in order),
+    with PyTorch's default collation of the sample dicts; the last incomplete batch is dropped.
 
-    Args:
-        dataset: the data set (its samples must share their tensor shapes, as DsecStereo's do).
-        batch_size: samples per batch (per process when distributed).
-        shuffle: a new order every epoch; reproducible from ``seed``.
-        num_workers: worker processes (they stay alive between epochs); 0 loads in this process.
-        distributed: give each process its share through a
-            :class:`~torch.utils.data.DistributedSampler`; call ``loader.sampler.set_epoch(epoch)``
-            before every epoch so that the shuffle changes.
-        drop_last: drop the last incomplete batch (and, distributed, the samples that do not divide
-            evenly among the processes).
-        seed: seed of the shuffle and, with workers, of their random augmentation (without workers
-            augmentation draws from torch's global generator, which ``torch.manual_seed`` sets).
-        num_replicas, rank: for ``distributed``: default the initialised process group's.
+    ``num_workers`` worker processes load the samples (0: this process); they are started for each
+    pass over the loader and seeded from torch's global generator, as PyTorch does, so
+    ``torch.manual_seed`` (or ``dataset.augmentation_seed``) makes the augmentation repeat.
+    Samples must share their tensor shapes (DsecStereo's do: crops in training, padding otherwise).
     """
-    generator = torch.Generator()
-    sampler = None
-    if distributed:
-        sampler = DistributedSampler(
-            dataset, num_replicas=num_replicas, rank=rank, shuffle=shuffle, seed=seed, drop_last=drop_last
-        )
-        # Each process draws its own augmentation stream.
-        generator.manual_seed(seed + sampler.rank)
-    else:
-        generator.manual_seed(seed)
+    if indices is None:
+        indices = range(len(dataset))
     return DataLoader(
         dataset,
         batch_size=batch_size,
-        shuffle=shuffle if sampler is None else False,
-        sampler=sampler,
+        sampler=IndexSampler(indices),
         num_workers=num_workers,
-        drop_last=drop_last,
-        generator=generator,
-        pin_memory=torch.cuda.is_available(),
-        persistent_workers=num_workers > 0,
+        drop_last=True,
+        pin_memory=pin_memory,
+        persistent_workers=False,
     )

@@ -1,7 +1,7 @@
 """Named configurations: ``tiny`` (unit tests), ``demo`` (the CPU demo), ``dsec`` (DSEC-sized benchmarks).
 
 ``dsec`` copies DSEC's rectified event cameras (480x640, f = 583.3 px, b = 0.6 m, so f b = 350 px m;
-``../shared/data/dsec_calibration/cam_to_cam.yaml``) and disparities up to 100 px. ``demo`` and
+the ``cam_to_cam.yaml`` of a DSEC sequence's calibration) and disparities up to 100 px. ``demo`` and
 ``tiny`` scale the image down (f with the width, b kept), and with it every pixel quantity
 (disparities, texture scales, object speeds); distances in metres stay. ``demo`` and ``dsec`` mix
 the four scene families equally with the ``realistic`` sensor; ``tiny`` has two ``planes`` and one

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler, Sampler
+from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
-from evstereo.data import DsecStereo, expand_mes_batch
+from evstereo.data import DsecStereo, expand_mes_batch, make_loader
 from evstereo.errors import EvstereoError
 from evstereo.experiment.checkpoint import (
     check_config,
@@ -100,19 +100,6 @@ class _RunClock:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
-
-
-class _ListSampler(Sampler):
-    """Yields a fixed list of indices (the rest of an epoch's order, on resume)."""
-
-    def __init__(self, indices: list[int]):
-        self.indices = indices
-
-    def __iter__(self):
-        return iter(self.indices)
-
-    def __len__(self) -> int:
-        return len(self.indices)
 
 
 def parameter_groups(model: EVMGDispNet, optim: OptimConfig) -> list[dict]:
@@ -341,14 +328,12 @@ class _Trainer:
         self.sampler.set_epoch(self.epoch)
         self.train_set.set_epoch(self.epoch)
         indices = list(self.sampler)[self.batch_in_epoch * self.batch_per_rank :]
-        return DataLoader(
+        return make_loader(
             self.train_set,
-            batch_size=self.batch_per_rank,
-            sampler=_ListSampler(indices),
+            self.batch_per_rank,
+            indices,
             num_workers=self.config.data.num_workers,
-            drop_last=True,
             pin_memory=self.device.type == "cuda",
-            persistent_workers=False,
         )
 
     def run(self, resume: bool) -> TrainResult:
