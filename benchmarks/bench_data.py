@@ -29,7 +29,7 @@ import torch
 from torch.utils.data import Subset
 
 from common import machine_description, shared_data_dir
-from evstereo.data import DataConfig, DsecStereo, expand_mes_batch, make_loader, preprocess
+from evstereo.data import DataConfig, DsecStereo, expand_mes_batch, layout, make_loader, preprocess
 from evstereo.data.representation import camera_representation, decode_mes
 from evstereo.data.transforms import augment, pad_frame
 from evstereo.disparity_io import write_disparity_png
@@ -62,11 +62,11 @@ def rectify_map(side: str) -> tuple[np.ndarray, str]:
 
 def build_random_tree(root: Path, frames: int) -> str:
     """One training sequence with ``frames`` usable frames, each window holding NUM_EVENTS events."""
-    directory = root / "train" / "zurich_city_00_a"
+    directory = layout.sequence_path(root, "train", "zurich_city_00_a")
     duration_us = (NUM_EVENTS * 1_000_000) // EVENT_RATE_PER_S + (frames + 1) * FRAME_US
     n = duration_us * EVENT_RATE_PER_S // 1_000_000
     rng = np.random.default_rng(0)
-    for side in ("left", "right"):
+    for side in layout.CAMERAS:
         t = np.sort(rng.integers(T0_US, T0_US + duration_us, n)).astype(np.int64)
         events = Events.from_arrays(
             rng.integers(0, WIDTH, n).astype(np.uint16),
@@ -76,16 +76,16 @@ def build_random_tree(root: Path, frames: int) -> str:
             HEIGHT,
             WIDTH,
         )
-        write_dsec_events(directory / "events" / side / "events.h5", events, t_offset=T0_US)
+        write_dsec_events(layout.events_path(directory, side), events, t_offset=T0_US)
         rect, source = rectify_map(side)
-        write_rectify_map(directory / "events" / side / "rectify_map.h5", rect)
+        write_rectify_map(layout.rectify_map_path(directory, side), rect)
     # Ground truth only where the windows are full; the frames before are not in the file.
     first = T0_US + duration_us - frames * FRAME_US
     timestamps = first + FRAME_US * np.arange(frames)
     disparity = rng.uniform(1, 100, (HEIGHT, WIDTH))
     for i in range(frames):
-        write_disparity_png(directory / "disparity" / "event" / f"{2 * i:06d}.png", disparity)
-    (directory / "disparity" / "timestamps.txt").write_text("\n".join(map(str, timestamps)) + "\n")
+        write_disparity_png(layout.disparity_path(directory, layout.file_index(i)), disparity)
+    layout.timestamps_path(directory).write_text("\n".join(map(str, timestamps)) + "\n")
     return f"{n:,} random events per camera over {duration_us / 1e6:.2f} s, {source}"
 
 
@@ -129,8 +129,8 @@ def stage_profile(dataset: DsecStereo, repeats: int) -> dict[str, float]:
     """Milliseconds per sample of each stage of the raw path (median over frames and repeats)."""
     sequence = dataset.sequences[0]
     config = dataset.config.representation
-    cameras = ("left", "right")
-    maps = [load_rectify_map(sequence.directory / "events" / c / "rectify_map.h5") for c in cameras]
+    cameras = layout.CAMERAS
+    maps = [load_rectify_map(layout.rectify_map_path(sequence.directory, c)) for c in cameras]
     stages = {
         name: []
         for name in ("h5 read + decompress", "clip", "rectify", "rectify (event core)", "MES + motion")

@@ -192,3 +192,19 @@ def test_dead_leaves_are_flat_patches_with_edges_at_many_scales():
     # Flat inside the leaves: most neighbouring pixels are (almost) equal; edges everywhere else.
     steps = np.abs(np.diff(texture, axis=1))
     assert 0.3 < (steps < 1e-3).mean() < 0.95
+
+
+def test_the_configuration_is_built_from_the_family_registry():
+    from dataclasses import FrozenInstanceError, fields
+
+    from evstereo.synthetic.config import SynthConfig
+    from evstereo.synthetic.families import REGISTRY
+
+    config = SynthConfig()
+    names = [f.name for f in fields(SynthConfig)]
+    assert names[names.index("appearance") + 1 : names.index("motion")] == list(REGISTRY) == list(FAMILIES)
+    assert [f.name for f in fields(FamilyWeights)] == list(REGISTRY)
+    for name, family in REGISTRY.items():
+        assert family.name == name and isinstance(getattr(config, name), family.config)
+        with pytest.raises(FrozenInstanceError):
+            setattr(getattr(config, name), fields(family.config)[0].name, None)

@@ -15,18 +15,13 @@ A family is one module (its configuration section, its checks and its sampler, s
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from evstereo.synthetic.checks import SynthConfigError
 from evstereo.synthetic.families import driving, flying, indoor, planes
-from evstereo.synthetic.families.family import SceneFamily
+from evstereo.synthetic.families.family import SceneFamily, WholeConfig
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene, SceneError
-
-if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the registry
-    from evstereo.synthetic.config import SynthConfig
 
 #: Every scene family, in the order the sequences of a split are numbered and seeded.
 REGISTRY: dict[str, SceneFamily] = {
@@ -49,13 +44,13 @@ def scene_family(name: str) -> SceneFamily:
     return REGISTRY[name]
 
 
-def family_rig(config: SynthConfig, family: str) -> StereoRig:
+def family_rig(config: WholeConfig, family: str) -> StereoRig:
     """The rig ``family`` films with: ``config.rig``, or the family's own (``indoor``: hand-held)."""
     return scene_family(family).rig(StereoRig.from_config(config.rig), config)
 
 
 def sample_family(
-    family: str, rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float
+    family: str, rng: np.random.Generator, rig: StereoRig, config: WholeConfig, duration_s: float
 ) -> Scene:
     """A random scene of ``family`` (one of :data:`FAMILIES`).
 

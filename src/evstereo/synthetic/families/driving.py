@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,7 +35,7 @@ from evstereo.synthetic.checks import (
     value_range,
 )
 from evstereo.synthetic.families import common
-from evstereo.synthetic.families.family import SceneFamily
+from evstereo.synthetic.families.family import SceneFamily, WholeConfig
 from evstereo.synthetic.families.planes import random_outline
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import (
@@ -51,9 +50,6 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
-
-if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
-    from evstereo.synthetic.config import SynthConfig
 
 
 @dataclass(frozen=True)
@@ -133,7 +129,7 @@ class DrivingConfig:
         positive("driving.view_distance_m", self.view_distance_m)
 
 
-def check(config: SynthConfig) -> None:
+def check(config: WholeConfig) -> None:
     """The sky's disparity with the configured rig is still stored by the ground-truth PNG."""
     sky = config.driving.sky_distance_m
     far_disparity = config.rig.focal_px * config.rig.baseline_m / sky[1]
@@ -172,7 +168,7 @@ def _pitch_limit(rig: StereoRig, height: float, max_disparity: float) -> float:
     return math.asin(min(1.0, allowed / amplitude)) - math.atan(bottom)
 
 
-def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
+def sample(rng: np.random.Generator, rig: StereoRig, config: WholeConfig, duration_s: float) -> Scene:
     """A ``driving`` scene."""
     d = config.driving
     bank = TextureBank(rng, config.appearance, common.bank_side(rig))

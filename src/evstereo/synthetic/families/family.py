@@ -19,12 +19,16 @@ import numpy as np
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 
+#: The whole configuration, :class:`evstereo.synthetic.config.SynthConfig`, as the families see it
+#: (that class is built from the registry of families, so they cannot import it).
+WholeConfig = Any
 
-def no_cross_checks(config: Any) -> None:
+
+def no_cross_checks(config: WholeConfig) -> None:
     """For a family whose section needs no other section to be checked."""
 
 
-def same_rig(rig: StereoRig, config: Any) -> StereoRig:
+def same_rig(rig: StereoRig, config: WholeConfig) -> StereoRig:
     """For a family that films with the configured rig."""
     return rig
 
@@ -45,6 +49,6 @@ class SceneFamily:
 
     name: str
     config: type
-    sample: Callable[[np.random.Generator, StereoRig, Any, float], Scene]
-    check: Callable[[Any], None] = no_cross_checks
-    rig: Callable[[StereoRig, Any], StereoRig] = same_rig
+    sample: Callable[[np.random.Generator, StereoRig, WholeConfig, float], Scene]
+    check: Callable[[WholeConfig], None] = no_cross_checks
+    rig: Callable[[StereoRig, WholeConfig], StereoRig] = same_rig

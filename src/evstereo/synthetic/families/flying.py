@@ -12,7 +12,6 @@ moves as in ``planes``. The background's disparity is log-uniform, down to a fra
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,7 +25,7 @@ from evstereo.synthetic.checks import (
     value_range,
 )
 from evstereo.synthetic.families import common
-from evstereo.synthetic.families.family import SceneFamily
+from evstereo.synthetic.families.family import SceneFamily, WholeConfig
 from evstereo.synthetic.families.planes import _try, background_surface, place_background, random_outline
 from evstereo.synthetic.motion import SmoothPath
 from evstereo.synthetic.primitives import (
@@ -41,9 +40,6 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
-
-if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
-    from evstereo.synthetic.config import SynthConfig
 
 
 @dataclass(frozen=True)
@@ -94,7 +90,7 @@ class FlyingConfig:
         non_negative("flying.object_angular_speed_dps", self.object_angular_speed_dps)
 
 
-def check(config: SynthConfig) -> None:
+def check(config: WholeConfig) -> None:
     """No object nor the background beyond ``max_disparity_px``."""
     flying, max_disparity = config.flying, config.max_disparity_px
     if flying.object_disparity_px[1] > max_disparity or flying.background_disparity_px[1] > max_disparity:
@@ -111,7 +107,7 @@ SHAPE_WEIGHTS = (0.14, 0.12, 0.18, 0.1, 0.1, 0.1, 0.1, 0.16)
 SHEET_MAX_SLOPE = 0.6
 
 
-def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
+def sample(rng: np.random.Generator, rig: StereoRig, config: WholeConfig, duration_s: float) -> Scene:
     """A ``flying`` scene: a background and ``flying.num_objects`` moving objects."""
     flying, motion_cfg = config.flying, config.motion
     bank = TextureBank(rng, config.appearance, common.bank_side(rig))

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from evstereo.synthetic.checks import check_finite, count_range, fail, non_negative, positive, value_range
 from evstereo.synthetic.families import common
 from evstereo.synthetic.families.driving import UPRIGHT
-from evstereo.synthetic.families.family import SceneFamily, no_cross_checks
+from evstereo.synthetic.families.family import SceneFamily, WholeConfig, no_cross_checks
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import (
     Box,
@@ -34,9 +33,6 @@ from evstereo.synthetic.primitives import (
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Scene
 from evstereo.synthetic.textures import TextureBank
-
-if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
-    from evstereo.synthetic.config import SynthConfig
 
 
 @dataclass(frozen=True)
@@ -87,7 +83,7 @@ class IndoorConfig:
                 non_negative(f"indoor.{name}", value)
 
 
-def hand_held_rig(rig: StereoRig, config: SynthConfig) -> StereoRig:
+def hand_held_rig(rig: StereoRig, config: WholeConfig) -> StereoRig:
     """The configured rig with the hand-held baseline ``indoor.baseline_m``."""
     return dataclasses.replace(rig, baseline_m=float(config.indoor.baseline_m))
 
@@ -97,7 +93,7 @@ TEXEL_M = 0.004
 FACING_RIG = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]).T
 
 
-def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
+def sample(rng: np.random.Generator, rig: StereoRig, config: WholeConfig, duration_s: float) -> Scene:
     """An ``indoor`` scene (``rig`` should already carry ``indoor.baseline_m``)."""
     indoor = config.indoor
     bank = TextureBank(rng, config.appearance, common.bank_side(rig))

@@ -12,7 +12,6 @@ disparity inside ``planes.disparity_range_px`` and the background fills both vie
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,16 +19,13 @@ from evstereo.data.layout import CAMERAS
 from evstereo.disparity_io import MAX_DISPARITY_PNG
 from evstereo.synthetic.checks import check_finite, count_range, fail, fraction, value_range
 from evstereo.synthetic.families.common import bank_side, random_lighting
-from evstereo.synthetic.families.family import SceneFamily
+from evstereo.synthetic.families.family import SceneFamily, WholeConfig
 from evstereo.synthetic.motion import RigTrajectory, SmoothPath
 from evstereo.synthetic.primitives import PlanarSurface
 from evstereo.synthetic.rig import StereoRig
 from evstereo.synthetic.scene import Lighting, Scene, SceneError
 from evstereo.synthetic.sections import AppearanceConfig, MotionConfig
 from evstereo.synthetic.textures import TextureBank
-
-if TYPE_CHECKING:  # only for annotations: the whole configuration is built from the families
-    from evstereo.synthetic.config import SynthConfig
 
 PLACEMENT_TRIES = 200
 # Time step of the checks that a placement keeps its disparities in range over the sequence.
@@ -86,7 +82,7 @@ class PlanesConfig:
             fraction(f"planes.{name}", getattr(self, name))
 
 
-def check(config: SynthConfig) -> None:
+def check(config: WholeConfig) -> None:
     """The disparity range fits the image and the PNG."""
     d_max = config.planes.disparity_range_px[1]
     if d_max >= min(config.rig.width, MAX_DISPARITY_PNG):
@@ -245,7 +241,7 @@ def _place_object(rng, rig, planes_cfg, motion_cfg, motion, duration_s):
     return path, u, v, outline, depth
 
 
-def sample(rng: np.random.Generator, rig: StereoRig, config: SynthConfig, duration_s: float) -> Scene:
+def sample(rng: np.random.Generator, rig: StereoRig, config: WholeConfig, duration_s: float) -> Scene:
     """A ``planes`` scene (``config.planes``, ``config.motion``, ``config.appearance``)."""
     bank = TextureBank(rng, config.appearance, bank_side(rig))
     lighting = random_lighting(rng, config.appearance, duration_s)
