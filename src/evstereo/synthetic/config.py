@@ -13,7 +13,7 @@ naming it.
 >>> SynthConfig(max_disparity_px=300.0)
 Traceback (most recent call last):
 ...
-evstereo.synthetic.checks.SynthConfigError: max_disparity_px must be in (0, min(rig.width, 255.9)), got 300.0
+evstereo.synthetic.checks.SynthConfigError: max_disparity_px must be in (0, min(rig.width, 256.0)), got 300.0
 """
 
 from __future__ import annotations
