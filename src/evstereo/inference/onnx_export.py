@@ -21,7 +21,7 @@ import torch
 import torch.nn as nn
 
 from evstereo.data.config import RepresentationConfig
-from evstereo.data.layout import SENSOR_SIZE
+from evstereo.data.layout import CAMERAS, SENSOR_SIZE
 from evstereo.data.representation import camera_representation, network_tensors
 from evstereo.errors import EvstereoError, InvalidArgumentError
 from evstereo.events import Events
@@ -92,7 +92,7 @@ def verification_input(
     rng = np.random.default_rng(seed)
     count, duration_us = max(1, height * width // 4), 50_000
     maps = {}
-    for side in ("left", "right"):
+    for side in CAMERAS:
         t = np.sort(rng.integers(0, duration_us, count))
         x, y, p = rng.integers(0, width, count), rng.integers(0, height, count), rng.integers(0, 2, count)
         events = Events.from_arrays(x, y, t, p, height, width)
