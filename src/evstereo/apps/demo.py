@@ -31,10 +31,12 @@ import torch
 import evstereo
 from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
-from evstereo.config import apply_overrides, from_dict
+from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo, split_families
+from evstereo.data.errors import DatasetError
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import event_count_images
-from evstereo.experiment.config import ExperimentConfig
+from evstereo.experiment.config import ExperimentConfig, load_experiment
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, atomic_write_text, json_text
@@ -53,17 +55,18 @@ NUM_PANELS = 4
 
 
 #: The experiment config each synthetic preset is trained with (``tiny``: a smoke run of a minute).
-PRESET_CONFIGS = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
+EXPERIMENT_FILES = {"demo": "configs/demo.yaml", "tiny": "configs/tiny.yaml"}
 
 
 def demo_config(preset: str = "demo") -> ExperimentConfig:
-    """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``)."""
-    import yaml
-
-    if preset not in PRESET_CONFIGS:
-        raise ValueError(f"the demo runs on the synthetic presets {sorted(PRESET_CONFIGS)}, not {preset!r}")
-    text = resources.files("evstereo").joinpath(PRESET_CONFIGS[preset]).read_text()
-    return from_dict(ExperimentConfig, yaml.safe_load(text))
+    """The packaged experiment config for a synthetic preset (``configs/demo.yaml`` for ``demo``),
+    read by :func:`~evstereo.experiment.config.load_experiment` as every experiment file is."""
+    if preset not in EXPERIMENT_FILES:
+        raise InvalidArgumentError(
+            f"the demo runs on the synthetic presets {sorted(EXPERIMENT_FILES)}, not {preset!r}"
+        )
+    with resources.as_file(resources.files("evstereo").joinpath(EXPERIMENT_FILES[preset])) as path:
+        return load_experiment(path)
 
 
 def _ensure_data(root: Path, preset: str, seed: int) -> tuple[Path, float]:
@@ -71,7 +74,7 @@ def _ensure_data(root: Path, preset: str, seed: int) -> tuple[Path, float]:
     if (root / "meta.yaml").is_file():
         meta = read_meta(root)
         if meta.config.name != preset:
-            raise ValueError(f"{root} holds the synthetic preset {meta.config.name!r}, not {preset!r}")
+            raise DatasetError(f"{root} holds the synthetic preset {meta.config.name!r}, not {preset!r}")
         return root, 0.0
     start = time.perf_counter()
     generate(preset, root, seed=seed)
@@ -324,7 +327,7 @@ def run_demo(
         "evstereo_version": evstereo.__version__,
         "machine": f"{machine_description()}; trained on {torch_device}",
         "preset": preset,
-        "config": PRESET_CONFIGS[preset],
+        "config": EXPERIMENT_FILES[preset],
         "model_method": model_method,
         "data": str(root),
         "train_split": trained_config.data.train_split,

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from evstereo.errors import EvstereoError
 from evstereo.events.container import Events
 
-EVT2_CD_OFF = 0x0
 EVT2_CD_ON = 0x1
 EVT2_TIME_HIGH = 0x8
 EVT2_SKIPPED = (0xA, 0xE, 0xF)
@@ -30,7 +30,7 @@ GEN3_VGA = (480, 640)
 _CHUNK_WORDS = 1 << 24
 
 
-class RawFormatError(ValueError):
+class RawFormatError(EvstereoError, ValueError):
     """A ``.raw`` file that is not EVT 2.0 or is truncated; the message gives the byte offset."""
 
 

@@ -8,7 +8,8 @@ worker processes end with their parent). ``force`` replaces only a folder that h
 what a generation wrote (:mod:`evstereo.synthetic.ownership`).
 
 Sequences: each split is shared among the scene families by ``config.families`` (largest
-remainders); sequence ``i`` of family ``f`` in split ``s`` is named ``synth_<f>_<s>_<i>``, e.g.
+remainders); sequence ``i`` of family ``f`` in split ``s`` is named ``synth_<f>_<s>_<i>``
+(:func:`evstereo.data.layout.synthetic_sequence_name`), e.g.
 ``synth_indoor_test_00``, and draws its randomness from ``SeedSequence(seed, spawn_key=(s, f, i))``,
 so it depends only on the seed, its split, its family and its index: not on the number of workers,
 nor on the other families' weights (a one-family data set holds the same sequences of that family).
@@ -16,7 +17,6 @@ nor on the other families' weights (a one-family data set holds the same sequenc
 
 from __future__ import annotations
 
-import copy
 import multiprocessing
 import os
 import shutil
@@ -32,6 +32,9 @@ from tqdm import tqdm
 
 import evstereo
 from evstereo.config import from_dict, to_dict
+from evstereo.data import layout
+from evstereo.data.layout import CAMERAS
+from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_write_text
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
@@ -40,11 +43,10 @@ from evstereo.synthetic.families import family_rig, sample_family
 from evstereo.synthetic.ownership import foreign_entries
 from evstereo.synthetic.presets import get_preset
 from evstereo.synthetic.preview import write_overview, write_preview
-from evstereo.synthetic.rig import CAMERAS
 from evstereo.synthetic.sequence import SequenceData, simulate_sequence
-from evstereo.synthetic.writer import FILE_INDEX_STEP, write_sequence
+from evstereo.synthetic.writer import write_sequence
 
-SPLITS = ("train", "test")
+SPLITS = layout.SPLIT_FOLDERS
 META_FILE = "meta.yaml"
 META_FORMAT = "evstereo-synthetic"
 META_FORMAT_VERSION = 2
@@ -54,6 +56,10 @@ OVERVIEW_FILE = "families.png"
 WINDOW_50MS_US = 50_000
 # Sequence clocks start at a random microsecond in this range, like the system clocks of DSEC.
 CLOCK_START_RANGE_US = (10**9, 6 * 10**10)
+
+
+class MetaFormatError(EvstereoError, ValueError):
+    """A ``meta.yaml`` that does not describe an evstereo synthetic data set this version reads."""
 
 
 @dataclass(frozen=True)
@@ -86,14 +92,12 @@ class SyntheticMeta:
 
 
 def resolve_config(preset_or_config: str | SynthConfig) -> SynthConfig:
-    """A validated copy of the configuration named or given."""
+    """The configuration named or given (a SynthConfig checks itself when it is built)."""
     if isinstance(preset_or_config, str):
-        config = get_preset(preset_or_config)
-    elif isinstance(preset_or_config, SynthConfig):
-        config = copy.deepcopy(preset_or_config)
-    else:
-        raise TypeError(f"expected a preset name or a SynthConfig, got {type(preset_or_config).__name__}")
-    return config.validate()
+        return get_preset(preset_or_config)
+    if isinstance(preset_or_config, SynthConfig):
+        return preset_or_config
+    raise TypeError(f"expected a preset name or a SynthConfig, got {type(preset_or_config).__name__}")
 
 
 def family_counts(weights: dict[str, float], count: int) -> dict[str, int]:
@@ -118,7 +122,8 @@ def sequence_jobs(config: SynthConfig) -> list[SequenceJob]:
         for family, number in family_counts(weights, count).items():
             digits = max(2, len(str(number - 1)))
             jobs.extend(
-                SequenceJob(split, i, f"synth_{family}_{split}_{i:0{digits}d}", family) for i in range(number)
+                SequenceJob(split, i, layout.synthetic_sequence_name(family, split, i, digits), family)
+                for i in range(number)
             )
     return jobs
 
@@ -159,7 +164,7 @@ def _sequence_summary(job: SequenceJob, data: SequenceData) -> dict:
         "family": job.family,
         "t_offset_us": int(data.gt_timestamps_us[0]),
         "num_disparity_maps": int(len(data.gt_timestamps_us)),
-        "last_file_index": FILE_INDEX_STEP * (len(data.gt_timestamps_us) - 1),
+        "last_file_index": layout.file_index(len(data.gt_timestamps_us) - 1),
         "duration_s": round(duration_s, 6),
         "num_subframes": int(data.num_subframes),
         "largest_subframe_shift_px": round(float(data.largest_subframe_shift_px), 4),
@@ -379,9 +384,9 @@ def read_meta(root: str | os.PathLike) -> SyntheticMeta:
         raise FileNotFoundError(f"{path}: not found (is {root} a synthetic data set?)")
     meta = yaml.safe_load(path.read_text())
     if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
-        raise ValueError(f"{path}: not an evstereo synthetic data set description")
+        raise MetaFormatError(f"{path}: not an evstereo synthetic data set description")
     if meta.get("format_version") != META_FORMAT_VERSION:
-        raise ValueError(
+        raise MetaFormatError(
             f"{path}: a synthetic data set of format version {meta.get('format_version')!r}, written by "
             f"evstereo {meta.get('evstereo_version')}; this version reads version {META_FORMAT_VERSION} "
             f"(scene families): generate it again"

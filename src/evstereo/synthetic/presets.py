@@ -1,7 +1,7 @@
 """Named configurations: ``tiny`` (unit tests), ``demo`` (the CPU demo), ``dsec`` (DSEC-sized benchmarks).
 
 ``dsec`` copies DSEC's rectified event cameras (480x640, f = 583.3 px, b = 0.6 m, so f b = 350 px m;
-``../shared/data/dsec_calibration/cam_to_cam.yaml``) and disparities up to 100 px. ``demo`` and
+the ``cam_to_cam.yaml`` of a DSEC sequence's calibration) and disparities up to 100 px. ``demo`` and
 ``tiny`` scale the image down (f with the width, b kept), and with it every pixel quantity
 (disparities, texture scales, object speeds); distances in metres stay. ``demo`` and ``dsec`` mix
 the four scene families equally with the ``realistic`` sensor; ``tiny`` has two ``planes`` and one
@@ -11,8 +11,7 @@ in seconds.
 
 from __future__ import annotations
 
-import copy
-
+from evstereo.data.layout import SENSOR_SIZE
 from evstereo.synthetic.config import (
     AppearanceConfig,
     DatasetConfig,
@@ -28,7 +27,7 @@ from evstereo.synthetic.config import (
 
 DSEC_FOCAL_PX = 583.3
 DSEC_BASELINE_M = 0.6
-DSEC_WIDTH, DSEC_HEIGHT = 640, 480
+DSEC_HEIGHT, DSEC_WIDTH = SENSOR_SIZE
 
 
 def _rig(width: int, height: int) -> RigConfig:
@@ -96,7 +95,8 @@ PRESET_NAMES = tuple(_PRESETS)
 
 
 def get_preset(name: str) -> SynthConfig:
-    """A fresh copy of preset ``name`` (one of :data:`PRESET_NAMES`)."""
+    """The preset ``name`` (one of :data:`PRESET_NAMES`); frozen, so change it with :func:`dataclasses.replace`
+    or :func:`~evstereo.config.apply_overrides`."""
     if name not in _PRESETS:
         raise SynthConfigError(f"unknown synthetic preset {name!r}; known presets: {', '.join(PRESET_NAMES)}")
-    return copy.deepcopy(_PRESETS[name])
+    return _PRESETS[name]
