@@ -42,13 +42,12 @@ import numpy as np
 import torch
 
 from common import export_revision, machine_description
-from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
 from evstereo.events import mes_and_motion
 from evstereo.inference.allocator import keep_freed_memory
-from evstereo.inference.predict import predict_recording, write_frame
-from evstereo.inference.predictor import PRECISIONS, frame_disparity, load_for_prediction
+from evstereo.inference.predict import PredictOptions, predict_recording, write_frame
+from evstereo.inference.predictor import PRECISIONS, Predictor, PredictorOptions, frame_disparity
 from evstereo.models.pretrained import shipped_names, shipped_path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -69,9 +68,12 @@ def stage_times(
     checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
 ) -> tuple[dict[str, list[float]], list[np.ndarray]]:
     """Seconds per stage and frame (both cameras; the first frame, the warm-up, dropped) and the disparities."""
-    model, config, rep = load_for_prediction(checkpoint, "cpu", precision=precision, compiled=compiled)
-    calibration = StereoCalibration.from_dsec_yaml(CALIBRATION)
-    source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS, calibration)
+    options = PredictorOptions(
+        checkpoint, rectify_maps=MAPS, calibration=CALIBRATION, precision=precision, compiled=compiled
+    )
+    predictor = Predictor(options)
+    model, rep, calibration = predictor.model, predictor.representation, predictor.calibration
+    source = predictor.open_recording(RECORDING, RECORDING)
     times: dict[str, list[float]] = defaultdict(lambda: [0.0] * len(timestamps))
     disparities = []
     index = 0
@@ -109,24 +111,24 @@ def stage_times(
             disparity = timed("network", frame_disparity, model, batch, "benchmark")
             disparities.append(disparity)
             depth = timed("depth", calibration.depth_from_disparity, disparity)
-            timed(
-                "write PNGs + depth", write_frame, folder, index, disparity, depth, config.model.max_disparity
-            )
+            timed("write PNGs + depth", write_frame, folder, index, disparity, depth, predictor.max_disparity)
     source.close()
     return {stage: values[1:] for stage, values in times.items()}, disparities
 
 
 def end_to_end(checkpoint: str, timestamps: list[int], precision: str, folder: Path) -> tuple[float, float]:
     """(seconds per frame of ``predict_recording`` over ``timestamps[1:]``, its one-off start-up)."""
-    kwargs = dict(rectify_maps=MAPS, calibration_path=CALIBRATION, precision=precision, force=True)
-    predict_recording(
-        checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs
-    )  # warm-up
+    predictor = PredictorOptions(checkpoint, rectify_maps=MAPS, calibration=CALIBRATION, precision=precision)
+
+    def predict(times: list[int]) -> None:
+        predict_recording(PredictOptions(predictor, RECORDING, RECORDING, folder, tuple(times), force=True))
+
+    predict(timestamps[:1])  # warm-up
     start = time.perf_counter()
-    predict_recording(checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps[:1], **kwargs)
+    predict(timestamps[:1])
     one_frame = time.perf_counter() - start
     start = time.perf_counter()
-    predict_recording(checkpoint, RECORDING, RECORDING, folder, timestamps=timestamps, **kwargs)
+    predict(timestamps)
     all_frames = time.perf_counter() - start
     per_frame = (all_frames - one_frame) / (len(timestamps) - 1)
     return per_frame, one_frame - per_frame
@@ -146,14 +148,24 @@ from evstereo.inference.predict import predict_recording
 checkpoint, threads, timestamps, recording, maps, calibration = sys.argv[1:7]
 torch.set_num_threads(int(threads))
 timestamps = json.loads(timestamps)
-kwargs = dict(rectify_maps=tuple(json.loads(maps)), calibration_path=calibration, force=True)
+maps = tuple(json.loads(maps))
+try:  # a revision with the Predictor's options
+    from evstereo.inference.predict import PredictOptions
+    from evstereo.inference.predictor import PredictorOptions
+    options = PredictorOptions(checkpoint, rectify_maps=maps, calibration=calibration)
+    def predict(out, times):
+        predict_recording(PredictOptions(options, recording, recording, out, tuple(times), force=True))
+except ImportError:  # an earlier one: predict_recording's parameters
+    def predict(out, times):
+        predict_recording(checkpoint, recording, recording, out, timestamps=times, rectify_maps=maps,
+                          calibration_path=calibration, force=True)
 with tempfile.TemporaryDirectory() as out:
-    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps[:1], **kwargs)  # compile
+    predict(out, timestamps[:1])  # compile
     start = time.perf_counter()
-    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps[:1], **kwargs)
+    predict(out, timestamps[:1])
     one = time.perf_counter() - start
     start = time.perf_counter()
-    predict_recording(checkpoint, recording, recording, out, timestamps=timestamps, **kwargs)
+    predict(out, timestamps)
     print((time.perf_counter() - start - one) / (len(timestamps) - 1))
 """
 

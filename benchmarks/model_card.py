@@ -26,10 +26,9 @@ import torch
 from common import machine_description
 from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
 from evstereo.data import DsecStereo
-from evstereo.data.source import StereoEventSource
 from evstereo.data.splits import split_families
 from evstereo.experiment.loading import load_trained_model
-from evstereo.inference.predictor import frame_disparity, load_for_prediction
+from evstereo.inference.predictor import Predictor, PredictorOptions
 from evstereo.synthetic.config import FAMILIES
 
 METHODS = {
@@ -75,18 +74,19 @@ def identical_views(checkpoint: str, frames: int = 8) -> dict | None:
     """The model's disparity on the real recording given as both cameras (true disparity: 0)."""
     if not REAL_RECORDING.is_file():
         return None
-    model, _, rep = load_for_prediction(checkpoint)
-    source = StereoEventSource.from_files(REAL_RECORDING, REAL_RECORDING)
+    predictor = Predictor(PredictorOptions(checkpoint))
+    rep = predictor.representation
+    source = predictor.open_recording(REAL_RECORDING, REAL_RECORDING)
     first, last = source.common_range
     values, with_events = [], []
     with torch.no_grad():
         for k in range(frames):
             timestamp = first + (last - first) * (k + 1) // frames
             if source.window_inside(timestamp, rep):
-                batch = source.network_input(timestamp, rep)
-                disparity = frame_disparity(model, batch, "real")
+                disparity = predictor.predict(source, timestamp, "real").disparity
                 values.append(disparity.ravel())
-                with_events.append(disparity[(batch["left_mes"][0] != 0).any(dim=0).numpy()])
+                left_mes = source.network_input(timestamp, rep)["left_mes"]
+                with_events.append(disparity[(left_mes[0] != 0).any(dim=0).numpy()])
     source.close()
     if not values:
         return None

@@ -24,8 +24,8 @@ from evstereo.events import (
     rectify_events,
     write_rectify_map,
 )
-from evstereo.inference.predict import predict_recording
-from evstereo.inference.predictor import load_for_prediction
+from evstereo.inference.predict import PredictOptions, predict_recording
+from evstereo.inference.predictor import Predictor, PredictorOptions
 from test_data_helpers import HEIGHT, SHIFTED_MAP_SEQUENCE, TRAIN, WIDTH, build_tree
 
 SEQUENCE = TRAIN[2]  # rectified below with a map that moves, scales and drops events
@@ -116,12 +116,12 @@ def test_predict_writes_what_the_previous_implementation_computed(
     tree, untrained_checkpoint, tmp_path, changes
 ):
     left_path, right_path = event_files(tree)
-    model, _, rep = load_for_prediction(untrained_checkpoint, representation=changes)  # what predict runs
+    options = PredictorOptions(untrained_checkpoint, representation=changes)
+    predictor = Predictor(options)  # what predict runs
+    model, rep = predictor.model, predictor.representation
     timestamps = [1_000_250_000, 1_000_431_000, 1_000_699_999]
     out = tmp_path / "pred"
-    summary = predict_recording(
-        untrained_checkpoint, left_path, right_path, out, timestamps=timestamps, representation=changes
-    )
+    summary = predict_recording(PredictOptions(options, left_path, right_path, out, timestamps=timestamps))
     assert summary.frames == len(timestamps)
     for index, timestamp in enumerate(timestamps):
         with torch.no_grad():

@@ -18,6 +18,7 @@ import torch
 
 from evstereo.cli import main
 from evstereo.disparity_io import read_disparity_png
+from evstereo.events import read_events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference import onnx_export
 from evstereo.inference.onnx_export import TOLERANCE_PX, verification_input
@@ -25,6 +26,7 @@ from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.models import create_model, random_batch
 from evstereo.models.ops import export_mode, ms_deform_attn
 from evstereo.models.ops.export import exporting
+from test_prophesee import encode_evt2
 
 MISSING = [m for m in ("onnx", "onnxscript", "onnxruntime") if importlib.util.find_spec(m) is None]
 needs_onnx = pytest.mark.skipif(
@@ -156,6 +158,33 @@ def test_predict_through_onnxruntime_writes_the_pngs_of_the_pytorch_model(
     assert (tmp_path / "onnx" / "timestamps.csv").read_text() == (
         tmp_path / "torch" / "timestamps.csv"
     ).read_text()
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_follow_runs_the_onnx_model_as_predict_does(exported, untrained_checkpoint, tiny_tree, tmp_path):
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
+    raws = [tmp_path / f"{side}.raw" for side in ("left", "right")]
+    for side, raw in zip(("left", "right"), raws):
+        events = read_events(sequence / "events" / side / "events.h5", 48, 64)
+        raw.write_bytes(encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n"))
+    common = [
+        "predict",
+        str(untrained_checkpoint),
+        *map(str, raws),
+        "--rate",
+        "20",
+        "--onnx",
+        str(exported[0]),
+    ]
+    assert main([*common, "--out", str(tmp_path / "predict")]) == 0
+    assert main([*common, "--out", str(tmp_path / "follow"), "--follow", "--follow-idle", "0.3"]) == 0
+    written = {
+        p.relative_to(tmp_path / "predict"): p for p in (tmp_path / "predict").rglob("*") if p.is_file()
+    }
+    assert len(written) > 10
+    for name, path in written.items():
+        assert (tmp_path / "follow" / name).read_bytes() == path.read_bytes(), name
 
 
 @pytest.mark.parametrize(

@@ -6,13 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from evstereo.stream import StereoStream
 
 from conftest import random_events
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import Events, EventsError, read_events
 from evstereo.experiment.loading import load_trained_model
-from evstereo.inference.predict import predict_recording
+from evstereo.inference.predict import PredictOptions, predict_recording
+from evstereo.inference.predictor import PredictorOptions
+from evstereo.stream import StereoStream
 
 HEIGHT, WIDTH = 48, 64
 SEQUENCE = "synth_planes_test_00"
@@ -67,10 +68,8 @@ def live_feed(left: list[Events], right: list[Events], right_lag_us: int) -> lis
 def test_a_live_feed_gives_the_frames_predict_gives(untrained_checkpoint, tiny_tree, tmp_path, window):
     event_paths, map_paths, calibration = sequence_files(tiny_tree)
     out = tmp_path / "pred"
-    predict_recording(
-        untrained_checkpoint, *event_paths, out, rate_hz=RATE_HZ, calibration_path=calibration,
-        representation=WINDOWS[window],
-    )  # fmt: skip
+    options = PredictorOptions(untrained_checkpoint, representation=WINDOWS[window], calibration=calibration)
+    predict_recording(PredictOptions(options, *event_paths, out, rate_hz=RATE_HZ))
     rows = (out / "timestamps.csv").read_text().splitlines()[1:]
     expected_times = [int(row.split(",")[1]) for row in rows]
     stream = StereoStream.from_checkpoint(

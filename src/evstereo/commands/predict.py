@@ -6,13 +6,15 @@ import argparse
 from pathlib import Path
 
 import torch
+import yaml
 
-from evstereo.commands import CommandError
+from evstereo.commands import CommandError, add_override_option
+from evstereo.config import ConfigError
 from evstereo.inference.allocator import keep_freed_memory
-from evstereo.inference.follow import follow_recording
+from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
-from evstereo.inference.predict import predict_recording
-from evstereo.inference.predictor import PRECISIONS
+from evstereo.inference.predict import PredictOptions, predict_recording
+from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"
@@ -37,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     when.add_argument("--timestamps", type=int, nargs="+", metavar="US", help="predict at these times (µs)")
     when.add_argument("--timestamps-file", type=Path, help="a text file with one timestamp (µs) per line")
     when.add_argument(
-        "--rate", type=float, default=10.0, help="frames per second over the recording (default 10)"
+        "--rate",
+        type=float,
+        default=DEFAULT_RATE_HZ,
+        help=f"frames per second over the recording (default {DEFAULT_RATE_HZ:g})",
     )
     parser.add_argument(
         "--rectify-maps", nargs=2, metavar=("LEFT_MAP", "RIGHT_MAP"), help="DSEC rectify_map.h5 files"
@@ -45,11 +50,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--calibration", help="DSEC cam_to_cam.yaml: depth in metres (and rectification maps)"
     )
-    parser.add_argument(
-        "--window", choices=("count", "time"), help="event window (default: the checkpoint's)"
+    add_override_option(
+        parser,
+        "change the checkpoint's event representation, e.g. --set data.representation.window=time "
+        "--set data.representation.window_us=50000 (repeatable; keys under data.representation)",
     )
-    parser.add_argument("--num-events", type=int, help="events per window for --window count")
-    parser.add_argument("--window-us", type=int, help="window length for --window time")
+    parser.add_argument(
+        "--window", choices=("count", "time"), help="shorthand for --set data.representation.window=..."
+    )
+    parser.add_argument("--num-events", type=int, help="shorthand for --set data.representation.num_events=N")
+    parser.add_argument("--window-us", type=int, help="shorthand for --set data.representation.window_us=US")
     parser.add_argument(
         "--sensor-size", type=int, nargs=2, metavar=("HEIGHT", "WIDTH"), help="when files lack it"
     )
@@ -112,6 +122,67 @@ def read_timestamps_file(path: Path) -> list[int]:
     return timestamps
 
 
+#: The config section ``predict --set`` may change: the checkpoint's event representation.
+REPRESENTATION_KEYS = "data.representation."
+#: The fields of ``--set data.representation.*`` that have a shorthand flag (``--num-events`` ...).
+REPRESENTATION_SHORTHANDS = ("window", "num_events", "window_us")
+
+
+def representation_changes(args: argparse.Namespace) -> dict:
+    """The changes to the checkpoint's representation that ``--set data.representation.KEY=VALUE``
+    (values read as YAML) and its shorthands (``--window``, ``--num-events``, ``--window-us``) ask for.
+
+    Raises:
+        ConfigError: an item that is not ``KEY=VALUE``, a key outside ``data.representation``, a
+            value that is not YAML, or a key given twice with different values.
+    """
+    changes: dict = {}
+
+    def change(key: str, value, given: str) -> None:
+        if key in changes and changes[key] != value:
+            raise ConfigError(
+                f"{given}: {REPRESENTATION_KEYS}{key} is given twice, as {changes[key]!r} and {value!r}"
+            )
+        changes[key] = value
+
+    for key in REPRESENTATION_SHORTHANDS:
+        value = getattr(args, key)
+        if value is not None:
+            change(key, value, f"--{key.replace('_', '-')} {value}")
+    for item in args.overrides:
+        key, equals, raw = item.partition("=")
+        key = key.strip()
+        if not equals:
+            raise ConfigError(f"--set {item!r} must look like key=value")
+        if not key.startswith(REPRESENTATION_KEYS) or key == REPRESENTATION_KEYS:
+            raise ConfigError(
+                f"--set {item!r}: predict changes only the checkpoint's event representation, "
+                f"keys {REPRESENTATION_KEYS}* (e.g. {REPRESENTATION_KEYS}num_events=100000)"
+            )
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {item!r}: the value is not YAML ({exc})") from exc
+        change(key[len(REPRESENTATION_KEYS) :], value, f"--set {item}")
+    return changes
+
+
+def predictor_options(args: argparse.Namespace) -> PredictorOptions:
+    """The options of the Predictor the arguments ask for."""
+    return PredictorOptions(
+        checkpoint=args.checkpoint,
+        representation=representation_changes(args),
+        rectify_maps=args.rectify_maps,
+        calibration=args.calibration,
+        sensor_size=args.sensor_size,
+        device=args.device,
+        precision=args.precision,
+        compiled=args.compile,
+        inference=args.inference,
+        onnx_model=args.onnx,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
         if args.threads < 1:
@@ -121,42 +192,24 @@ def run(args: argparse.Namespace) -> int:
     timestamps = args.timestamps
     if args.timestamps_file is not None:
         timestamps = read_timestamps_file(args.timestamps_file)
-    representation = {
-        key: value
-        for key, value in (
-            ("window", args.window),
-            ("num_events", args.num_events),
-            ("window_us", args.window_us),
-        )
-        if value is not None
-    }
-    sensor_size = tuple(args.sensor_size) if args.sensor_size else None
-    recording = (args.checkpoint, args.left, args.right, args.out)
-    options = dict(
-        rate_hz=args.rate,
-        rectify_maps=args.rectify_maps,
-        calibration_path=args.calibration,
-        representation=representation,
-        device=args.device,
-        inference=args.inference,
-        sensor_size=sensor_size,
-        max_frames=args.max_frames,
-        precision=args.precision,
-        compiled=args.compile,
-    )
-    if args.follow:
-        if timestamps is not None or args.force:
-            raise ValueError("--follow predicts at --rate into an empty --out: no --timestamps or --force")
-        if args.onnx is not None:
-            raise ValueError("--follow runs the PyTorch model: no --onnx")
-        summary = follow_recording(*recording, **options, idle_s=args.follow_idle)
-    else:
-        try:
-            summary = predict_recording(
-                *recording, **options, timestamps=timestamps, force=args.force, onnx_model=args.onnx
+    recording = (args.left, args.right, args.out)
+    try:
+        if args.follow:
+            if timestamps is not None or args.force:
+                raise ValueError(
+                    "--follow predicts at --rate into an empty --out: no --timestamps or --force"
+                )
+            options = FollowOptions(
+                predictor_options(args), *recording, args.rate, args.max_frames, idle_s=args.follow_idle
             )
-        except MissingOnnxError as exc:
-            raise CommandError(str(exc)) from exc
+            summary = follow_recording(options)
+        else:
+            options = PredictOptions(
+                predictor_options(args), *recording, timestamps, args.rate, args.max_frames, args.force
+            )
+            summary = predict_recording(options)
+    except MissingOnnxError as exc:
+        raise CommandError(str(exc)) from exc
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
     return 0

@@ -125,8 +125,7 @@ class StereoEventSource:
         if paths[0].suffix.lower() != paths[1].suffix.lower():
             raise ValueError(f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}")
         maps, how = choose_rectification(paths, rectify_maps, calibration)
-        if sensor_size is None and maps is not None:
-            sensor_size = maps[0].shape[:2]
+        sensor_size = sensor_size_of(sensor_size, maps)
         height, width = sensor_size if sensor_size is not None else (None, None)
         left, right = (open_event_source(path, height, width) for path in paths)
         lookups = (None, None) if maps is None else tuple(RectifyLookup(m) for m in maps)
@@ -251,3 +250,13 @@ def rectification_from_calibration(
         rectify_map_from_calibration(calibration.right),
     )
     return maps, f"maps computed from {calibration.source}"
+
+
+def sensor_size_of(
+    sensor_size: tuple[int, int] | None, maps: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[int, int] | None:
+    """The raw sensors' (H, W): ``sensor_size`` when given, else the rectify maps' (H, W, 2) size,
+    else None (the event files say it)."""
+    if sensor_size is not None:
+        return tuple(sensor_size)
+    return None if maps is None else tuple(int(n) for n in maps[0].shape[:2])

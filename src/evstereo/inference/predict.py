@@ -33,13 +33,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from evstereo.calibration import StereoCalibration
+from evstereo.config import ConfigError
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
-from evstereo.experiment.device import resolve_device
-from evstereo.inference.onnx_runtime import OnnxDisparityModel
-from evstereo.inference.predictor import frame_disparity, load_for_prediction
+from evstereo.inference.predictor import (
+    DEFAULT_RATE_HZ,
+    Predictor,
+    PredictorOptions,
+    rate_frame_time,
+    rate_frames_until,
+)
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
@@ -58,7 +62,7 @@ class PredictionSummary:
 
 def frame_timestamps(
     source: StereoEventSource,
-    timestamps: list[int] | None,
+    timestamps: tuple[int, ...] | list[int] | None,
     rate_hz: float | None,
     rep: RepresentationConfig | None = None,
 ) -> list[int]:
@@ -88,29 +92,45 @@ def frame_timestamps(
     return times
 
 
-def rate_frames_until(first_us: int, last_us: int, rate_hz: float) -> int:
-    """How many frames of the ``rate_hz`` grid after ``first_us`` are due by ``last_us``: frame
-    ``k = 1, 2, ...`` lies at ``first_us + k / rate_hz`` s, and is due once that is ``<= last_us``."""
-    return int((last_us - first_us) // (1e6 / rate_hz))
-
-
-def rate_frame_time(first_us: int, rate_hz: float, number: int) -> int:
-    """The timestamp (µs, rounded) of frame ``number`` (1, 2, ...) of the ``rate_hz`` grid after ``first_us``."""
-    return int(round(first_us + (1e6 / rate_hz) * number))
-
-
-def check_prediction_arguments(
-    rate_hz: float | None, sensor_size: tuple[int, int] | None, max_frames: int | None
-) -> None:
-    """Raise ValueError naming the first impossible value (before any file is read)."""
+def check_rate_and_frames(rate_hz: float | None, max_frames: int | None) -> None:
+    """Raise ConfigError naming the first impossible value (before any file is read); ``rate_hz``
+    None: frames at given timestamps."""
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"--rate must be a positive, finite number of frames per second, got {rate_hz}")
-    if sensor_size is not None and min(sensor_size) < 1:
-        raise ValueError(
-            f"--sensor-size must be two positive numbers (height width), got {sensor_size[0]} {sensor_size[1]}"
-        )
+        raise ConfigError(f"--rate must be a positive, finite number of frames per second, got {rate_hz}")
     if max_frames is not None and max_frames < 1:
-        raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
+        raise ConfigError(f"--max-frames must be >= 1, got {max_frames}")
+
+
+@dataclass(frozen=True)
+class PredictOptions:
+    """What :func:`predict_recording` does.
+
+    Attributes:
+        predictor: the model and how it runs (:class:`~evstereo.inference.predictor.PredictorOptions`).
+        left, right: the two cameras' event files, of one kind.
+        out_dir: the output folder.
+        timestamps: predict at these times (µs); default: at ``rate_hz``.
+        rate_hz: frames per second over the recording, when no timestamps are given.
+        max_frames: predict at most this many frames.
+        force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
+
+    Raises:
+        ConfigError: a rate that is not positive and finite (without timestamps), or ``max_frames < 1``.
+    """
+
+    predictor: PredictorOptions
+    left: str | os.PathLike
+    right: str | os.PathLike
+    out_dir: str | os.PathLike
+    timestamps: tuple[int, ...] | None = None
+    rate_hz: float = DEFAULT_RATE_HZ
+    max_frames: int | None = None
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if self.timestamps is not None:
+            object.__setattr__(self, "timestamps", tuple(self.timestamps))
+        check_rate_and_frames(None if self.timestamps else self.rate_hz, self.max_frames)
 
 
 def write_frame(
@@ -137,57 +157,14 @@ def write_timestamps(folder: Path, timestamps: list[int]) -> None:
     atomic_write_text(folder / "timestamps.csv", "# index, timestamp_us\n" + rows)
 
 
-def predict_recording(
-    checkpoint: str | os.PathLike,
-    left_path: str | os.PathLike,
-    right_path: str | os.PathLike,
-    out_dir: str | os.PathLike,
-    timestamps: list[int] | None = None,
-    rate_hz: float | None = 10.0,
-    rectify_maps: tuple[str, str] | None = None,
-    calibration_path: str | os.PathLike | None = None,
-    representation: dict | None = None,
-    device: str = "cpu",
-    inference: str | None = None,
-    sensor_size: tuple[int, int] | None = None,
-    max_frames: int | None = None,
-    force: bool = False,
-    onnx_model: str | os.PathLike | None = None,
-    precision: str = "fp32",
-    compiled: bool = False,
-) -> PredictionSummary:
-    """Predict disparity maps for a stereo recording and write them to ``out_dir`` (see the module doc).
-
-    Args:
-        representation: changes to the checkpoint's representation config, e.g.
-            ``{"window": "time", "window_us": 50000}`` or ``{"num_events": 100000}``.
-        sensor_size: (height, width) of the sensors when the files do not say it.
-        max_frames: predict at most this many frames.
-        force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
-        onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the
-            network runs in onnxruntime on the CPU (the checkpoint still gives the representation).
-        precision: ``"fp32"`` or ``"bf16"`` (autocast; :data:`~evstereo.inference.predictor.PRECISIONS`).
-        compiled: run the network through ``torch.compile`` (the first frame then takes minutes).
-    """
-    check_prediction_arguments(None if timestamps else rate_hz, sensor_size, max_frames)
-    if onnx_model is not None and (
-        device != "cpu" or inference is not None or precision != "fp32" or compiled
-    ):
-        raise ValueError(
-            "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
-            "no --device, --inference, --precision or --compile"
-        )
-    torch_device = resolve_device(device)
-    output = OutputFolder(out_dir, PREDICT_OUTPUTS, force, "evstereo predict")
-    model, config, rep = load_for_prediction(
-        checkpoint, torch_device, inference, representation, precision, compiled
-    )
-    if onnx_model is not None:
-        model = OnnxDisparityModel(onnx_model)
-    calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
-    source = StereoEventSource.from_files(left_path, right_path, rectify_maps, calibration, sensor_size)
+def predict_recording(options: PredictOptions) -> PredictionSummary:
+    """Predict disparity maps for a stereo recording and write them to ``options.out_dir`` (see the module doc)."""
+    output = OutputFolder(options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict")
+    predictor = Predictor(options.predictor)
+    source = predictor.open_recording(options.left, options.right)
     try:
-        times = frame_timestamps(source, timestamps, rate_hz, rep)[:max_frames]
+        times = frame_timestamps(source, options.timestamps, options.rate_hz, predictor.representation)
+        times = times[: options.max_frames]
         if not times:
             raise ValueError(f"no frame to predict in the shared time range {source.common_range} us")
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
@@ -197,16 +174,22 @@ def predict_recording(
         with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer:
             writing = None
             for index, timestamp in enumerate(times):
-                batch = source.network_input(timestamp, rep, torch_device)
-                disparity = frame_disparity(model, batch, f"{checkpoint}: frame {index} ({timestamp} us)")
-                depth = None if calibration is None else calibration.depth_from_disparity(disparity)
+                frame = f"{options.predictor.checkpoint}: frame {index} ({timestamp} us)"
+                prediction = predictor.predict(source, timestamp, frame)
                 if writing is not None:
                     writing.result()
                 writing = writer.submit(
-                    write_frame, staging, index, disparity, depth, config.model.max_disparity
+                    write_frame,
+                    staging,
+                    index,
+                    prediction.disparity,
+                    prediction.depth,
+                    predictor.max_disparity,
                 )
             writing.result()
             write_timestamps(staging, times)
     finally:
         source.close()
-    return PredictionSummary(output.target, len(times), source.rectification, calibration is not None)
+    return PredictionSummary(
+        output.target, len(times), source.rectification, predictor.calibration is not None
+    )

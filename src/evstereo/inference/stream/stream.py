@@ -23,11 +23,16 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import CAMERAS
-from evstereo.data.source import StereoEventSource, rectification_from_calibration
-from evstereo.events import InMemoryEventSource, identity_rectify_map, load_rectify_map
-from evstereo.experiment.device import resolve_device
-from evstereo.inference.predict import rate_frame_time, rate_frames_until
-from evstereo.inference.predictor import frame_disparity, load_for_prediction
+from evstereo.data.source import StereoEventSource
+from evstereo.events import InMemoryEventSource, identity_rectify_map
+from evstereo.inference.predictor import (
+    DEFAULT_RATE_HZ,
+    Predictor,
+    PredictorOptions,
+    Rectification,
+    rate_frame_time,
+    rate_frames_until,
+)
 from evstereo.inference.stream.buffer import CameraBuffer
 from evstereo.inference.stream.packets import packet_events
 
@@ -53,7 +58,8 @@ class StereoStream:
     """Frames from live left and right event packets (see the module doc).
 
     Args:
-        model: a trained model; it is put in eval mode.
+        model: a trained model; it is put in eval mode and run as it is
+            (:meth:`~evstereo.inference.predictor.Predictor.from_model`).
         representation: the event windows and their representation (the checkpoint's).
         rate_hz: frames per second.
         sensor_size: (height, width) of the raw sensors; default: the rectify maps' size.
@@ -62,7 +68,11 @@ class StereoStream:
         calibration: gives depth (and the rectification when no maps are given).
         device: where the model runs.
 
+    :meth:`from_checkpoint` loads a checkpoint as ``predict`` does; :meth:`from_predictor` runs a
+    :class:`~evstereo.inference.predictor.Predictor` already built.
+
     Attributes:
+        predictor: what computes each frame.
         height, width: the rectified frame size (H x W) of the disparity and depth maps.
         representation, rate_hz, calibration, device: as given.
         rectification: where the rectification came from, in words.
@@ -81,77 +91,75 @@ class StereoStream:
         model: torch.nn.Module,
         representation: RepresentationConfig,
         *,
-        rate_hz: float,
+        rate_hz: float = DEFAULT_RATE_HZ,
         sensor_size: tuple[int, int] | None = None,
         rectify_maps: tuple[np.ndarray, np.ndarray] | None = None,
         calibration: StereoCalibration | None = None,
         device: torch.device | str = "cpu",
     ):
+        predictor = Predictor.from_model(model, representation, calibration=calibration, device=device)
+        self._start(
+            predictor, rate_hz, Rectification.given_or_calibrated(rectify_maps, calibration, sensor_size)
+        )
+
+    @classmethod
+    def from_predictor(
+        cls,
+        predictor: Predictor,
+        *,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        rectification: Rectification | None = None,
+    ) -> StereoStream:
+        """A stream of ``predictor``'s frames, rectified as ``rectification`` says (default: as
+        :meth:`Predictor.rectification` says)."""
+        stream = cls.__new__(cls)
+        stream._start(predictor, rate_hz, rectification or predictor.rectification())
+        return stream
+
+    @classmethod
+    def from_checkpoint(
+        cls, checkpoint: str | os.PathLike, *, rate_hz: float = DEFAULT_RATE_HZ, **options
+    ) -> StereoStream:
+        """A stream of a checkpoint written by ``evstereo train`` (or a shipped model's name), set up like ``predict``.
+
+        Args:
+            options: those of :class:`~evstereo.inference.predictor.PredictorOptions`:
+                ``rectify_maps`` (the two cameras' ``rectify_map.h5`` files), ``calibration`` (a DSEC
+                ``cam_to_cam.yaml``), ``sensor_size``, ``representation`` (changes to the
+                checkpoint's representation config, e.g. ``{"window": "time", "window_us": 50000}``),
+                ``device``, ``inference`` (``"soft"``, ``"local"`` or ``"wta"``), ``precision``,
+                ``compiled``, ``onnx_model``.
+        """
+        return cls.from_predictor(Predictor(PredictorOptions(checkpoint, **options)), rate_hz=rate_hz)
+
+    def _start(self, predictor: Predictor, rate_hz: float, rectification: Rectification) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be a positive, finite number of frames per second, got {rate_hz}")
-        self.rectification = "given rectify maps"
-        if rectify_maps is None:
-            rectify_maps, self.rectification = rectification_from_calibration(calibration)
-        if sensor_size is None:
-            if rectify_maps is None:
-                raise ValueError(
-                    "a stream needs the sensor size (height, width) when no rectify maps are given"
-                )
-            sensor_size = rectify_maps[0].shape[:2]
-        height, width = (int(n) for n in sensor_size)
-        maps = rectify_maps or (identity_rectify_map(height, width),) * 2
+        if rectification.sensor_size is None:
+            raise ValueError("a stream needs the sensor size (height, width) when no rectify maps are given")
+        height, width = (int(n) for n in rectification.sensor_size)
+        maps = rectification.maps or (identity_rectify_map(height, width),) * 2
         self._lookups = {camera: RectifyLookup(m) for camera, m in zip(CAMERAS, maps)}
-        self.model = model.eval()
-        self.representation = representation
+        self.predictor = predictor
+        self.rectification = rectification.description
         self.rate_hz = float(rate_hz)
-        self.calibration = calibration
-        self.device = torch.device(device)
         self._buffers = {camera: CameraBuffer(f"{camera} camera", height, width) for camera in CAMERAS}
         self._next_number = 1
         self._frames_made = 0
         checked = self._stereo_source((0, 0))  # refuses a rectification that does not fit the sensor
         self.height, self.width = checked.height, checked.width
 
-    @classmethod
-    def from_checkpoint(
-        cls,
-        checkpoint: str | os.PathLike,
-        *,
-        rate_hz: float = 10.0,
-        sensor_size: tuple[int, int] | None = None,
-        rectify_maps: tuple[str | os.PathLike, str | os.PathLike] | None = None,
-        calibration: str | os.PathLike | None = None,
-        representation: dict | None = None,
-        device: str = "cpu",
-        inference: str | None = None,
-        precision: str = "fp32",
-        compiled: bool = False,
-    ) -> StereoStream:
-        """A stream of a checkpoint written by ``evstereo train`` (or a shipped model's name), set up like ``predict``.
+    @property
+    def representation(self) -> RepresentationConfig:
+        return self.predictor.representation
 
-        Args:
-            rectify_maps: the two cameras' ``rectify_map.h5`` files.
-            calibration: a DSEC ``cam_to_cam.yaml``.
-            representation: changes to the checkpoint's representation config, e.g.
-                ``{"window": "time", "window_us": 50000}``.
-            inference: ``"soft"``, ``"local"`` or ``"wta"``, to override how disparity is read.
-            precision, compiled: as for ``predict`` (:class:`~evstereo.inference.predictor.InferenceModel`).
-        """
-        torch_device = resolve_device(device)
-        model, _, rep = load_for_prediction(
-            checkpoint, torch_device, inference, representation, precision, compiled
-        )
-        maps = None if rectify_maps is None else tuple(load_rectify_map(path) for path in rectify_maps)
-        stereo_calibration = StereoCalibration.from_dsec_yaml(calibration) if calibration else None
-        return cls(
-            model,
-            rep,
-            rate_hz=rate_hz,
-            sensor_size=sensor_size,
-            rectify_maps=maps,
-            calibration=stereo_calibration,
-            device=torch_device,
-        )
+    @property
+    def calibration(self) -> StereoCalibration | None:
+        return self.predictor.calibration
+
+    @property
+    def device(self) -> torch.device:
+        return self.predictor.device
 
     def push_left(self, packet) -> list[StreamFrame]:
         """:meth:`push` a packet of the left camera."""
@@ -211,10 +219,9 @@ class StereoStream:
             timestamp = rate_frame_time(first, self.rate_hz, number)
             if not source.window_inside(timestamp, self.representation):
                 continue
-            batch = source.network_input(timestamp, self.representation, self.device)
-            disparity = frame_disparity(self.model, batch, f"stream frame at {timestamp} us")
-            depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
-            frames.append(StreamFrame(self._frames_made + len(frames), timestamp, disparity, depth))
+            prediction = self.predictor.predict(source, timestamp, f"stream frame at {timestamp} us")
+            index = self._frames_made + len(frames)
+            frames.append(StreamFrame(index, timestamp, prediction.disparity, prediction.depth))
         self._next_number = due + 1
         self._frames_made += len(frames)
         self._drop_unneeded(rate_frame_time(first, self.rate_hz, self._next_number))
