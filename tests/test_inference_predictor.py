@@ -36,6 +36,7 @@ def files_of(folder) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_predict_follow_and_the_stream_give_the_predictors_frames(untrained_checkpoint, tiny_tree, tmp_path):
     events, maps, calibration = sequence_files(tiny_tree)
     raws = [tmp_path / f"{camera}.raw" for camera in CAMERAS]
@@ -61,7 +62,7 @@ def test_predict_follow_and_the_stream_give_the_predictors_frames(untrained_chec
     assert files_of(tmp_path / "follow") == files_of(tmp_path / "predict")
 
     stream = StereoStream.from_predictor(predictor, rate_hz=RATE_HZ)
-    recorded = [read_events(path, 48, 64) for path in events]
+    recorded = [read_events(path) for path in raws]  # EVT 2.0 keeps 34 bits of the times
     cuts = [np.linspace(0, len(e), 13).astype(int) for e in recorded]
     frames = []
     for number in range(12):

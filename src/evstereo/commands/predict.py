@@ -162,7 +162,8 @@ def representation_changes(args: argparse.Namespace) -> dict:
         try:
             value = yaml.safe_load(raw) if raw.strip() else ""
         except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {item!r}: the value is not YAML ({exc})") from exc
+            problem = " ".join(str(exc).split())  # one line
+            raise ConfigError(f"--set {item!r}: the value is not YAML ({problem})") from exc
         change(key[len(REPRESENTATION_KEYS) :], value, f"--set {item}")
     return changes
 
