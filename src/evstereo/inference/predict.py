@@ -20,6 +20,10 @@ rate-spaced frames start once a whole window is recorded. Output::
 ``OUT`` must be empty or absent unless ``force``, which replaces those files only
 (:class:`~evstereo.output_folder.OutputFolder`); nothing is written unless every frame is predicted,
 and a model output that is NaN or infinite is an error, never an all-zero PNG.
+
+:func:`predict_recording` takes a :class:`PredictOptions`: the files, the frames and the
+:class:`~evstereo.inference.predictor.PredictorOptions` of the
+:class:`~evstereo.inference.predictor.Predictor` that computes each frame.
 """
 
 from __future__ import annotations
