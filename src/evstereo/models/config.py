@@ -47,6 +47,11 @@ class ModelConfig:
     the last refinement: ``bilinear`` (the paper's) or ``convex`` (RAFT's convex combination of the
     3x3 coarse neighbours, weights predicted from the 1/2 refinement's features; keeps depth edges
     as steps).
+
+    ``checkpoint_mga``: activation checkpointing of the MGA encoder layers in training: each layer
+    keeps only its input for backward and runs again there (about a third more MGA compute, a
+    fraction of its memory; the same gradients). Memory only: the weights do not change, so a
+    checkpoint trained either way loads into either. Off unless a GPU needs it (``evstereo plan``).
     """
 
     preset: str = "paper"
@@ -57,6 +62,7 @@ class ModelConfig:
     local_radius: int = DEFAULT_LOCAL_RADIUS
     inference: Literal["soft", "local", "wta"] | None = None
     upsampling: Literal["bilinear", "convex"] = "bilinear"
+    checkpoint_mga: bool = False
     max_disparity: int | None = None
     eaa_channels: int | None = None
     eaa_spade_hidden: int | None = None
@@ -90,6 +96,8 @@ class ModelConfig:
             or self.local_radius < 1
         ):
             raise ConfigError(f"local_radius: must be a positive integer, got {self.local_radius!r}")
+        if not isinstance(self.checkpoint_mga, bool):
+            raise ConfigError(f"checkpoint_mga: must be true or false, got {self.checkpoint_mga!r}")
         if self.feature_blocks is not None:
             self.feature_blocks = tuple(self.feature_blocks)
         _check(self)

@@ -94,6 +94,7 @@ class EVMGDispNet(nn.Module):
                 config.mga_points,
                 config.mga_ffn_channels,
                 config.mga_dropout,
+                checkpoint_layers=config.checkpoint_mga,
             )
             if config.use_mga
             else None

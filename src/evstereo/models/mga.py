@@ -7,15 +7,21 @@ Deformable DETR): post-norm, multi-scale deformable self-attention with ``P`` po
 head, then a two-layer FFN with a residual connection. The outputs of the last three levels (the
 ``F^m`` ones) replace the features; the first three are dropped. Because they are dropped, the last
 layer computes only the queries of the kept levels (every level is still read as a value).
+
+The constants of a level geometry (position embeddings, reference points, inverse level sizes) are
+built once per (sizes, device, dtype) and kept (:func:`level_constants`): a forward pass copies
+nothing from the host, so on a GPU it queues its kernels without waiting.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from torch.utils.checkpoint import checkpoint
 
 from evstereo.models.ops import ms_deform_attn
 
@@ -61,6 +67,23 @@ def reference_points(height: int, width: int, device=None, dtype=None) -> torch.
     return torch.stack(torch.meshgrid(x, y, indexing="xy"), dim=-1).reshape(height * width, 2)
 
 
+@functools.lru_cache(maxsize=32)
+def level_constants(
+    shapes: tuple[tuple[int, int], ...], channels: int, device: torch.device, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The sine position embeddings (S, channels), reference points (S, 2) and inverse sizes
+    (2, L) (``1 / W_l`` then ``1 / H_l``) of levels of ``shapes``, built on ``device`` and kept.
+
+    Built outside inference mode even when first asked for inside it, so that training can use
+    them later. Do not modify them in place: they are shared.
+    """
+    with torch.inference_mode(False), torch.no_grad():
+        positions = torch.cat([sine_position_embedding(h, w, channels, device, dtype) for h, w in shapes])
+        references = torch.cat([reference_points(h, w, device, dtype) for h, w in shapes])
+        inverse = torch.tensor([[1 / w for _, w in shapes], [1 / h for h, _ in shapes]], dtype=dtype)
+        return positions, references, inverse.to(device)
+
+
 class MultiScaleDeformableAttention(nn.Module):
     """Deformable DETR's attention: queries (B, Q, C), their reference points (Q, 2), values (B, S, C).
 
@@ -103,10 +126,8 @@ class MultiScaleDeformableAttention(nn.Module):
         heads, levels, points = self.heads, self.levels, self.points
         value = self.value_proj(values).view(b, values.shape[1], heads, c // heads)
         offsets = self.sampling_offsets(queries).view(b, q, 2, heads * levels * points)
-        inverse_size = torch.tensor(
-            [[1 / w for _, w in spatial_shapes], [1 / h for h, _ in spatial_shapes]], device=queries.device
-        )
-        inverse_size = inverse_size.to(offsets.dtype).view(2, 1, levels, 1).expand(2, heads, levels, points)
+        inverse_size = level_constants(tuple(spatial_shapes), c, queries.device, offsets.dtype)[2]
+        inverse_size = inverse_size.view(2, 1, levels, 1).expand(2, heads, levels, points)
         locations = torch.addcmul(references.view(1, q, 2, 1), offsets, inverse_size.reshape(2, -1))
         locations = locations.view(b, q, 2, heads, levels, points).permute(0, 1, 3, 4, 5, 2)
         weights = self.attention_weights(queries).view(b, q, heads, levels * points)
@@ -144,14 +165,26 @@ class DeformableEncoderLayer(nn.Module):
 
 
 class MotionGuidedAttention(nn.Module):
-    """Three feature levels (B, C, H_l, W_l) and the motion map (B, 1, H, W) -> three levels, same shapes."""
+    """Three feature levels (B, C, H_l, W_l) and the motion map (B, 1, H, W) -> three levels, same shapes.
+
+    ``checkpoint_layers``: in training, each encoder layer keeps only its inputs for backward and
+    runs again there (``torch.utils.checkpoint``, non-reentrant, dropout masks replayed).
+    """
 
     NUM_SCALES = 3
 
     def __init__(
-        self, channels: int, layers: int, heads: int, points: int, ffn_channels: int, dropout: float
+        self,
+        channels: int,
+        layers: int,
+        heads: int,
+        points: int,
+        ffn_channels: int,
+        dropout: float,
+        checkpoint_layers: bool = False,
     ):
         super().__init__()
+        self.checkpoint_layers = checkpoint_layers
         levels = 2 * self.NUM_SCALES
         self.level_embedding = nn.Parameter(torch.empty(levels, channels))
         nn.init.normal_(self.level_embedding)
@@ -166,20 +199,24 @@ class MotionGuidedAttention(nn.Module):
         levels = features + masked
         shapes = [tuple(x.shape[-2:]) for x in levels]
         tokens = torch.cat([x.flatten(2).transpose(1, 2) for x in levels], dim=1)
-        dtype, device = tokens.dtype, tokens.device
+        sines, references, _ = level_constants(tuple(shapes), c, tokens.device, tokens.dtype)
+        sizes = [h * w for h, w in shapes]
         positions = torch.cat(
-            [
-                sine_position_embedding(h, w, c, device, dtype) + self.level_embedding[i]
-                for i, (h, w) in enumerate(shapes)
-            ]
+            [part + self.level_embedding[i] for i, part in enumerate(sines.split(sizes))]
         ).unsqueeze(0)
-        references = torch.cat([reference_points(h, w, device, dtype) for h, w in shapes])
 
         for layer in self.layers[:-1]:
-            tokens = layer(tokens, positions, references, tokens, shapes)
-        kept = slice(sum(h * w for h, w in shapes[: self.NUM_SCALES]), tokens.shape[1])
-        kept_tokens = self.layers[-1](tokens[:, kept], positions[:, kept], references[kept], tokens, shapes)
+            tokens = self._run(layer, tokens, positions, references, tokens, shapes)
+        kept = slice(sum(sizes[: self.NUM_SCALES]), tokens.shape[1])
+        kept_tokens = self._run(
+            self.layers[-1], tokens[:, kept], positions[:, kept], references[kept], tokens, shapes
+        )
 
         kept_shapes = shapes[self.NUM_SCALES :]
         parts = kept_tokens.split([h * w for h, w in kept_shapes], dim=1)
         return [part.transpose(1, 2).reshape(b, c, h, w) for part, (h, w) in zip(parts, kept_shapes)]
+
+    def _run(self, layer, queries, positions, references, values, shapes) -> torch.Tensor:
+        if self.checkpoint_layers and self.training and torch.is_grad_enabled():
+            return checkpoint(layer, queries, positions, references, values, shapes, use_reentrant=False)
+        return layer(queries, positions, references, values, shapes)

@@ -22,6 +22,7 @@ those of the attention weights. Nothing per-sample is kept between the two passe
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -33,11 +34,26 @@ from evstereo.models.ops.compiled import kernels_apply
 from evstereo.models.ops.export import exporting
 from evstereo.models.ops.ms_deform_attn_gather import ms_deform_attn_gather
 
-#: Queries handled at once: keeps the per-chunk index and weight tensors (``chunk * M * L * P * 4``
-#: entries) within the CPU caches without too many calls.
+#: Queries handled at once on the CPU: keeps the per-chunk index and weight tensors
+#: (``chunk * M * L * P * 4`` entries) within the CPU caches without too many calls.
 DEFAULT_QUERIES_PER_CHUNK = 4096
+#: Samples (query x head x level x point) per chunk on a GPU: about 200 MB of per-chunk index and
+#: weight tensors, so that a chunk is a few large kernels instead of many small launches.
+GPU_SAMPLES_PER_CHUNK = 2**22
 IMPLEMENTATIONS = ("auto", "compiled", "pytorch", "gather")
 _BILINEAR, _ZEROS = 0, 0  # grid_sampler_2d_backward's interpolation and padding codes
+
+
+def queries_per_chunk_for(device: torch.device, heads: int, levels: int, points: int) -> int:
+    """The PyTorch path's queries per chunk on ``device``: :data:`DEFAULT_QUERIES_PER_CHUNK` on the
+    CPU (cache-sized), :data:`GPU_SAMPLES_PER_CHUNK` samples' worth (and at least as many) elsewhere.
+
+    >>> queries_per_chunk_for(torch.device("cpu"), 8, 6, 4), queries_per_chunk_for(torch.device("cuda"), 8, 6, 4)
+    (4096, 21845)
+    """
+    if device.type == "cpu":
+        return DEFAULT_QUERIES_PER_CHUNK
+    return max(DEFAULT_QUERIES_PER_CHUNK, GPU_SAMPLES_PER_CHUNK // (heads * levels * points))
 
 
 def ms_deform_attn(
@@ -45,7 +61,7 @@ def ms_deform_attn(
     spatial_shapes: Sequence[tuple[int, int]],
     sampling_locations: torch.Tensor,
     attention_weights: torch.Tensor,
-    queries_per_chunk: int = DEFAULT_QUERIES_PER_CHUNK,
+    queries_per_chunk: int | None = None,
     implementation: str = "auto",
 ) -> torch.Tensor:
     """Sum, per query and head, of bilinear samples of ``value`` weighted by ``attention_weights``.
@@ -58,7 +74,8 @@ def ms_deform_attn(
             ``(0, 0)`` is the top-left corner of the top-left pixel, pixel centres lie at
             ``((i + 0.5) / W_l, (j + 0.5) / H_l)``. Points outside read zeros.
         attention_weights: (N, Lq, M, L, P).
-        queries_per_chunk: queries per gather call of the PyTorch path (memory / speed trade-off only).
+        queries_per_chunk: queries per gather call of the PyTorch path (memory / speed trade-off
+            only); ``None``: :func:`queries_per_chunk_for` the device.
         implementation: ``"compiled"`` (numba kernels, CPU only), ``"pytorch"`` (``embedding_bag``
             and ``grid_sample`` backward, any device, traceable), ``"gather"`` (plain gathers and
             autograd, what exports to ONNX) or ``"auto"``: gather while exporting, else compiled for
@@ -81,6 +98,8 @@ def ms_deform_attn(
             f"attention weights {tuple(attention_weights.shape)} do not match sampling locations "
             f"{tuple(sampling_locations.shape)}"
         )
+    if queries_per_chunk is None:
+        queries_per_chunk = queries_per_chunk_for(value.device, heads, levels, points)
     if queries_per_chunk < 1:
         raise ValueError(f"queries_per_chunk must be >= 1, got {queries_per_chunk}")
     if implementation not in IMPLEMENTATIONS:
@@ -116,7 +135,7 @@ class _CompiledDeformableAttention(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, value, spatial_shapes, locations, weights):
-        shapes = torch.tensor(spatial_shapes, dtype=torch.long).numpy()
+        shapes = np.array(spatial_shapes, dtype=np.int64)
         starts = np.concatenate(([0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]))
         planes = value.detach().transpose(1, 2).contiguous()
         ctx.save_for_backward(planes, locations, weights)
@@ -148,6 +167,33 @@ def _bordered_table(value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int
     return torch.cat(levels, dim=1).reshape(-1, head_dim)
 
 
+@functools.lru_cache(maxsize=64)
+def _level_geometry(
+    spatial_shapes: tuple[tuple[int, int], ...], heads: int, points: int, device: torch.device, dtype
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
+    """Per-(level, point) width, height (``dtype``), table row step and first row (int64), each
+    (L, P), and the table rows of one item; built once per geometry and device (no host copy per call)."""
+    starts = [0]
+    for h, w in spatial_shapes:
+        starts.append(starts[-1] + (h + 2) * (w + 2))
+    rows_per_item = starts.pop() * heads
+    widths = [w for _, w in spatial_shapes]
+    heights = [h for h, _ in spatial_shapes]
+
+    def per_sample(values, dtype):
+        column = torch.tensor(values, dtype=dtype).view(len(values), 1)
+        return column.expand(len(values), points).contiguous().to(device)
+
+    with torch.inference_mode(False), torch.no_grad():
+        return (
+            per_sample(widths, dtype),
+            per_sample(heights, dtype),
+            per_sample([(w + 2) * heads for w in widths], torch.long),
+            per_sample([start * heads for start in starts], torch.long),
+            rows_per_item,
+        )
+
+
 class _Layout:
     """Level geometry and query chunking; where the samples of a chunk fall in the bordered table.
 
@@ -160,21 +206,9 @@ class _Layout:
         self.heads = heads
         self.queries_per_item = queries_per_item
         self.queries_per_chunk = queries_per_chunk
-        starts = [0]
-        for h, w in spatial_shapes:
-            starts.append(starts[-1] + (h + 2) * (w + 2))
-        self.rows_per_item = starts.pop() * heads
-        widths = [w for _, w in spatial_shapes]
-        heights = [h for h, _ in spatial_shapes]
-
-        def per_sample(values, dtype):
-            column = torch.tensor(values, device=device, dtype=dtype).view(len(values), 1)
-            return column.expand(len(values), points).contiguous()
-
-        self.width = per_sample(widths, dtype)
-        self.height = per_sample(heights, dtype)
-        self.row_step = per_sample([(w + 2) * heads for w in widths], torch.long)
-        self.start = per_sample([start * heads for start in starts], torch.long)
+        self.width, self.height, self.row_step, self.start, self.rows_per_item = _level_geometry(
+            tuple(spatial_shapes), heads, points, device, dtype
+        )
 
     def chunks(self, total: int):
         for start in range(0, total, self.queries_per_chunk):
