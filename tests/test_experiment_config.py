@@ -124,9 +124,10 @@ def test_offset_predictors_train_at_a_tenth_of_the_learning_rate():
         dataclasses.replace(optim, offset_lr_factor=0.0)
 
 
-def test_the_dsec_config_is_the_gpu_scale_recipe():
+def test_the_dsec_config_is_the_paper_recipe_that_fits_four_24_gb_cards():
     config = resolve(load_experiment(REPO_ROOT / "configs" / "dsec.yaml"))
-    assert (config.model.mga_layers, config.model.mga_ffn_channels) == (6, 1024)
+    assert (config.model.mga_layers, config.model.mga_ffn_channels) == (1, 256)  # docs/gpu.md
+    assert not config.model.checkpoint_mga and config.train.accumulate_steps == 1
     assert config.optim.offset_lr_factor == 0.1 and config.train.sync_batchnorm
     assert (config.train.batch_size, config.data.crop, config.model.max_disparity) == (16, (432, 576), 192)
     small = resolve(load_experiment(REPO_ROOT / "configs" / "demo.yaml")).model

@@ -61,7 +61,12 @@ REMOVED_SETTINGS = {
     ("loss", "max_disparity"): "the supervised disparity range is the model's: set model.max_disparity",
 }
 #: Settings added since the first release, with the value that reproduces a run saved before them.
-ADDED_SETTINGS = {("optim", "offset_lr_factor"): 1.0, ("train", "sync_batchnorm"): False}
+ADDED_SETTINGS = {
+    ("optim", "offset_lr_factor"): 1.0,
+    ("train", "sync_batchnorm"): False,
+    ("train", "accumulate_steps"): 1,
+    ("model", "checkpoint_mga"): False,
+}
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,10 @@ class TrainConfig:
     Attributes:
         epochs: passes over the training split (paper: 100).
         batch_size: samples per optimiser step over all processes (paper: 16); each of the
-            ``torchrun`` processes loads ``batch_size / world_size``.
+            ``torchrun`` processes loads ``batch_size / world_size``, in ``accumulate_steps`` passes.
+        accumulate_steps: forward/backward passes per optimiser step, their gradients summed (each
+            pass's loss divided by this), so that a card with less memory trains the same batch
+            (``evstereo plan`` says when). Batch normalisation sees each pass's share only.
         max_steps: stop after this many optimiser steps (and end the cosine there); ``None``:
             ``epochs`` full passes.
         time_budget_s: stop (with a checkpoint) once training has run this long; ``None``: no limit.
@@ -133,6 +141,7 @@ class TrainConfig:
 
     epochs: int = 100
     batch_size: int = 16
+    accumulate_steps: int = 1
     max_steps: int | None = None
     time_budget_s: float | None = None
     device: str = "auto"
@@ -146,12 +155,16 @@ class TrainConfig:
     sync_batchnorm: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "log_every_steps", "val_batch_size"):
+        for name in ("epochs", "batch_size", "accumulate_steps", "log_every_steps", "val_batch_size"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("val_every_epochs", "checkpoint_every_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"train.{name} must be >= 0 (0: never), got {getattr(self, name)}")
+        if self.batch_size % self.accumulate_steps:
+            raise ConfigError(
+                f"train.batch_size={self.batch_size} does not split into train.accumulate_steps={self.accumulate_steps} passes"
+            )
         if self.max_steps is not None and self.max_steps < 1:
             raise ConfigError(f"train.max_steps must be >= 1 or null, got {self.max_steps}")
         if self.time_budget_s is not None and not self.time_budget_s > 0:

@@ -1,0 +1,118 @@
+"""``evstereo plan``: the CPU measurement at two small sizes predicts a step measured at another size,
+the figures add up, bad values are refused naming them, and the DSEC config fits 4 x 24 GB."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from conftest import REPO_ROOT
+from evstereo.cli import main
+from evstereo.experiment.config import load_experiment, resolve
+from evstereo.losses import compute_loss
+from evstereo.models import create_model, random_batch
+from evstereo.training.memory_plan import GIB, PlanError, estimate, plan_memory, probe_step
+
+TINY = REPO_ROOT / "configs" / "tiny.yaml"
+DSEC = REPO_ROOT / "configs" / "dsec.yaml"
+
+
+def small_config(*overrides: str):
+    return resolve(load_experiment(TINY, ["data.crop=[96,144]", "train.batch_size=2", *overrides]))
+
+
+def measured_saved_bytes(config, batch_size: int, height: int, width: int, bf16: bool) -> int:
+    """Bytes of the distinct non-parameter storages autograd keeps after one training forward + loss."""
+    torch.manual_seed(0)
+    model = create_model(config.model).train()
+    parameters = {p.data_ptr() for p in model.parameters()}
+    kept: dict[int, int] = {}
+
+    def pack(tensor):
+        if tensor.untyped_storage().data_ptr() not in parameters:
+            kept[tensor.untyped_storage().data_ptr()] = tensor.untyped_storage().nbytes()
+        return tensor
+
+    batch = random_batch(batch_size, height, width, config.model.num_channels, seed=3)
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            compute_loss(model(batch), batch, config.loss, config.model.max_disparity)
+    return sum(kept.values())
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_the_plan_predicts_a_step_measured_at_another_size_within_15_percent(precision):
+    config = small_config()
+    probe = probe_step(config)
+    planned = estimate(probe, 96, 144, 2, 1, precision, False).activations * GIB
+    measured = measured_saved_bytes(config, 2, 96, 144, precision == "bf16")
+    assert planned == pytest.approx(measured, rel=0.15)
+
+
+def test_the_plan_adds_model_state_ddp_buckets_and_picks_what_fits():
+    config = small_config("train.batch_size=8")
+    probe = probe_step(config)
+    parameters = sum(p.numel() for p in create_model(config.model).parameters())
+    one = estimate(probe, 96, 144, 4, 2, "fp32", False)
+    assert one.model_state == pytest.approx(parameters * 16 / GIB)
+    assert one.ddp_buckets == pytest.approx(parameters * 4 / GIB)
+    assert estimate(probe, 96, 144, 4, 1, "fp32", False).ddp_buckets == 0
+    assert estimate(probe, 96, 144, 4, 1, "bf16", False).activations < one.activations
+    # A card just big enough for one pair per pass but not for four: accumulate 4 passes.
+    single = estimate(probe, 96, 144, 1, 2, "fp32", False).total
+    memory = 2.0 + (single + estimate(probe, 96, 144, 2, 2, "fp32", False).total) / 2
+    plan = plan_memory(config, 2, memory, probe)
+    assert not plan.fits(plan.current["fp32"])
+    changes = [change for change, option in plan.suggestions if option.precision == "fp32"]
+    assert "train.accumulate_steps=4" in changes and "8 GPUs" in changes
+
+
+@pytest.mark.parametrize(
+    ("gpus", "memory", "overrides", "message"),
+    [
+        (0, 24, [], "--gpus must be a positive integer, got 0"),
+        (-2, 24, [], "--gpus must be a positive integer, got -2"),
+        (1, 0.0, [], "--gpu-memory must be a positive number of GB, got 0.0"),
+        (1, -8.0, [], "--gpu-memory must be a positive number of GB, got -8.0"),
+        (1, math.nan, [], "--gpu-memory must be a positive number of GB, got nan"),
+        (3, 24, [], "train.batch_size=2 does not split over 3 GPU"),
+        (
+            2,
+            24,
+            ["train.batch_size=6", "train.accumulate_steps=2"],
+            r"does not split over 2 GPU\(s\) x train.accumulate_steps=2",
+        ),
+        (1, 24, ["data.crop=null"], "data.crop is null"),
+    ],
+)
+def test_bad_plan_inputs_are_refused_naming_the_value(gpus, memory, overrides, message):
+    config = small_config(*overrides)
+    with pytest.raises(PlanError, match=message):
+        plan_memory(config, gpus, memory, probe=dataclasses.replace(probe_stub(), parameters=1))
+
+
+def probe_stub():
+    """A probe whose figures do not matter (the inputs are checked before anything is measured)."""
+    from evstereo.training.memory_plan import PixelLine, StepProbe
+
+    line = PixelLine(0.0, 1.0)
+    return StepProbe({("fp32", False): line, ("bf16", False): line}, {"fp32": line, "bf16": line}, 0)
+
+
+def test_the_plan_command_refuses_a_gpu_count_in_one_line(capsys):
+    assert main(["plan", str(TINY), "--gpus", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--gpus must be a positive integer, got 0" in err[0]
+
+
+@pytest.mark.slow
+def test_the_dsec_config_fits_four_24_gb_cards_in_bf16(capsys):
+    assert main(["plan", str(DSEC), "--gpus", "4", "--gpu-memory", "24"]) == 0
+    out = capsys.readouterr().out
+    total = next(line for line in out.splitlines() if line.startswith("total")).split()
+    fits = next(line for line in out.splitlines() if line.startswith("fits")).split()
+    assert float(total[2]) <= 22.0 and fits[-1] == "yes"  # bf16
+    assert "4 pair(s) per GPU per step at 432x576" in out
