@@ -16,6 +16,7 @@ from pathlib import Path
 
 from evstereo.commands import CommandError, add_override_option
 from evstereo.experiment.config import load_experiment
+from evstereo.training.distributed import PeerFailed
 from evstereo.training.trainer import TrainingDiverged, train
 
 HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP through torchrun"
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
             data_root=args.data_root,
             extend_to=args.extend_to,
         )
-    except TrainingDiverged as exc:
+    except (TrainingDiverged, PeerFailed) as exc:
         raise CommandError(str(exc)) from exc
     print(
         f"{result.stopped_because}: {result.steps} steps, {result.epochs_completed} epochs in "

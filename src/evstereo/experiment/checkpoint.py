@@ -4,7 +4,7 @@ A checkpoint is a dict::
 
     {"format": 2, "evstereo_version": "...", "config": <experiment config dict>,
      "model": <state dict without "module." prefixes>, "optimizer": ..., "scheduler": ...,
-     "epoch": int, "step": int, "batch_in_epoch": int, "rng": {...}, "metrics": {...}}
+     "epoch": int, "step": int, "batch_in_epoch": int, "rng": [{...} per process], "metrics": {...}}
 
 ``epoch`` is the epoch in progress and ``batch_in_epoch`` how many of its batches are done, so a
 resumed run continues with the next batch.
@@ -22,6 +22,7 @@ import os
 import pickle
 import random
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +53,8 @@ def unwrap(model: torch.nn.Module) -> torch.nn.Module:
 
 
 def rng_states() -> dict:
-    """The RNG states of Python, NumPy (global), torch and CUDA, as tensors and numbers only."""
+    """This process's RNG states: Python, NumPy (global), torch and, where CUDA is in use, its current
+    device's, as tensors and numbers only."""
     version, internal, gauss_next = random.getstate()
     kind, keys, position, has_gauss, cached_gaussian = np.random.get_state()  # noqa: NPY002 - the global state other code may draw from
     states = {
@@ -70,14 +72,57 @@ def rng_states() -> dict:
         },
         "torch": torch.get_rng_state(),
     }
-    if torch.cuda.is_available():
-        states["cuda"] = torch.cuda.get_rng_state_all()
+    if torch.cuda.is_available() and torch.cuda.is_initialized():  # never used: nothing drew from it
+        states["cuda"] = torch.cuda.get_rng_state(torch.cuda.current_device())
     return states
 
 
-def restore_rng_states(states: dict, path: str | os.PathLike = "checkpoint") -> None:
-    """Set the RNG states saved by :func:`rng_states`; raises :class:`CheckpointError` naming ``path``."""
+def states_of_rank(saved: dict | list, rank: int, world_size: int) -> tuple[dict, str | None]:
+    """The states process ``rank`` of ``world_size`` restores from a checkpoint's ``rng`` entry (a
+    list, one per process that saved it; or one dict, from one process), and a warning when the
+    number of processes changed: then rank ``r`` takes the states of saved rank ``min(r, N - 1)``.
+    """
+    per_rank = [saved] if isinstance(saved, dict) else list(saved)
+    if not per_rank:
+        raise TypeError("no RNG states saved")
+    warning = None
+    if len(per_rank) != world_size:
+        warning = (
+            f"the RNG states were saved by {len(per_rank)} process(es) and the run resumes with {world_size}: "
+            "each process takes those of the saved process of its rank (or the last one); the resumed run "
+            "draws other random numbers than an uninterrupted one would"
+        )
+    return per_rank[min(rank, len(per_rank) - 1)], warning
+
+
+def cuda_state_for(saved, device_index: int, device_count: int) -> tuple[torch.Tensor | None, str | None]:
+    """The CUDA RNG state to restore on device ``device_index`` of ``device_count`` visible devices,
+    and a warning when there is none to restore there.
+
+    ``saved``: one device's state (a uint8 tensor) or, from earlier checkpoints, a list of every
+    visible device's (``get_rng_state_all``), of which device ``device_index``'s is taken.
+    """
+    if device_count == 0:
+        return None, "the checkpoint holds a CUDA RNG state but no CUDA device is visible: it is not restored"
+    if torch.is_tensor(saved):
+        return saved, None
+    states = list(saved)
+    if device_index < len(states):
+        return states[device_index], None
+    return None, (
+        f"the checkpoint holds the CUDA RNG states of {len(states)} device(s), this process runs on device "
+        f"{device_index}: its CUDA RNG state is not restored"
+    )
+
+
+def restore_rng_states(
+    saved: dict | list, path: str | os.PathLike = "checkpoint", rank: int = 0, world_size: int = 1
+) -> None:
+    """Set the RNG states that process ``rank`` of ``world_size`` saved (:func:`rng_states`; see
+    :func:`states_of_rank` when the number of processes or devices changed: a warning, then the
+    closest states). Raises :class:`CheckpointError` naming ``path`` when they are damaged."""
     try:
+        states, warning = states_of_rank(saved, rank, world_size)
         python, numpy_state = states["python"], states["numpy"]
         random.setstate((python["version"], tuple(python["state"].tolist()), python["gauss_next"]))
         np.random.set_state(  # noqa: NPY002
@@ -90,12 +135,20 @@ def restore_rng_states(states: dict, path: str | os.PathLike = "checkpoint") -> 
             )
         )
         torch.set_rng_state(states["torch"])
-        if "cuda" in states and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(states["cuda"])
+        cuda = None
+        if "cuda" in states:
+            count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+            index = torch.cuda.current_device() if count else 0
+            cuda, cuda_warning = cuda_state_for(states["cuda"], index, count)
+            warning = warning or cuda_warning
+            if cuda is not None:
+                torch.cuda.set_rng_state(cuda, index)
     except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
         raise CheckpointError(
             f"{path}: the saved RNG states are damaged ({type(exc).__name__}: {exc})"
         ) from exc
+    if warning is not None:
+        warnings.warn(f"{path}: {warning}", stacklevel=2)
 
 
 def save_checkpoint(
@@ -109,8 +162,12 @@ def save_checkpoint(
     step: int = 0,
     batch_in_epoch: int = 0,
     metrics: dict | None = None,
+    rng: list[dict] | None = None,
 ) -> Path:
-    """Write a checkpoint atomically: a crash or a full disk leaves the previous file as it was."""
+    """Write a checkpoint atomically: a crash or a full disk leaves the previous file as it was.
+
+    ``rng``: the RNG states of every process of the run, by rank (:func:`rng_states` on each);
+    ``None``: this process's."""
     state = {
         "format": CHECKPOINT_FORMAT,
         "evstereo_version": evstereo.__version__,
@@ -121,7 +178,7 @@ def save_checkpoint(
         "epoch": int(epoch),
         "step": int(step),
         "batch_in_epoch": int(batch_in_epoch),
-        "rng": rng_states(),
+        "rng": list(rng) if rng is not None else [rng_states()],
         "metrics": dict(metrics or {}),
     }
     path = Path(path)

@@ -47,34 +47,60 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in batch.items()}
 
 
-def autocast(device: torch.device, amp: str):
-    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``).
+#: The first CUDA compute capability with native bfloat16 (Ampere, 8.0). Before it (V100 7.0,
+#: T4 7.5) ``torch.cuda.is_bf16_supported()`` still says yes, but bfloat16 is emulated and slow.
+NATIVE_BF16_CAPABILITY = (8, 0)
+PRECISION_NAMES = {torch.bfloat16: "bf16", torch.float16: "fp16", None: "off"}
 
-    CUDA: ``auto`` is bfloat16 where supported, else float16. CPU: only an explicit ``bf16``
-    turns autocast on (``auto`` and ``fp16`` are no-ops there, so CPU runs stay float32 unless asked);
-    it pays only on CPUs with native bfloat16 (AVX512-BF16, AMX), and a warning says so elsewhere.
+
+def amp_dtype(
+    device: torch.device, amp: str, capability: tuple[int, int] | None = None
+) -> torch.dtype | None:
+    """The autocast dtype of ``amp`` (``auto``/``bf16``/``fp16``/``off``) on ``device``; ``None``: none.
+
+    CUDA: ``auto`` is bfloat16 on GPUs of compute capability 8.0 and later, float16 before
+    (``capability``: the GPU's, read from the device when not given). CPU: bfloat16 only when
+    ``bf16`` is asked for. Elsewhere none.
+
+    >>> amp_dtype(torch.device("cuda"), "auto", (7, 0)), amp_dtype(torch.device("cuda"), "auto", (8, 6))
+    (torch.float16, torch.bfloat16)
     """
     if amp == "off":
-        return contextlib.nullcontext()
+        return None
     if device.type == "cpu":
-        if amp != "bf16":
-            return contextlib.nullcontext()
-        if cpu_bf16_support() is False:
-            warnings.warn(
-                "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
-                "autocast is emulated and slower than float32",
-                stacklevel=2,
-            )
-        return torch.autocast("cpu", dtype=torch.bfloat16)
+        return torch.bfloat16 if amp == "bf16" else None
     if device.type != "cuda":
-        return contextlib.nullcontext()
+        return None
     if amp == "fp16":
-        dtype = torch.float16
-    elif amp == "bf16" or torch.cuda.is_bf16_supported():
-        dtype = torch.bfloat16
-    else:
-        dtype = torch.float16
-    return torch.autocast("cuda", dtype=dtype)
+        return torch.float16
+    if amp == "bf16":
+        return torch.bfloat16
+    if capability is None:
+        capability = torch.cuda.get_device_capability(device)
+    return torch.bfloat16 if tuple(capability) >= NATIVE_BF16_CAPABILITY else torch.float16
+
+
+def needs_loss_scaling(dtype: torch.dtype | None) -> bool:
+    """Whether training under autocast to ``dtype`` needs a GradScaler: float16 only (its range
+    underflows small gradients; bfloat16 has float32's)."""
+    return dtype == torch.float16
+
+
+def autocast(device: torch.device, amp: str):
+    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``), dtype as :func:`amp_dtype`.
+
+    CPU autocast pays only on CPUs with native bfloat16 (AVX512-BF16, AMX); a warning says so elsewhere.
+    """
+    dtype = amp_dtype(device, amp)
+    if dtype is None:
+        return contextlib.nullcontext()
+    if device.type == "cpu" and cpu_bf16_support() is False:
+        warnings.warn(
+            "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
+            "autocast is emulated and slower than float32",
+            stacklevel=2,
+        )
+    return torch.autocast(device.type, dtype=dtype)
 
 
 @functools.cache

@@ -6,6 +6,7 @@ process. The backend is NCCL when the device is CUDA, gloo otherwise (CPU DDP, u
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 
@@ -70,6 +71,48 @@ def any_true(flag: bool, info: DistInfo) -> bool:
     value = torch.tensor([1.0 if flag else 0.0], device=info.device)
     dist.all_reduce(value, op=dist.ReduceOp.MAX)
     return bool(value.item() > 0)
+
+
+class PeerFailed(RuntimeError):
+    """Another process of the run failed; the message is that process's error."""
+
+
+def share_failure(error: BaseException | None, info: DistInfo) -> None:
+    """Collective (every rank calls it): raise ``error`` on its rank and :class:`PeerFailed`, with
+    the first failed rank's message, on every other rank, when any rank had an error."""
+    if not info.enabled:
+        if error is not None:
+            raise error
+        return
+    messages: list = [None] * info.world_size
+    dist.all_gather_object(messages, None if error is None else f"{type(error).__name__}: {error}")
+    if error is not None:
+        raise error
+    failed = next(((rank, m) for rank, m in enumerate(messages) if m is not None), None)
+    if failed is not None:
+        raise PeerFailed(f"process {failed[0]} of {info.world_size} failed: {failed[1]}")
+
+
+@contextlib.contextmanager
+def together(info: DistInfo):
+    """Run the block on every rank, then meet (a barrier): an exception in it on any rank ends the
+    block with an exception on every rank (:func:`share_failure`), instead of leaving the others
+    waiting in their next collective until the backend's timeout."""
+    try:
+        yield
+    except Exception as exc:
+        share_failure(exc, info)
+        raise
+    share_failure(None, info)
+
+
+def agreed_minimum(value: int, info: DistInfo) -> int:
+    """The smallest of every rank's ``value``, on every rank."""
+    if not info.enabled:
+        return value
+    tensor = torch.tensor([value], dtype=torch.int64, device=info.device)
+    dist.all_reduce(tensor, op=dist.ReduceOp.MIN)
+    return int(tensor.item())
 
 
 def gather_objects(items: list, info: DistInfo) -> list:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -13,7 +14,7 @@ from evstereo.experiment.device import autocast, to_device
 from evstereo.metrics import ImageErrors, MetricsTable, consistency_scores, image_errors
 from evstereo.models.warp import warp_right_to_left
 from evstereo.padding import Padding, unpad
-from evstereo.training.distributed import DistInfo, gather_objects
+from evstereo.training.distributed import DistInfo, gather_objects, together
 
 
 @dataclass
@@ -142,15 +143,20 @@ def evaluate_model(
     if info is not None and info.enabled:
         indices = list(range(info.rank, len(dataset), info.world_size))
     errors, consistency = [], []
-    for frame in predict_frames(model, dataset, device, batch_size, num_workers, amp, indices):
-        if frame.target is None:
-            raise ValueError("evaluation needs ground truth, but the data set has none (a DSEC test split?)")
-        errors.append(frame_errors(frame))
-        score = frame_consistency(frame)
-        if score is not None:
-            consistency.append(score)
-        if on_frame is not None:
-            on_frame(frame)
+    # A process whose frames fail (damaged data) ends every process's evaluation with its message,
+    # instead of leaving the others waiting in the gather below.
+    with together(info) if info is not None else contextlib.nullcontext():
+        for frame in predict_frames(model, dataset, device, batch_size, num_workers, amp, indices):
+            if frame.target is None:
+                raise ValueError(
+                    "evaluation needs ground truth, but the data set has none (a DSEC test split?)"
+                )
+            errors.append(frame_errors(frame))
+            score = frame_consistency(frame)
+            if score is not None:
+                consistency.append(score)
+            if on_frame is not None:
+                on_frame(frame)
     if info is not None and info.enabled:
         errors = gather_objects(errors, info)
         consistency = gather_objects(consistency, info)

@@ -298,3 +298,19 @@ def format_plan(plan: MemoryPlan, name: str) -> str:
     elif not any(plan.fits(current[p]) for p in PRECISIONS):
         lines.append("nothing planned fits: a smaller data.crop or larger GPUs")
     return "\n".join(lines)
+
+
+def memory_warning(plan: MemoryPlan, precision: str) -> str | None:
+    """The warning a training run on a GPU gives before its first step when ``plan`` says it will not
+    fit (``precision``: ``fp32`` or ``bf16``, for float16 too); ``None`` when it fits."""
+    current = plan.current[precision]
+    if plan.fits(current):
+        return None
+    remedies = [change or "as it is" for change, option in plan.suggestions if option.precision == precision]
+    remedy = f"; it would fit with {remedies[0]}" if remedies else ""
+    return (
+        f"evstereo plan: this run needs about {current.total:.1f} GiB per GPU ({precision}, "
+        f"{current.pairs_per_gpu} pair(s) of {plan.height}x{plan.width} per pass), more than the "
+        f"{plan.usable:.1f} GiB usable of this {plan.gpu_memory:.1f} GiB GPU: it may run out of memory "
+        f"at the first step{remedy} (evstereo plan CONFIG --gpus {plan.gpus} --gpu-memory {plan.gpu_memory:.0f})"
+    )

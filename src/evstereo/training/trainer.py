@@ -9,11 +9,13 @@ uninterrupted one and ends with the same weights.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,22 +31,27 @@ from evstereo.experiment.checkpoint import (
     load_checkpoint,
     load_model_weights,
     restore_rng_states,
+    rng_states,
     save_checkpoint,
 )
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
-from evstereo.experiment.device import autocast, to_device
+from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
 from evstereo.training.distributed import (
     DistInfo,
+    PeerFailed,
+    agreed_minimum,
     any_true,
-    barrier,
+    gather_objects,
     init_distributed,
     mean_over_ranks,
     shutdown_distributed,
+    together,
 )
 from evstereo.training.evaluation import evaluate_model
+from evstereo.training.memory_plan import GIB, memory_warning, plan_memory
 from evstereo.training.run_dir import RunDirectory, read_metrics
 from evstereo.training.schedule import warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
@@ -216,9 +223,10 @@ def train(
         paths = RunDirectory(run_dir, writer=info.is_main)
         trainer = _Trainer(config, paths, info, extended=extend_to is not None)
         try:
-            if info.is_main:
-                paths.lock.acquire()
-                _check_run_folder(paths, resume)  # again: another run may have started meanwhile
+            with together(info):  # a refusal on the main process ends every process, with its message
+                if info.is_main:
+                    paths.lock.acquire()
+                    _check_run_folder(paths, resume)  # again: another run may have started meanwhile
             return trainer.run(resume)
         finally:
             paths.close()
@@ -233,9 +241,14 @@ class _Trainer:
         self.extended = extended  # train.max_steps was moved later on this resume
         self.device = info.device
         train_cfg = config.train
-        if train_cfg.batch_size % info.world_size:
+        if train_cfg.batch_size % (info.world_size * train_cfg.accumulate_steps):
             raise ConfigError(
                 f"train.batch_size={train_cfg.batch_size} does not divide among {info.world_size} processes"
+                + (
+                    f" x train.accumulate_steps={train_cfg.accumulate_steps} passes"
+                    if train_cfg.accumulate_steps > 1
+                    else ""
+                )
             )
         self.batch_per_rank = train_cfg.batch_size // info.world_size
         self.threads = apply_thread_policy(self.device, config.data.num_workers, info.world_size)
@@ -265,13 +278,10 @@ class _Trainer:
         if info.enabled and train_cfg.sync_batchnorm:
             model = convert_sync_batchnorm(model)
         self.model = model
-        self.ddp = (
-            DistributedDataParallel(
-                model, device_ids=[self.device.index] if self.device.type == "cuda" else None
-            )
-            if info.enabled
-            else model
-        )
+        self.ddp = wrap_ddp(model, info, synced_batchnorm=info.enabled and train_cfg.sync_batchnorm)
+        seed_rank(config.seed, info)
+        if use_cudnn_benchmark(self.device, config.data.crop):
+            torch.backends.cudnn.benchmark = True
         optim = config.optim
         self.optimizer = torch.optim.Adam(
             parameter_groups(model, optim),
@@ -286,29 +296,36 @@ class _Trainer:
             lambda step: warmup_cosine_factor(step, self.warmup_steps, self.total_steps, optim.min_lr_ratio),
         )
         # CPU autocast only when asked for (train.amp: bf16); it pays on CPUs with native bfloat16.
-        self.use_amp = (self.device.type == "cuda" and train_cfg.amp != "off") or (
-            self.device.type == "cpu" and train_cfg.amp == "bf16"
+        dtype = amp_dtype(self.device, train_cfg.amp)
+        self.precision = PRECISION_NAMES[dtype]  # what train.amp resolves to on this device
+        self.scaler = torch.amp.GradScaler(
+            "cuda", enabled=self.device.type == "cuda" and needs_loss_scaling(dtype)
         )
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and train_cfg.amp == "fp16")
         self.epoch = self.step = self.batch_in_epoch = 0
         self.best_val_mae = math.inf
         self.validation_pending: int | None = None
 
     # -- state ------------------------------------------------------------------------------------
     def _checkpoint(self, path: Path, metrics: dict | None = None) -> None:
-        if self.info.is_main:
-            save_checkpoint(
-                path,
-                config=to_dict(self.config),
-                model=self.model,
-                optimizer=self.optimizer,
-                scheduler=self.scheduler,
-                epoch=self.epoch,
-                step=self.step,
-                batch_in_epoch=self.batch_in_epoch,
-                metrics={"best_val_mae": self.best_val_mae, **(metrics or {})},
-            )
-        barrier(self.info)
+        """Save on the main process, with every process's RNG states; a failure to write ends every process."""
+        states = gather_objects([rng_states()], self.info)
+        with together(self.info):
+            if self.info.is_main:
+                self._save(path, metrics, states)
+
+    def _save(self, path: Path, metrics: dict | None, states: list[dict]) -> None:
+        save_checkpoint(
+            path,
+            config=to_dict(self.config),
+            model=self.model,
+            optimizer=self.optimizer,
+            scheduler=self.scheduler,
+            epoch=self.epoch,
+            step=self.step,
+            batch_in_epoch=self.batch_in_epoch,
+            metrics={"best_val_mae": self.best_val_mae, **(metrics or {})},
+            rng=states,
+        )
 
     def _restore(self) -> None:
         """Continue from last.pt; only ``data.root`` (and ``train.max_steps`` when extended) may differ
@@ -321,7 +338,7 @@ class _Trainer:
         load_model_weights(self.model, state, last)
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
-        restore_rng_states(state["rng"], last)
+        restore_rng_states(state["rng"], last, self.info.rank, self.info.world_size)
         self.epoch, self.step, self.batch_in_epoch = state["epoch"], state["step"], state["batch_in_epoch"]
         # The next step's learning rate under this run's schedule (the saved one, unless extended).
         factor = warmup_cosine_factor(
@@ -371,16 +388,27 @@ class _Trainer:
     def _start(self, resume: bool) -> None:
         """Open the run folder, restore ``last.pt`` when resuming, finish a validation left pending."""
         has_checkpoint = resume and self.paths.last.is_file()
-        if self.info.is_main:
-            self.paths.open()
-            save_yaml(self.config, self.paths.config)  # on resume too: data.root may have moved
-            if resume and not has_checkpoint:  # stopped before its first checkpoint: from step 0
-                atomic_write_text(self.paths.metrics, "")
-        if has_checkpoint:
-            self._restore()
-        barrier(self.info)
+        with together(self.info):
+            if self.info.is_main:
+                self.paths.open()
+                save_yaml(self.config, self.paths.config)  # on resume too: data.root may have moved
+                if resume and not has_checkpoint:  # stopped before its first checkpoint: from step 0
+                    atomic_write_text(self.paths.metrics, "")
+            if has_checkpoint:
+                self._restore()
+        self._warn_if_over_plan()
         if self.validation_pending is not None:
             self._finish_pending_validation(self.validation_pending)
+
+    def _warn_if_over_plan(self) -> None:
+        """On CUDA, warn before the first step when ``evstereo plan`` says the step will not fit the GPU."""
+        if self.device.type != "cuda" or not self.info.is_main or self.config.data.crop is None:
+            return
+        gpu_memory = torch.cuda.get_device_properties(self.device).total_memory / GIB
+        plan = plan_memory(self.config, self.info.world_size, gpu_memory)
+        message = memory_warning(plan, "fp32" if self.precision == "off" else "bf16")
+        if message is not None:
+            warnings.warn(message, stacklevel=2)
 
     def _progress_bar(self) -> tqdm:
         return tqdm(
@@ -439,6 +467,8 @@ class _Trainer:
         """Whether the time budget is spent (on any process); fits the schedule to it once the
         speed is measured (steps 5 to 25 of this run)."""
         budget = self.config.train.time_budget_s
+        if budget is None:
+            return False  # no clock to read, no collective to wait for
         elapsed = clock.elapsed()
         done = self.step - clock.first_step
         if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS:
@@ -448,12 +478,13 @@ class _Trainer:
             self._fit_schedule(elapsed, step_seconds, budget)
             bar.total = self.total_steps
             bar.refresh()
-        return any_true(budget is not None and elapsed >= budget, self.info)
+        return any_true(elapsed >= budget, self.info)
 
     def _fit_schedule(self, elapsed: float, step_seconds: float, budget_s: float) -> None:
-        """Set the schedule's length to the steps that fit the rest of the time budget at the measured speed."""
+        """Set the schedule's length to the steps that fit the rest of the time budget at the measured
+        speed: the fewest of any process, the same on every process (one learning rate, one last step)."""
         estimate = self.step + int((budget_s - elapsed) / step_seconds * BUDGET_SAFETY)
-        self.total_steps = max(self.step + 1, estimate)
+        self.total_steps = agreed_minimum(max(self.step + 1, estimate), self.info)
 
     def _train_step(self, batch: dict) -> tuple[float, dict]:
         """One optimiser step; returns the loss and, on logging steps only, the loss parts (means over ranks).
@@ -463,19 +494,28 @@ class _Trainer:
         """
         self.ddp.train()
         batch = expand_mes_batch(to_device(batch, self.device), self.config.model.num_channels)
-        with autocast(self.device, self.config.train.amp if self.use_amp else "off"):
-            outputs = self.ddp(batch)
-            loss, parts = compute_loss(outputs, batch, self.config.loss, self.config.model.max_disparity)
+        self.optimizer.zero_grad(set_to_none=True)
+
+        def loss_of(part: dict) -> tuple[torch.Tensor, dict]:
+            with autocast(self.device, self.precision):
+                outputs = self.ddp(part)
+                return compute_loss(outputs, part, self.config.loss, self.config.model.max_disparity)
+
+        no_sync = self.ddp.no_sync if self.info.enabled else contextlib.nullcontext
+        loss, parts = accumulate_gradients(
+            split_batch(batch, self.config.train.accumulate_steps),
+            loss_of,
+            lambda loss: self.scaler.scale(loss).backward(),
+            no_sync,
+        )
         # The step's one host sync: the divergence check (before the weights change) and the progress bar.
-        loss_value = float(loss.detach())
+        loss_value = float(loss)
         if any_true(not math.isfinite(loss_value), self.info):
             last = self.paths.last if self.paths.last.is_file() else None
             raise TrainingDiverged(
                 f"loss is {loss_value} at step {self.step + 1} (epoch {self.epoch}): stopped; "
                 f"last good checkpoint: {last or 'none written yet'}"
             )
-        self.optimizer.zero_grad(set_to_none=True)
-        self.scaler.scale(loss).backward()
         if self.config.optim.grad_clip is not None:
             self.scaler.unscale_(self.optimizer)
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip)
@@ -521,7 +561,7 @@ class _Trainer:
             self._checkpoint(self.paths.last, {"validation_pending": epoch})
             try:
                 metrics = self.validate(epoch)
-            except (OSError, ValueError) as exc:
+            except (OSError, ValueError, PeerFailed) as exc:
                 raise ValidationFailed(
                     f"validation after epoch {epoch} failed: {exc}; the training state is saved in "
                     f"{self.paths.last}: fix the cause and continue with `evstereo train --resume {self.paths.root}`"
@@ -542,7 +582,7 @@ class _Trainer:
             self.info,
             batch_size=self.config.train.val_batch_size,
             num_workers=self.config.data.num_workers,
-            amp=self.config.train.amp if self.use_amp else "off",
+            amp=self.precision,
         )
         pooled = result.table.overall()["pooled"].as_dict()
         record = {"kind": "val", "step": self.step, "epoch": epoch, **pooled}
@@ -552,3 +592,72 @@ class _Trainer:
 
 def _json_line(record: dict) -> str:
     return json_text(record) + "\n"
+
+
+def wrap_ddp(model: torch.nn.Module, info: DistInfo, synced_batchnorm: bool) -> torch.nn.Module:
+    """``model`` in DistributedDataParallel with several processes (else as it is). Under synced
+    batch normalisation the running statistics are the same on every process already, so DDP does
+    not broadcast the buffers before every forward (``broadcast_buffers=False``)."""
+    if not info.enabled:
+        return model
+    device_ids = [info.device.index] if info.device.type == "cuda" else None
+    return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=not synced_batchnorm)
+
+
+def seed_rank(seed: int, info: DistInfo) -> None:
+    """Give every process but the first its own torch random stream (``seed + rank``), so that the
+    processes draw different dropout masks; call it after the model is built (the same weights on
+    every process). The first process keeps the stream of a one-process run."""
+    if info.rank > 0:
+        torch.manual_seed(seed + info.rank)
+
+
+def use_cudnn_benchmark(device: torch.device, crop: tuple[int, int] | None) -> bool:
+    """Whether to let cuDNN time its algorithms once per shape: on CUDA with a fixed training crop
+    (with whole frames of changing sizes it would time again at every new size)."""
+    return device.type == "cuda" and crop is not None
+
+
+def split_batch(batch: dict, passes: int) -> list[dict]:
+    """``batch`` (tensors (B, ...), lists of B items, other values) cut into ``passes`` equal parts along B."""
+    if passes == 1:
+        return [batch]
+    size = next(v.shape[0] for v in batch.values() if torch.is_tensor(v))
+    if size % passes:
+        raise ValueError(f"a batch of {size} does not split into {passes} passes")
+    step = size // passes
+    parts = []
+    for i in range(passes):
+        part = {}
+        for key, value in batch.items():
+            if torch.is_tensor(value) or isinstance(value, list | tuple):
+                part[key] = value[i * step : (i + 1) * step]
+            else:
+                part[key] = value
+        parts.append(part)
+    return parts
+
+
+def accumulate_gradients(passes: list[dict], loss_of, backward, no_sync) -> tuple[torch.Tensor, dict]:
+    """Forward and backward every part of one optimiser step, each part's loss divided by their
+    number, so that the gradients add up to the whole batch's (exactly where every part has as many
+    supervised pixels, as the losses are means over them; batch normalisation sees each part's
+    statistics). Gradients are synchronised (DDP) in the last part's backward only (``no_sync()``
+    around the others).
+
+    Args:
+        loss_of: part -> (loss, parts of the loss), in the forward's autocast.
+        backward: the backward of a scaled loss (through the GradScaler).
+
+    Returns:
+        The mean loss over the parts (detached, 0-dim) and the mean of each loss part.
+    """
+    total, sums = None, {}
+    for i, part in enumerate(passes):
+        with no_sync() if i < len(passes) - 1 else contextlib.nullcontext():
+            loss, loss_parts = loss_of(part)
+            backward(loss / len(passes))
+        total = loss.detach() if total is None else total + loss.detach()
+        for name, value in loss_parts.items():
+            sums[name] = value if name not in sums else sums[name] + value
+    return total / len(passes), {name: value / len(passes) for name, value in sums.items()}
