@@ -15,7 +15,7 @@ from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
 from evstereo.experiment.config import check_input_channels
-from evstereo.experiment.device import resolve_device
+from evstereo.experiment.device import DEFAULT_RUN, RunOptions
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.output_folder import OutputFolder
@@ -39,15 +39,16 @@ def evaluate_checkpoint(
     split: str,
     out_dir: str | os.PathLike | None = None,
     figures: int = 0,
-    device: str = "cpu",
-    batch_size: int = 1,
-    num_workers: int = 0,
+    run: RunOptions = DEFAULT_RUN,
     inference: str | None = None,
     data_overrides: list[str] | tuple[str, ...] = (),
     force: bool = False,
     cache_dir: str | os.PathLike | None = None,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
+
+    ``run``: device (``auto``: CUDA where available), precision (autocast), DataLoader workers and
+    batch size (:class:`~evstereo.experiment.device.RunOptions`).
 
     ``data_overrides`` are ``key=value`` changes to the checkpoint's data config (a ``data.``
     prefix is accepted), such as ``representation.num_events=100000`` to evaluate on a sensor of
@@ -61,8 +62,8 @@ def evaluate_checkpoint(
     those files only; see :class:`~evstereo.output_folder.OutputFolder`). NaN or infinite predictions
     count as errors (``non_finite``).
     """
-    check_counts(figures=(figures, 0), batch_size=(batch_size, 1), workers=(num_workers, 0))
-    device = resolve_device(device)
+    check_counts(figures=(figures, 0))
+    device, amp, num_workers = run.resolve()
     output = None if out_dir is None else OutputFolder(out_dir, EVALUATE_OUTPUTS, force, "evstereo evaluate")
     model, config, _ = load_trained_model(checkpoint, device, inference)
     data_config = apply_overrides(config.data, data_relative(data_overrides))
@@ -84,7 +85,7 @@ def evaluate_checkpoint(
                 drawn.append(frame_figure(frame, staging / "figures" / name, config.model.max_disparity))
 
         result = evaluate_model(
-            model, dataset, device, batch_size=batch_size, num_workers=num_workers, on_frame=draw
+            model, dataset, device, batch_size=run.batch_size, num_workers=num_workers, amp=amp, on_frame=draw
         )
         summary = disparity_summary(result.table, config.data.night_sequences)
         consistency = consistency_summary(result.consistency)

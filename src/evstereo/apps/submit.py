@@ -22,7 +22,7 @@ from evstereo.data import DsecStereo
 from evstereo.data.splits import OFFICIAL_TEST_SEQUENCES
 from evstereo.disparity_io import write_disparity_png
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH
-from evstereo.experiment.device import resolve_device
+from evstereo.experiment.device import DEFAULT_RUN, RunOptions
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_output, check_output_path
 from evstereo.training.evaluation import predict_frames
@@ -72,11 +72,13 @@ def make_submission(
     checkpoint: str | os.PathLike,
     dsec_root: str | os.PathLike,
     out_zip: str | os.PathLike,
-    device: str = "cpu",
-    num_workers: int = 0,
+    run: RunOptions = DEFAULT_RUN,
     inference: str | None = None,
 ) -> Submission:
     """Predict every test frame, validate the PNGs and write ``out_zip`` atomically.
+
+    ``run``: device (``auto``: CUDA where available), precision (autocast), DataLoader workers and
+    batch size (:class:`~evstereo.experiment.device.RunOptions`).
 
     The arguments and the zip's folder are checked before any work; a NaN or infinite prediction
     is an error (:class:`SubmissionError`), never a PNG of zeros.
@@ -84,9 +86,7 @@ def make_submission(
     out_zip = Path(out_zip)
     if out_zip.suffix != ".zip":
         raise SubmissionError(f"{out_zip}: the submission must be a .zip file")
-    if num_workers < 0:
-        raise SubmissionError(f"workers must be >= 0, got {num_workers}")
-    torch_device = resolve_device(device)
+    torch_device, amp, num_workers = run.resolve()
     check_output_path(out_zip, "file")
     model, config, _ = load_trained_model(checkpoint, torch_device, inference)
     data_config = dataclasses.replace(config.data, root=os.fspath(dsec_root), sequences=())
@@ -102,7 +102,8 @@ def make_submission(
         shape = (dataset.height, dataset.width)
     with tempfile.TemporaryDirectory(prefix="evstereo-submit-") as tmp:
         folder = Path(tmp)
-        for frame in predict_frames(model, dataset, torch_device, num_workers=num_workers):
+        frames = predict_frames(model, dataset, torch_device, run.batch_size, num_workers, amp)
+        for frame in frames:
             bad = int(np.count_nonzero(~np.isfinite(frame.disparity)))
             if bad:
                 raise SubmissionError(

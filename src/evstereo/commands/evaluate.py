@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from evstereo.apps.evaluate import evaluate_checkpoint
-from evstereo.commands import add_override_option
+from evstereo.commands import add_override_option, add_run_options, run_options
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"
@@ -35,9 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--figures", type=int, default=0, help="write Fig. 4-style panels of the first N frames"
     )
-    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
-    parser.add_argument("--batch-size", type=int, default=1)
-    parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    add_run_options(parser)
     parser.add_argument(
         "--inference",
         choices=ESTIMATORS,
@@ -59,9 +57,7 @@ def run(args: argparse.Namespace) -> int:
         args.split,
         args.out,
         args.figures,
-        args.device,
-        args.batch_size,
-        args.workers,
+        run_options(args),
         args.inference,
         args.overrides,
         force=args.force,

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import warnings
+from dataclasses import dataclass
 
 import torch
 
@@ -116,3 +118,57 @@ def cpu_bf16_support() -> bool | None:
     except OSError:
         pass
     return None
+
+
+#: ``--precision`` of the commands that run a model over a data set, and the autocast each means.
+INFERENCE_PRECISIONS = {"fp32": "off", "bf16": "bf16", "fp16": "fp16"}
+#: DataLoader workers at most (a bound on a user's number).
+MAX_WORKERS = 64
+
+
+def default_workers(device: torch.device) -> int:
+    """DataLoader workers when none are given: on a GPU enough to keep it fed (4, fewer on small
+    machines), on the CPU none (the workers would take the network's cores)."""
+    if device.type != "cuda":
+        return 0
+    return max(1, min(4, (os.cpu_count() or 2) - 1))
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Where and how a command runs a model over a data set (``evaluate``, ``submit``).
+
+    Attributes:
+        device: ``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N``.
+        precision: ``fp32``, ``bf16`` or ``fp16`` (autocast; ``fp16`` on CUDA only).
+        workers: DataLoader workers; ``None``: :func:`default_workers` of the device.
+        batch_size: frames per forward pass.
+    """
+
+    device: str = "auto"
+    precision: str = "fp32"
+    workers: int | None = None
+    batch_size: int = 1
+
+    def resolve(self) -> tuple[torch.device, str, int]:
+        """The device, the autocast setting (``off``/``bf16``/``fp16``) and the workers.
+
+        Raises:
+            DeviceError: an unknown device or precision, fp16 on the CPU, workers or batch size out of range.
+        """
+        if self.precision not in INFERENCE_PRECISIONS:
+            raise DeviceError(
+                f"--precision must be one of {', '.join(INFERENCE_PRECISIONS)}, got {self.precision!r}"
+            )
+        if self.workers is not None and not 0 <= self.workers <= MAX_WORKERS:
+            raise DeviceError(f"--workers must be in 0..{MAX_WORKERS}, got {self.workers}")
+        if self.batch_size < 1:
+            raise DeviceError(f"--batch-size must be >= 1, got {self.batch_size}")
+        device = resolve_device(self.device)
+        if self.precision == "fp16" and device.type != "cuda":
+            raise DeviceError(f"--precision fp16 runs on CUDA only, not on {device}: use bf16 or fp32")
+        workers = default_workers(device) if self.workers is None else self.workers
+        return device, INFERENCE_PRECISIONS[self.precision], workers
+
+
+DEFAULT_RUN = RunOptions()
