@@ -109,10 +109,13 @@ def test_the_plan_command_refuses_a_gpu_count_in_one_line(capsys):
 
 
 @pytest.mark.slow
-def test_the_dsec_config_fits_four_24_gb_cards_in_bf16(capsys):
+def test_the_dsec_config_fits_four_24_gb_cards_in_bf16_and_agrees_with_a_measured_step(capsys):
     assert main(["plan", str(DSEC), "--gpus", "4", "--gpu-memory", "24"]) == 0
     out = capsys.readouterr().out
     total = next(line for line in out.splitlines() if line.startswith("total")).split()
     fits = next(line for line in out.splitlines() if line.startswith("fits")).split()
     assert float(total[2]) <= 22.0 and fits[-1] == "yes"  # bf16
     assert "4 pair(s) per GPU per step at 432x576" in out
+    config = resolve(load_experiment(DSEC))
+    planned = estimate(probe_step(config), 96, 192, 1, 1, "bf16", False).activations * GIB
+    assert planned == pytest.approx(measured_saved_bytes(config, 1, 96, 192, bf16=True), rel=0.15)

@@ -20,6 +20,7 @@ the plan with ``torch.cuda.max_memory_allocated`` on a GPU.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from dataclasses import dataclass
 
 import torch
@@ -118,44 +119,58 @@ class MemoryPlan:
         return estimate.total <= self.usable
 
 
+class _Saved:
+    """What the pack hook hands autograd: the saved tensor, and the MGA layer (if any) it was saved in."""
+
+    __slots__ = ("tensor", "layer", "__weakref__")
+
+    def __init__(self, tensor: torch.Tensor, layer: int | None):
+        self.tensor, self.layer = tensor, layer
+
+
 def _count_saved(
     model: torch.nn.Module, batch: dict, config: ExperimentConfig, bf16: bool
 ) -> tuple[int, int]:
-    """Bytes of the unique storages one training forward + loss keeps for backward, and the most
+    """Bytes of the distinct storages one training forward + loss still keeps for backward at its
+    end (a part of the graph that the loss does not reach is freed, and not counted), and the most
     that one MGA encoder layer saves inside itself."""
-    excluded = {p.untyped_storage().data_ptr() for p in model.parameters()}
-    storages: dict[int, int] = {}
-    per_layer: list[dict[int, int]] = []
+    parameters = {p.untyped_storage().data_ptr() for p in model.parameters()}
+    saved: weakref.WeakSet[_Saved] = weakref.WeakSet()
+    layer_inputs: list[torch.Tensor] = []  # kept alive by checkpointing, outside autograd's hooks
+    current: list[int] = []
 
-    def keep(tensor: torch.Tensor) -> None:
-        storage = tensor.untyped_storage()
-        if storage.data_ptr() not in excluded and storage.nbytes():
-            storages[storage.data_ptr()] = storage.nbytes()
-            if per_layer:
-                per_layer[-1][storage.data_ptr()] = storage.nbytes()
+    def pack(tensor: torch.Tensor) -> _Saved:
+        holder = _Saved(tensor, current[-1] if current else None)
+        saved.add(holder)
+        return holder
 
-    def pack(tensor: torch.Tensor) -> torch.Tensor:
-        keep(tensor)
-        return tensor
-
-    def enter(module, args):  # a checkpointed layer keeps its inputs alive outside autograd's hooks
-        for arg in args:
-            if torch.is_tensor(arg):
-                keep(arg)
-        per_layer.append({})
+    def enter(module, args):
+        layer_inputs.extend(arg for arg in args if torch.is_tensor(arg))
+        current.append(len(current))
 
     hooks = [
         m.register_forward_pre_hook(enter) for m in model.modules() if isinstance(m, DeformableEncoderLayer)
     ]
     try:
-        with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        with torch.autograd.graph.saved_tensors_hooks(pack, lambda holder: holder.tensor):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 outputs = model(batch)
-                compute_loss(outputs, batch, config.loss, config.model.max_disparity)
+                loss, _ = compute_loss(outputs, batch, config.loss, config.model.max_disparity)
+        del outputs
+        storages: dict[int, int] = {}
+        per_layer: dict[int, dict[int, int]] = {}
+        for tensor, layer in [(h.tensor, h.layer) for h in saved] + [(t, None) for t in layer_inputs]:
+            storage = tensor.untyped_storage()
+            if storage.data_ptr() in parameters or not storage.nbytes():
+                continue
+            storages[storage.data_ptr()] = storage.nbytes()
+            if layer is not None:
+                per_layer.setdefault(layer, {})[storage.data_ptr()] = storage.nbytes()
+        del loss
     finally:
         for hook in hooks:
             hook.remove()
-    return sum(storages.values()), max((sum(layer.values()) for layer in per_layer), default=0)
+    return sum(storages.values()), max((sum(v.values()) for v in per_layer.values()), default=0)
 
 
 def probe_step(config: ExperimentConfig, sizes: tuple[tuple[int, int], ...] = PROBE_SIZES) -> StepProbe:
