@@ -172,3 +172,25 @@ def test_the_training_warning_gives_the_planned_figure_and_a_remedy():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         memory_warning(roomy, "bf16")
+
+
+# -- no per-step collective for a budget that is not set ----------------------------------------------
+def test_without_a_time_budget_a_step_has_one_collective_check_the_divergence_one(
+    tiny_tree, tmp_path, monkeypatch
+):
+    from conftest import REPO_ROOT
+    from evstereo.experiment.config import load_experiment
+    from evstereo.training import trainer
+
+    calls = []
+    original = trainer.any_true
+
+    def counting(flag, info):
+        calls.append(flag)
+        return original(flag, info)
+
+    monkeypatch.setattr(trainer, "any_true", counting)
+    overrides = [f"data.root={tiny_tree}", "train.max_steps=3", "data.val_split="]
+    config = load_experiment(REPO_ROOT / "configs" / "tiny.yaml", overrides)
+    assert trainer.train(config, tmp_path / "run").steps == 3
+    assert len(calls) == 3  # the loss check of each step; no budget check
