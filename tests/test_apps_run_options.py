@@ -26,8 +26,8 @@ def test_auto_resolves_to_what_this_machine_has():
     [
         (RunOptions("cpu", "fp16"), "--precision fp16 runs on CUDA only, not on cpu"),
         (RunOptions("cpu", "int8"), "--precision must be one of fp32, bf16, fp16, got 'int8'"),
-        (RunOptions("cpu", workers=-1), "--workers must be in 0..64, got -1"),
-        (RunOptions("cpu", workers=10_000), "--workers must be in 0..64, got 10000"),
+        (RunOptions("cpu", workers=-1), "--workers must be >= 0, got -1"),
+        (RunOptions("cpu", workers=10_000), "--workers must be <= 64, got 10000"),
         (RunOptions("cpu", batch_size=0), "--batch-size must be >= 1, got 0"),
         (RunOptions("tpu"), "unknown device 'tpu'"),
     ],
@@ -62,4 +62,4 @@ def test_the_commands_refuse_fp16_on_the_cpu_in_one_line(untrained_checkpoint, t
     out = tmp_path / "s.zip"
     args = ["submit", str(untrained_checkpoint), "--dsec-root", str(tiny_tree), "--out", str(out)]
     assert main([*args, "--device", "cpu", "--workers", "-3"]) == 2
-    assert "--workers must be in 0..64, got -3" in capsys.readouterr().err and not out.exists()
+    assert "--workers must be >= 0, got -3" in capsys.readouterr().err and not out.exists()

@@ -160,8 +160,10 @@ class RunOptions:
             raise DeviceError(
                 f"--precision must be one of {', '.join(INFERENCE_PRECISIONS)}, got {self.precision!r}"
             )
-        if self.workers is not None and not 0 <= self.workers <= MAX_WORKERS:
-            raise DeviceError(f"--workers must be in 0..{MAX_WORKERS}, got {self.workers}")
+        if self.workers is not None and self.workers < 0:
+            raise DeviceError(f"--workers must be >= 0, got {self.workers}")
+        if self.workers is not None and self.workers > MAX_WORKERS:
+            raise DeviceError(f"--workers must be <= {MAX_WORKERS}, got {self.workers}")
         if self.batch_size < 1:
             raise DeviceError(f"--batch-size must be >= 1, got {self.batch_size}")
         device = resolve_device(self.device)
