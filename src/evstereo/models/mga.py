@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
 from evstereo.models.ops import ms_deform_attn
+from evstereo.models.ops.export import exporting
 
 POSITION_TEMPERATURE = 10000.0
 
@@ -67,21 +68,38 @@ def reference_points(height: int, width: int, device=None, dtype=None) -> torch.
     return torch.stack(torch.meshgrid(x, y, indexing="xy"), dim=-1).reshape(height * width, 2)
 
 
-@functools.lru_cache(maxsize=32)
-def level_constants(
+def build_level_constants(
     shapes: tuple[tuple[int, int], ...], channels: int, device: torch.device, dtype: torch.dtype
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The sine position embeddings (S, channels), reference points (S, 2) and inverse sizes
-    (2, L) (``1 / W_l`` then ``1 / H_l``) of levels of ``shapes``, built on ``device`` and kept.
+    (2, L) (``1 / W_l`` then ``1 / H_l``) of levels of ``shapes``, on ``device``."""
+    positions = torch.cat([sine_position_embedding(h, w, channels, device, dtype) for h, w in shapes])
+    references = torch.cat([reference_points(h, w, device, dtype) for h, w in shapes])
+    inverse = torch.tensor([[1 / w for _, w in shapes], [1 / h for h, _ in shapes]], dtype=dtype)
+    return positions, references, inverse.to(device)
 
-    Built outside inference mode even when first asked for inside it, so that training can use
-    them later. Do not modify them in place: they are shared.
-    """
+
+@functools.lru_cache(maxsize=32)
+def _kept_level_constants(shapes, channels, device, dtype):
+    # Outside inference mode even when first asked for inside it, so that training can use them later.
     with torch.inference_mode(False), torch.no_grad():
-        positions = torch.cat([sine_position_embedding(h, w, channels, device, dtype) for h, w in shapes])
-        references = torch.cat([reference_points(h, w, device, dtype) for h, w in shapes])
-        inverse = torch.tensor([[1 / w for _, w in shapes], [1 / h for h, _ in shapes]], dtype=dtype)
-        return positions, references, inverse.to(device)
+        return build_level_constants(shapes, channels, device, dtype)
+
+
+def eager() -> bool:
+    """Whether this call runs eagerly: neither a tracer, an exporter nor ``torch.compile`` records it
+    (they record how constants are built; only eager calls keep them)."""
+    return not (torch.compiler.is_compiling() or torch.jit.is_tracing() or exporting())
+
+
+def level_constants(
+    shapes: tuple[tuple[int, int], ...], channels: int, device: torch.device, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`build_level_constants`, built once per (sizes, device, dtype) and kept in eager mode.
+    Do not modify them in place: they are shared."""
+    if eager():
+        return _kept_level_constants(shapes, channels, device, dtype)
+    return build_level_constants(shapes, channels, device, dtype)
 
 
 class MultiScaleDeformableAttention(nn.Module):

@@ -167,12 +167,11 @@ def _bordered_table(value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int
     return torch.cat(levels, dim=1).reshape(-1, head_dim)
 
 
-@functools.lru_cache(maxsize=64)
 def _level_geometry(
     spatial_shapes: tuple[tuple[int, int], ...], heads: int, points: int, device: torch.device, dtype
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
     """Per-(level, point) width, height (``dtype``), table row step and first row (int64), each
-    (L, P), and the table rows of one item; built once per geometry and device (no host copy per call)."""
+    (L, P), and the table rows of one item."""
     starts = [0]
     for h, w in spatial_shapes:
         starts.append(starts[-1] + (h + 2) * (w + 2))
@@ -184,14 +183,20 @@ def _level_geometry(
         column = torch.tensor(values, dtype=dtype).view(len(values), 1)
         return column.expand(len(values), points).contiguous().to(device)
 
+    return (
+        per_sample(widths, dtype),
+        per_sample(heights, dtype),
+        per_sample([(w + 2) * heads for w in widths], torch.long),
+        per_sample([start * heads for start in starts], torch.long),
+        rows_per_item,
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _kept_level_geometry(spatial_shapes, heads, points, device, dtype):
+    """:func:`_level_geometry` built once per geometry and device (no host copy per eager call)."""
     with torch.inference_mode(False), torch.no_grad():
-        return (
-            per_sample(widths, dtype),
-            per_sample(heights, dtype),
-            per_sample([(w + 2) * heads for w in widths], torch.long),
-            per_sample([start * heads for start in starts], torch.long),
-            rows_per_item,
-        )
+        return _level_geometry(spatial_shapes, heads, points, device, dtype)
 
 
 class _Layout:
@@ -206,7 +211,9 @@ class _Layout:
         self.heads = heads
         self.queries_per_item = queries_per_item
         self.queries_per_chunk = queries_per_chunk
-        self.width, self.height, self.row_step, self.start, self.rows_per_item = _level_geometry(
+        eager = not (torch.compiler.is_compiling() or torch.jit.is_tracing() or exporting())
+        geometry = _kept_level_geometry if eager else _level_geometry
+        self.width, self.height, self.row_step, self.start, self.rows_per_item = geometry(
             tuple(spatial_shapes), heads, points, device, dtype
         )
 
