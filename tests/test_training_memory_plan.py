@@ -75,9 +75,10 @@ def test_the_plan_adds_model_state_ddp_buckets_and_picks_what_fits():
     [
         (0, 24, [], "--gpus must be a positive integer, got 0"),
         (-2, 24, [], "--gpus must be a positive integer, got -2"),
-        (1, 0.0, [], "--gpu-memory must be a positive number of GB, got 0.0"),
-        (1, -8.0, [], "--gpu-memory must be a positive number of GB, got -8.0"),
-        (1, math.nan, [], "--gpu-memory must be a positive number of GB, got nan"),
+        (1, 0.0, [], "--gpu-memory must be a positive number of GB up to 4096, got 0.0"),
+        (1, -8.0, [], "--gpu-memory must be a positive number of GB up to 4096, got -8.0"),
+        (1, math.nan, [], "--gpu-memory must be a positive number of GB up to 4096, got nan"),
+        (1, math.inf, [], "--gpu-memory must be a positive number of GB up to 4096, got inf"),
         (3, 24, [], "train.batch_size=2 does not split over 3 GPU"),
         (
             2,

@@ -38,6 +38,8 @@ PROBE_SIZES = ((24, 48), (48, 48))
 #: Memory of a card that training cannot use: CUDA context, cuDNN workspaces, allocator slack.
 RESERVED_GIB = 2.0
 PRECISIONS = ("fp32", "bf16")
+#: The largest ``--gpu-memory`` taken (GB), a bound on a user's number.
+MAX_GPU_MEMORY = 4096
 #: Bytes per parameter outside autograd: float32 weight, gradient and Adam's two moments.
 STATE_BYTES_PER_PARAMETER = 16
 #: DDP's gradient buckets: one more float32 copy of the gradients.
@@ -218,8 +220,10 @@ def check_plan_inputs(config: ExperimentConfig, gpus: int, gpu_memory: float) ->
     """The training crop (height, width); raises :class:`PlanError` naming the value that cannot be planned."""
     if isinstance(gpus, bool) or not isinstance(gpus, int) or gpus < 1:
         raise PlanError(f"--gpus must be a positive integer, got {gpus!r}")
-    if not gpu_memory > 0 or gpu_memory == float("inf"):
-        raise PlanError(f"--gpu-memory must be a positive number of GB, got {gpu_memory!r}")
+    if not 0 < gpu_memory <= MAX_GPU_MEMORY:
+        raise PlanError(
+            f"--gpu-memory must be a positive number of GB up to {MAX_GPU_MEMORY}, got {gpu_memory!r}"
+        )
     if config.train.batch_size % gpus:
         raise PlanError(f"train.batch_size={config.train.batch_size} does not split over {gpus} GPU(s)")
     if config.data.crop is None:
