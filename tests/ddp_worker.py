@@ -14,7 +14,9 @@ import os
 import sys
 from pathlib import Path
 
-RANK = int(os.environ["RANK"])
+
+def rank() -> int:
+    return int(os.environ["RANK"])  # set by torchrun
 
 
 class FakeClock:
@@ -36,7 +38,7 @@ def budget(run_dir: str, out_dir: str, *overrides: str) -> None:
     from evstereo.experiment.config import load_experiment
     from evstereo.training import trainer
 
-    clock = FakeClock(0.1 * (1.2 if RANK == 1 else 1.0))
+    clock = FakeClock(0.1 * (1.2 if rank() == 1 else 1.0))
     trainer.time = types.SimpleNamespace(perf_counter=clock)  # the trainer's clock only
     run_clock = trainer._RunClock
     trainer._RunClock = lambda first_step: run_clock(first_step, start=clock(), window_start=clock())
@@ -52,7 +54,7 @@ def budget(run_dir: str, out_dir: str, *overrides: str) -> None:
             "stopped": str(result.stopped_because),
             "rng": torch.get_rng_state(),
         }
-        torch.save(state, Path(out_dir) / f"rank{RANK}.pt")
+        torch.save(state, Path(out_dir) / f"rank{rank()}.pt")
         return result
 
     trainer._Trainer.run = run_and_keep
@@ -75,9 +77,9 @@ def rng(out_dir: str) -> None:
     from evstereo.training.distributed import gather_objects, init_distributed, shutdown_distributed
 
     info = init_distributed("cpu")
-    torch.manual_seed(100 + RANK)
-    random.seed(100 + RANK)
-    np.random.seed(100 + RANK)  # noqa: NPY002
+    torch.manual_seed(100 + rank())
+    random.seed(100 + rank())
+    np.random.seed(100 + rank())  # noqa: NPY002
     path = Path(out_dir) / "c.pt"
     model = torch.nn.Linear(1, 1)  # its initialisation draws: before the states are taken
     states = gather_objects([rng_states()], info)
@@ -90,7 +92,7 @@ def rng(out_dir: str) -> None:
 
     expected = draw()
     restore_rng_states(load_checkpoint(path)["rng"], path, info.rank, info.world_size)
-    torch.save({"expected": expected, "restored": draw()}, Path(out_dir) / f"rng{RANK}.pt")
+    torch.save({"expected": expected, "restored": draw()}, Path(out_dir) / f"rng{rank()}.pt")
     shutdown_distributed(info)
 
 
