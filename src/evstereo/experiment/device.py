@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import warnings
+from dataclasses import dataclass
 
 import torch
 
@@ -49,34 +51,60 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in batch.items()}
 
 
-def autocast(device: torch.device, amp: str):
-    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``).
+#: The first CUDA compute capability with native bfloat16 (Ampere, 8.0). Before it (V100 7.0,
+#: T4 7.5) ``torch.cuda.is_bf16_supported()`` still says yes, but bfloat16 is emulated and slow.
+NATIVE_BF16_CAPABILITY = (8, 0)
+PRECISION_NAMES = {torch.bfloat16: "bf16", torch.float16: "fp16", None: "off"}
 
-    CUDA: ``auto`` is bfloat16 where supported, else float16. CPU: only an explicit ``bf16``
-    turns autocast on (``auto`` and ``fp16`` are no-ops there, so CPU runs stay float32 unless asked);
-    it pays only on CPUs with native bfloat16 (AVX512-BF16, AMX), and a warning says so elsewhere.
+
+def amp_dtype(
+    device: torch.device, amp: str, capability: tuple[int, int] | None = None
+) -> torch.dtype | None:
+    """The autocast dtype of ``amp`` (``auto``/``bf16``/``fp16``/``off``) on ``device``; ``None``: none.
+
+    CUDA: ``auto`` is bfloat16 on GPUs of compute capability 8.0 and later, float16 before
+    (``capability``: the GPU's, read from the device when not given). CPU: bfloat16 only when
+    ``bf16`` is asked for. Elsewhere none.
+
+    >>> amp_dtype(torch.device("cuda"), "auto", (7, 0)), amp_dtype(torch.device("cuda"), "auto", (8, 6))
+    (torch.float16, torch.bfloat16)
     """
     if amp == "off":
-        return contextlib.nullcontext()
+        return None
     if device.type == "cpu":
-        if amp != "bf16":
-            return contextlib.nullcontext()
-        if cpu_bf16_support() is False:
-            warnings.warn(
-                "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
-                "autocast is emulated and slower than float32",
-                stacklevel=2,
-            )
-        return torch.autocast("cpu", dtype=torch.bfloat16)
+        return torch.bfloat16 if amp == "bf16" else None
     if device.type != "cuda":
-        return contextlib.nullcontext()
+        return None
     if amp == "fp16":
-        dtype = torch.float16
-    elif amp == "bf16" or torch.cuda.is_bf16_supported():
-        dtype = torch.bfloat16
-    else:
-        dtype = torch.float16
-    return torch.autocast("cuda", dtype=dtype)
+        return torch.float16
+    if amp == "bf16":
+        return torch.bfloat16
+    if capability is None:
+        capability = torch.cuda.get_device_capability(device)
+    return torch.bfloat16 if tuple(capability) >= NATIVE_BF16_CAPABILITY else torch.float16
+
+
+def needs_loss_scaling(dtype: torch.dtype | None) -> bool:
+    """Whether training under autocast to ``dtype`` needs a GradScaler: float16 only (its range
+    underflows small gradients; bfloat16 has float32's)."""
+    return dtype == torch.float16
+
+
+def autocast(device: torch.device, amp: str):
+    """The autocast context for ``amp`` (``auto``/``bf16``/``fp16``/``off``), dtype as :func:`amp_dtype`.
+
+    CPU autocast pays only on CPUs with native bfloat16 (AVX512-BF16, AMX); a warning says so elsewhere.
+    """
+    dtype = amp_dtype(device, amp)
+    if dtype is None:
+        return contextlib.nullcontext()
+    if device.type == "cpu" and cpu_bf16_support() is False:
+        warnings.warn(
+            "bfloat16 autocast (train.amp, --precision) on a CPU without native bfloat16 (no avx512_bf16 / amx_bf16): "
+            "autocast is emulated and slower than float32",
+            stacklevel=2,
+        )
+    return torch.autocast(device.type, dtype=dtype)
 
 
 @functools.cache
@@ -92,3 +120,59 @@ def cpu_bf16_support() -> bool | None:
     except OSError:
         pass
     return None
+
+
+#: ``--precision`` of the commands that run a model over a data set, and the autocast each means.
+INFERENCE_PRECISIONS = {"fp32": "off", "bf16": "bf16", "fp16": "fp16"}
+#: DataLoader workers at most (a bound on a user's number).
+MAX_WORKERS = 64
+
+
+def default_workers(device: torch.device) -> int:
+    """DataLoader workers when none are given: on a GPU enough to keep it fed (4, fewer on small
+    machines), on the CPU none (the workers would take the network's cores)."""
+    if device.type != "cuda":
+        return 0
+    return max(1, min(4, (os.cpu_count() or 2) - 1))
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Where and how a command runs a model over a data set (``evaluate``, ``submit``).
+
+    Attributes:
+        device: ``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N``.
+        precision: ``fp32``, ``bf16`` or ``fp16`` (autocast; ``fp16`` on CUDA only).
+        workers: DataLoader workers; ``None``: :func:`default_workers` of the device.
+        batch_size: frames per forward pass.
+    """
+
+    device: str = "auto"
+    precision: str = "fp32"
+    workers: int | None = None
+    batch_size: int = 1
+
+    def resolve(self) -> tuple[torch.device, str, int]:
+        """The device, the autocast setting (``off``/``bf16``/``fp16``) and the workers.
+
+        Raises:
+            DeviceError: an unknown device or precision, fp16 on the CPU, workers or batch size out of range.
+        """
+        if self.precision not in INFERENCE_PRECISIONS:
+            raise DeviceError(
+                f"--precision must be one of {', '.join(INFERENCE_PRECISIONS)}, got {self.precision!r}"
+            )
+        if self.workers is not None and self.workers < 0:
+            raise DeviceError(f"--workers must be >= 0, got {self.workers}")
+        if self.workers is not None and self.workers > MAX_WORKERS:
+            raise DeviceError(f"--workers must be <= {MAX_WORKERS}, got {self.workers}")
+        if self.batch_size < 1:
+            raise DeviceError(f"--batch-size must be >= 1, got {self.batch_size}")
+        device = resolve_device(self.device)
+        if self.precision == "fp16" and device.type != "cuda":
+            raise DeviceError(f"--precision fp16 runs on CUDA only, not on {device}: use bf16 or fp32")
+        workers = default_workers(device) if self.workers is None else self.workers
+        return device, INFERENCE_PRECISIONS[self.precision], workers
+
+
+DEFAULT_RUN = RunOptions()
