@@ -60,12 +60,15 @@ def untrained_checkpoint(tiny_tree, tmp_path_factory) -> Path:
 
 
 def folder_state(folder: Path) -> dict:
-    """Every path under ``folder``: files with their size and modification time, folders by name
-    (to tell that nothing was created, changed or removed there)."""
+    """Every path under ``folder``: files (and links, FIFOs, devices) with their kind, size and
+    modification time, folders by name (to tell that nothing was created, changed or removed there)."""
     if not folder.exists():
         return {}
-    return {
-        p: "folder" if p.is_dir() else (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*")
+    return {  # links by their own status: a link to /dev/null does not change when the device is written
+        p: "folder"
+        if p.is_dir() and not p.is_symlink()
+        else (p.lstat().st_mode, p.lstat().st_size, p.lstat().st_mtime_ns)
+        for p in folder.rglob("*")
     }
 
 

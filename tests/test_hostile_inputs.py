@@ -9,26 +9,36 @@ folder locked by another process.
 
 from __future__ import annotations
 
+import os
+import pickle
+import shutil
+import stat
 import subprocess
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from conftest import REPO_ROOT, folder_state, random_events, swap_neighbours_in_one_millisecond
 from evstereo.cli import main
 from evstereo.config import save_yaml
-from evstereo.events import write_npz
+from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
+from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
 from evstereo.training.trainer import resolve
+from test_prophesee import encode_evt2
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 NO_CUDA = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA where there is none")
+AS_ROOT = pytest.mark.skipif(os.geteuid() != 0, reason="making a device node (mknod) needs root")
+#: The millisecond bucket of ms_to_idx that the damaged-bucket file gets wrong.
+BAD_BUCKET_MS = 37
 
 
 class _CreatesAFileWhenUnpickled:
@@ -37,6 +47,14 @@ class _CreatesAFileWhenUnpickled:
 
     def __reduce__(self):
         return open, (str(self.path), "w")
+
+
+class _RunsAShellCommandWhenUnpickled:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __reduce__(self):
+        return os.system, (f"touch {self.path}",)
 
 
 @dataclass(frozen=True)
@@ -48,6 +66,7 @@ class Inputs:
     checkpoint: Path
     locked_run: Path
     holder_pid: int
+    busy_out: Path
 
     def __getattr__(self, name: str) -> str:
         return str(self.bad / name.replace("__", "."))
@@ -100,6 +119,125 @@ def _write_bad_files(bad: Path, tree: Path, checkpoint: Path) -> None:
     old_run = bad / "old_run"
     (old_run / "checkpoints").mkdir(parents=True)
     (old_run / "checkpoints" / "last.pt").write_bytes(checkpoint.read_bytes())
+    _write_second_round_files(bad, tree, checkpoint, source)
+
+
+def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: Path) -> None:
+    """The bad inputs of the second hostile-input round (issue 24): links, FIFOs, devices, damaged
+    indexes and time, impossible calibrations and rectify maps, huge sizes, planted pickles."""
+    # Output folders whose layout is unsafe to write into, beside files of the user's.
+    users_pngs = bad / "users_pngs"
+    users_pngs.mkdir()
+    for number in range(8):
+        (users_pngs / f"{number:06d}.png").write_bytes(b"the user's picture")
+    linked_out = bad / "linked_out"
+    linked_out.mkdir()
+    (linked_out / "disparity").symlink_to(users_pngs, target_is_directory=True)
+    old_pred = bad / "old_pred"
+    (old_pred / "disparity").mkdir(parents=True)
+    (old_pred / "disparity" / "000000.png").write_bytes(b"an earlier result")
+    (old_pred / "timestamps.csv").write_text("# index, timestamp_us\n0, 1\n")
+    (old_pred / "color").write_text("a file where predict writes a folder")
+    fifo_out = bad / "fifo_out"
+    fifo_out.mkdir()
+    os.mkfifo(fifo_out / "timestamps.csv")
+    eval_linked = bad / "eval_linked"
+    eval_linked.mkdir()
+    (eval_linked / "figures").symlink_to(users_pngs, target_is_directory=True)
+    # Paths that are not regular files.
+    os.mkfifo(bad / "fifo.h5")
+    os.mkfifo(bad / "fifo.pt")
+    os.mkfifo(bad / "fifo.zip")
+    (bad / "folder.h5").mkdir()
+    (bad / "null.h5").symlink_to("/dev/null")
+    (bad / "victim.txt").write_text("must survive")
+    (bad / "link.pt").symlink_to(bad / "victim.txt")
+    if os.geteuid() == 0:
+        os.mknod(bad / "device.pt", stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    linked_lock = bad / "linked_lock_run"
+    linked_lock.mkdir()
+    (linked_lock / ".lock").symlink_to("../victim.txt")
+    # A DSEC file with one wrong ms_to_idx bucket (not among those checked at open).
+    damaged = bad / "bad_bucket.h5"
+    damaged.write_bytes(source.read_bytes())
+    with h5py.File(damaged, "r+") as f:
+        buckets = len(f["ms_to_idx"])
+        sampled = set(np.linspace(0, buckets - 1, INDEX_SAMPLES).astype(np.int64).tolist())
+        assert BAD_BUCKET_MS not in sampled and BAD_BUCKET_MS < buckets - 1
+        f["ms_to_idx"][BAD_BUCKET_MS] += 1
+        t_offset = int(f["t_offset"][()])
+    (bad / "bad_bucket_time.txt").write_text(f"{t_offset + 1000 * BAD_BUCKET_MS + 500}\n")
+    # Prophesee pairs: one whose time jumps ahead at one EV_TIME_HIGH word, one clean.
+    events = random_events(4000, 48, 64, seed=5, duration_us=100_000)
+    clean = encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n")
+    (bad / "clean.raw").write_bytes(clean)
+    header = len(b"% evt 2.0\n% geometry 64x48\n% end\n")
+    words = np.frombuffer(clean[header:], "<u4").copy()
+    time_high = np.flatnonzero(words >> 28 == 0x8)
+    words[time_high[len(time_high) // 2]] = (0x8 << 28) | 0x0FFFFFFF
+    (bad / "time_jump.raw").write_bytes(clean[:header] + words.tobytes())
+    # An .npz whose header claims 2**40 elements, and one whose sensor is 10**6 pixels high.
+    _write_npz_claiming(bad / "huge_header.npz", bad / "good.npz", "x", (2**40,))
+    np.savez(bad / "huge_height.npz", x=events.x, y=events.y, t=events.t, p=events.p, height=10**6, width=64)
+    # Calibrations: a real one of the tree, then with impossible numbers.
+    calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
+    data = yaml.safe_load(calibration.read_text())
+    for name, change in {
+        "zero_focal": lambda d: d["intrinsics"]["camRect0"].update(camera_matrix=[0.0, 0.0, 32.0, 24.0]),
+        "nan_focal": lambda d: d["intrinsics"]["cam0"].update(camera_matrix=[float("nan"), 50.0, 32.0, 24.0]),
+        "text_matrix": lambda d: d["intrinsics"]["cam3"].update(camera_matrix=["fifty", 50.0, 32.0, 24.0]),
+        "negative_baseline": lambda d: d["disparity_to_depth"]["cams_03"][3].__setitem__(2, -1.0),
+    }.items():
+        changed = yaml.safe_load(calibration.read_text())
+        change(changed)
+        (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
+    assert data  # the tree's own file parses
+    (bad / "binary.yaml").write_bytes(np.random.default_rng(3).bytes(512))
+    (bad / "deep.yaml").write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    # Rectify maps: NaN, scaled by 1e6, and one of a quarter of the sensor's pixels.
+    identity = identity_rectify_map(48, 64)
+    write_rectify_map(bad / "nan_map.h5", np.full_like(identity, np.nan))
+    write_rectify_map(bad / "scaled_map.h5", identity * np.float32(1e6))
+    write_rectify_map(bad / "small_map.h5", identity_rectify_map(24, 32))
+    # Checkpoints that are not torch checkpoints, or would run a shell command.
+    (bad / "plain_pickle.pt").write_bytes(pickle.dumps({"model": {}, "config": {}}))
+    state = torch.load(checkpoint, weights_only=True)
+    state["metrics"]["payload"] = _RunsAShellCommandWhenUnpickled(bad / "created_by_system_pt")
+    torch.save(state, bad / "system.pt")
+    # Synthetic trees with the user's files deep inside, and a link.
+    for name, plant in {
+        "synth_labels": lambda seq: (seq / "disparity" / "my_labels.txt").write_text("mine"),
+        "synth_mywork": lambda seq: (seq / "events" / "left" / "mywork").mkdir(),
+        "synth_link": lambda seq: (
+            (seq / "calibration" / "cam_to_cam.yaml").unlink()
+            or (seq / "calibration" / "cam_to_cam.yaml").symlink_to(bad / "victim.txt")
+        ),
+    }.items():
+        copy = Path(shutil.copytree(tree, bad / name))
+        plant(next((copy / "train").iterdir()))
+    busy = bad / "busy_out"
+    busy.mkdir()
+
+
+def _write_npz_claiming(path: Path, source: Path, array: str, shape: tuple) -> None:
+    """A copy of the ``.npz`` ``source`` whose ``array`` header claims ``shape`` (its data unchanged)."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(source) as original, zipfile.ZipFile(path, "w") as forged:
+        for info in original.infolist():
+            data = original.read(info)
+            if info.filename == f"{array}.npy":
+                member = io.BytesIO(data)
+                np.lib.format.read_magic(member)
+                _, _, dtype = np.lib.format.read_array_header_1_0(member)
+                header = io.BytesIO()
+                np.lib.format.write_array_header_1_0(
+                    header,
+                    {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape},
+                )
+                data = header.getvalue() + data[member.tell() :]
+            forged.writestr(info.filename, data)
 
 
 @pytest.fixture(scope="module")
@@ -118,25 +256,40 @@ def inputs(tiny_tree, untrained_checkpoint, tmp_path_factory):
     holder = subprocess.Popen(
         [sys.executable, "-c", holder_code, str(locked_run)], stdout=subprocess.PIPE, text=True
     )
+    # Another evstereo predict, writing into busy_out now (it holds the output folder's lock).
+    writer_code = (
+        "import sys, time\n"
+        "from evstereo.output_folder import OutputFolder\n"
+        "OutputFolder(sys.argv[1], ('disparity/[0-9]*.png',), False, 'evstereo predict').__enter__()\n"
+        "print('writing', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    writer = subprocess.Popen(
+        [sys.executable, "-c", writer_code, str(bad / "busy_out")], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
-        yield Inputs(bad, tiny_tree, untrained_checkpoint, locked_run, holder.pid)
+        assert writer.stdout.readline().strip() == "writing"
+        yield Inputs(bad, tiny_tree, untrained_checkpoint, locked_run, holder.pid, bad / "busy_out")
     finally:
-        holder.kill()
-        holder.wait()
+        for process in (holder, writer):
+            process.kill()
+            process.wait()
 
 
 @dataclass(frozen=True)
 class Case:
-    """``argv(inputs, out)`` must fail with one error line holding ``expect(inputs, out)``."""
+    """``argv(inputs, out)`` must fail with one error line holding ``expect(inputs, out)``, with
+    the environment variables ``env`` set."""
 
     argv: Callable[[Inputs, Path], list[str]]
     expect: Callable[[Inputs, Path], str]
+    env: dict = field(default_factory=dict)
 
 
-def case(id: str, argv, expect, marks=()):
+def case(id: str, argv, expect, marks=(), env=None):
     expect_fn = expect if callable(expect) else (lambda i, o, text=expect: text)
-    return pytest.param(Case(argv, expect_fn), id=id, marks=marks)
+    return pytest.param(Case(argv, expect_fn, env or {}), id=id, marks=marks)
 
 
 def predict(
@@ -215,7 +368,7 @@ CASES = [
     # evaluate: checkpoints, output folders, devices, counts
     case("evaluate-missing-checkpoint", lambda i, o: evaluate(i, o, checkpoint=str(o / "absent.pt")), "checkpoint not found"),
     case("evaluate-code-in-checkpoint", lambda i, o: evaluate(i, o, "--out", str(o / "e"), checkpoint=i.evil__pt), lambda i, o: f"{i.evil__pt}: refused: it holds the Python object 'io.open'"),
-    case("evaluate-random-checkpoint", lambda i, o: evaluate(i, o, checkpoint=i.random__pt), lambda i, o: f"{i.random__pt}: not a readable checkpoint"),
+    case("evaluate-random-checkpoint", lambda i, o: evaluate(i, o, checkpoint=i.random__pt), lambda i, o: f"{i.random__pt}: not a torch checkpoint"),
     case("evaluate-out-under-a-file", lambda i, o: evaluate(i, o, "--out", str(Path(i.a_file) / "e")), lambda i, o: f"{i.a_file}: cannot write"),
     case("evaluate-out-not-empty", lambda i, o: evaluate(i, o, "--out", str(i.bad / "used")), "is not empty: choose another, or use --force"),
     case("evaluate-cuda-on-cpu", lambda i, o: evaluate(i, o, "--device", "cuda"), "CUDA is not available", marks=NO_CUDA),
@@ -248,7 +401,7 @@ CASES = [
     case("predict-follow-zero-idle", lambda i, o: predict(i, o, "--follow", "--follow-idle", "0"), "--follow-idle must be a positive number of seconds, got 0.0"),
     case("predict-unknown-model-name", lambda i, o: ["predict", "small-real", i.left, i.right, "--out", str(o / "pred")], "checkpoint not found: small-real (not a file, nor a shipped model: small-synthetic)"),
     case("predict-unknown-precision", lambda i, o: predict(i, o, "--precision", "fp8"), "invalid choice: 'fp8'"),
-    case("predict-zero-threads", lambda i, o: predict(i, o, "--threads", "0"), "--threads must be >= 1, got 0"),
+    case("predict-zero-threads", lambda i, o: predict(i, o, "--threads", "0"), "--threads must be from 1 to"),
     # submit
     case("submit-not-a-zip", lambda i, o: submit(i, o, "--out", str(o / "s.tar")), "must be a .zip file"),
     case("submit-out-under-a-file", lambda i, o: submit(i, o, "--out", str(Path(i.a_file) / "s.zip")), lambda i, o: f"{i.a_file}: cannot write"),
@@ -264,6 +417,67 @@ CASES = [
     case("export-weights-with-a-size", lambda i, o: ["export", str(i.checkpoint), "--weights", str(o / "w.pt"), "--height", "48"], "--height, --width and --dynamic are ONNX options"),
     case("export-weights-code-in-checkpoint", lambda i, o: ["export", i.evil__pt, "--weights", str(o / "w.pt")], "refused: it holds the Python object"),
     case("evaluate-unknown-model-name", lambda i, o: evaluate(i, o, checkpoint="small"), "checkpoint not found: small (not a file, nor a shipped model"),
+    # -- second round (issue 24): links, FIFOs and devices around the output; the lock file
+    case("predict-force-through-a-link", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "linked_out"), "--force"], lambda i, o: f"{i.bad / 'linked_out' / 'disparity'}: evstereo predict writes a folder here, but it is a symbolic link"),
+    case("predict-force-folder-is-a-file", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "old_pred"), "--force"], lambda i, o: f"{i.bad / 'old_pred' / 'color'}: evstereo predict writes a folder here, but it is something else"),
+    case("predict-force-onto-a-fifo", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "fifo_out"), "--force"], lambda i, o: f"{i.bad / 'fifo_out' / 'timestamps.csv'}: evstereo predict writes a regular file here"),
+    case("predict-out-in-use", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.busy_out), "--max-frames", "1"], lambda i, o: f"{i.busy_out}: output folder is in use by another evstereo predict"),
+    case("evaluate-force-through-a-link", lambda i, o: evaluate(i, o, "--out", str(i.bad / "eval_linked"), "--force"), lambda i, o: f"{i.bad / 'eval_linked' / 'figures'}: evstereo evaluate writes a folder here, but it is a symbolic link"),
+    case("export-weights-onto-a-fifo", lambda i, o: ["export", str(i.checkpoint), "--weights", i.fifo__pt], lambda i, o: f"{i.fifo__pt}: exists and is a FIFO, not a regular file"),
+    case("export-weights-onto-a-link", lambda i, o: ["export", str(i.checkpoint), "--weights", i.link__pt], lambda i, o: f"{i.link__pt}: exists and is a symbolic link, not a regular file"),
+    case("export-weights-onto-a-device", lambda i, o: ["export", str(i.checkpoint), "--weights", i.device__pt], lambda i, o: f"{i.device__pt}: exists and is a device, not a regular file", marks=AS_ROOT),
+    case("export-onnx-onto-a-fifo", lambda i, o: ["export", str(i.checkpoint), "--onnx", i.fifo__pt, "--height", "48", "--width", "64"], "exists and is a FIFO, not a regular file"),
+    case("export-onnx-into-a-folder", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(i.bad / "used"), "--height", "48", "--width", "64"], lambda i, o: f"{i.bad / 'used'}: is a folder, not a file"),
+    case("export-weights-under-a-file", lambda i, o: ["export", str(i.checkpoint), "--weights", str(Path(i.a_file) / "w.pt")], lambda i, o: f"{i.a_file}: cannot write"),
+    case("submit-onto-a-fifo", lambda i, o: submit(i, o, "--out", i.fifo__zip), lambda i, o: f"{i.fifo__zip}: exists and is a FIFO, not a regular file"),
+    case("train-lock-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "linked_lock_run")], lambda i, o: f"{i.bad / 'linked_lock_run' / '.lock'}: lock file is a link or not a regular file"),
+    case("train-out-under-a-file", lambda i, o: train(i, o)[:-2] + ["--out", str(Path(i.a_file) / "run")], "it is a file, not a folder"),
+    # synth --force: the user's files anywhere in the tree, and links
+    case("synth-force-deep-user-file", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "synth_labels")), "disparity/my_labels.txt, which no generation wrote"),
+    case("synth-force-user-folder-in-events", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "synth_mywork")), "events/left/mywork, which no generation wrote"),
+    case("synth-force-link-in-tree", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "synth_link")), "calibration/cam_to_cam.yaml, which no generation wrote"),
+    # event files: FIFOs, devices and folders as input, a damaged bucket, time that jumps
+    case("info-fifo", lambda i, o: ["info", i.fifo__h5], lambda i, o: f"{i.fifo__h5}: is a FIFO (named pipe), not a regular file"),
+    case("info-device", lambda i, o: ["info", i.null__h5], lambda i, o: f"{i.null__h5}: is a device, not a regular file"),
+    case("info-folder", lambda i, o: ["info", i.folder__h5], lambda i, o: f"{i.folder__h5}: is a folder, not a regular file"),
+    case("predict-left-is-a-fifo", lambda i, o: predict(i, o, left=i.fifo__h5), lambda i, o: f"{i.fifo__h5}: is a FIFO (named pipe)"),
+    case("predict-left-is-a-folder", lambda i, o: predict(i, o, left=str(Path(i.left).parent)), lambda i, o: f"{Path(i.left).parent}: is a folder, not a regular file"),
+    case("predict-right-is-a-device", lambda i, o: predict(i, o, right=i.null__h5), lambda i, o: f"{i.null__h5}: is a device"),
+    case("predict-damaged-ms-to-idx-bucket", lambda i, o: predict(i, o, "--timestamps-file", i.bad_bucket_time__txt, left=i.bad_bucket__h5), lambda i, o: f"{i.bad_bucket__h5}: ms_to_idx[{BAD_BUCKET_MS}] = "),
+    case("info-raw-time-jump", lambda i, o: ["info", i.time_jump__raw], lambda i, o: f"{i.time_jump__raw}: time runs backwards at byte offset"),
+    case("predict-raw-time-jump", lambda i, o: predict(i, o, left=i.time_jump__raw, right=i.clean__raw), "time runs backwards at byte offset"),
+    case("info-npz-header-claims-2-40", lambda i, o: ["info", i.huge_header__npz], "array 'x' claims shape (1099511627776,)"),
+    case("predict-npz-header-claims-2-40", lambda i, o: predict(i, o, left=i.huge_header__npz, right=i.good__npz), "claims shape (1099511627776,)"),
+    case("info-npz-huge-height", lambda i, o: ["info", i.huge_height__npz], "'height' is 1000000, expected 1 to"),
+    # sizes and threads
+    case("predict-huge-sensor", lambda i, o: predict(i, o, "--sensor-size", "100000", "100000"), "--sensor-size must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
+    case("predict-huge-threads", lambda i, o: predict(i, o, "--threads", "100000"), "--threads must be from 1 to"),
+    case("train-huge-threads-variable", lambda i, o: train(i, o), "EVSTEREO_NUM_THREADS must be from 1 to", env={"EVSTEREO_NUM_THREADS": "100000"}),
+    case("train-1e20-threads-variable", lambda i, o: train(i, o), "EVSTEREO_NUM_THREADS must be from 1 to", env={"EVSTEREO_NUM_THREADS": str(10**20)}),
+    case("train-text-threads-variable", lambda i, o: train(i, o), "EVSTEREO_NUM_THREADS must be a whole number of threads, got 'many'", env={"EVSTEREO_NUM_THREADS": "many"}),
+    case("export-huge-onnx", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--height", "100000", "--width", "100000"], "export size must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
+    case("export-onnx-beyond-memory", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--height", "8192", "--width", "8192"], "GiB of memory"),
+    case("synth-huge-rig", lambda i, o: synth(i, o, "--set", "rig.height=100000", "--out", str(o / "d")), "rig.height/rig.width must be"),
+    case("synth-huge-frames", lambda i, o: synth(i, o, "--set", "dataset.frames_per_sequence=1000000000", "--out", str(o / "d")), "dataset.frames_per_sequence must be"),
+    # calibrations and rectify maps that cannot be right
+    case("predict-calibration-zero-focal", lambda i, o: predict(i, o, "--calibration", i.zero_focal__yaml), lambda i, o: f"{i.zero_focal__yaml}: field 'intrinsics.camRect0.camera_matrix' has focal lengths fx=0.0, fy=0.0"),
+    case("predict-calibration-nan-focal", lambda i, o: predict(i, o, "--calibration", i.nan_focal__yaml), "field 'intrinsics.cam0.camera_matrix' holds a value that is NaN or infinite"),
+    case("predict-calibration-text-in-matrix", lambda i, o: predict(i, o, "--calibration", i.text_matrix__yaml), lambda i, o: f"{i.text_matrix__yaml}: field 'intrinsics.cam3.camera_matrix' must hold numbers only"),
+    case("predict-calibration-negative-baseline", lambda i, o: predict(i, o, "--calibration", i.negative_baseline__yaml), "both must be finite and positive"),
+    case("predict-calibration-binary", lambda i, o: predict(i, o, "--calibration", i.binary__yaml), lambda i, o: f"{i.binary__yaml}: not valid YAML"),
+    case("predict-rectify-maps-nan", lambda i, o: predict(i, o, "--rectify-maps", i.nan_map__h5, i.nan_map__h5), lambda i, o: f"{i.nan_map__h5}: rectify_map holds 6144 values that are NaN or infinite"),
+    case("predict-rectify-maps-scaled", lambda i, o: predict(i, o, "--rectify-maps", i.scaled_map__h5, i.scaled_map__h5), "raw pixels outside the 48x64 rectified image"),
+    case("predict-rectify-maps-too-small", lambda i, o: predict(i, o, "--rectify-maps", i.small_map__h5, i.small_map__h5, "--max-frames", "1"), "events fall outside the 24x32 image"),
+    # checkpoints that are not torch's, or would run a shell command
+    case("evaluate-plain-pickle", lambda i, o: evaluate(i, o, checkpoint=i.plain_pickle__pt), lambda i, o: f"{i.plain_pickle__pt}: not a torch checkpoint"),
+    case("evaluate-shell-command-in-checkpoint", lambda i, o: evaluate(i, o, checkpoint=i.system__pt), lambda i, o: f"{i.system__pt}: refused: would run code (posix.system)"),
+    case("export-shell-command-in-checkpoint", lambda i, o: ["export", i.system__pt, "--weights", str(o / "w.pt")], "refused: would run code (posix.system)"),
+    case("predict-fifo-checkpoint", lambda i, o: ["predict", i.fifo__pt, i.left, i.right, "--out", str(o / "pred")], lambda i, o: f"{i.fifo__pt}: "),
+    # configs: tags that would build Python objects, nesting, binary files
+    case("train-python-tag-in-set", lambda i, o: train(i, o, "--set", "optim.lr=!!python/object/apply:os.system ['true']"), "optim.lr=!!python/object/apply:os.system"),
+    case("train-deep-yaml", lambda i, o: ["train", i.deep__yaml, "--out", str(o / "run")], lambda i, o: f"{i.deep__yaml}: "),
+    case("train-binary-config", lambda i, o: ["train", i.binary__yaml, "--out", str(o / "run")], lambda i, o: f"{i.binary__yaml}: "),
+    case("preprocess-binary-config", lambda i, o: ["preprocess", i.binary__yaml], lambda i, o: f"{i.binary__yaml}: "),
     # demo: checked before any data is generated
     case("demo-zero-minutes", lambda i, o: ["demo", "--minutes", "0", "--out", str(o / "demo")], "--minutes must be a positive number of minutes, got 0"),
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),
@@ -281,7 +495,11 @@ def run_main(argv: list[str]) -> int:
 
 
 @pytest.mark.parametrize("bad", CASES)
-def test_bad_input_fails_with_one_clear_line_and_changes_nothing(bad: Case, inputs: Inputs, tmp_path, capsys):
+def test_bad_input_fails_with_one_clear_line_and_changes_nothing(
+    bad: Case, inputs: Inputs, tmp_path, capsys, monkeypatch
+):
+    for name, value in bad.env.items():
+        monkeypatch.setenv(name, value)
     watched = (tmp_path, inputs.bad, inputs.tree)
     before = [folder_state(folder) for folder in watched]
     code = run_main(bad.argv(inputs, tmp_path))
@@ -294,6 +512,8 @@ def test_bad_input_fails_with_one_clear_line_and_changes_nothing(bad: Case, inpu
     assert expected in error_lines[0], error_lines[0]
     assert [folder_state(folder) for folder in watched] == before
     assert not (inputs.bad / "created_by_evil_pt").exists()
+    assert not (inputs.bad / "created_by_system_pt").exists()
+    assert (inputs.bad / "victim.txt").read_text() == "must survive"
 
 
 def test_the_table_covers_every_command():
@@ -301,4 +521,4 @@ def test_the_table_covers_every_command():
 
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
-    assert commands <= covered and len(CASES) >= 40
+    assert commands <= covered and len(CASES) >= 120

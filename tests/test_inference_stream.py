@@ -6,13 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
-from evstereo.stream import StereoStream
 
 from conftest import random_events
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import Events, EventsError, read_events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.predict import predict_recording
+from evstereo.stream import StereoStream
 
 HEIGHT, WIDTH = 48, 64
 SEQUENCE = "synth_planes_test_00"

@@ -6,9 +6,11 @@ thing: real checkpoints and pickles, real HDF5 files, real processes for locks, 
 
 import json
 import os
+import pickle
 import random
 import shutil
 import signal
+import stat as stat_module
 import subprocess
 import sys
 import time
@@ -419,3 +421,66 @@ def test_the_package_imports_and_caches_when_its_folder_and_home_are_not_writabl
     imported, cache = result.stdout.split()[-2:]
     assert Path(imported).is_relative_to(site)
     assert Path(cache).parent == tmp_path / "tmp" and any(Path(cache).rglob("*.nbi"))
+
+
+class _RunsWhenUnpickled:
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return open, (str(self.marker), "w")
+
+
+@pytest.mark.slow
+def test_a_numba_cache_folder_planted_by_another_user_is_never_read(tmp_path):
+    """Another user creates the fixed-name cache folder in the shared temporary directory first and
+    plants index files that run code when unpickled: evstereo must use a private folder instead."""
+    site = tmp_path / "site"
+    package = Path(
+        shutil.copytree(
+            REPO_ROOT / "src" / "evstereo", site / "evstereo", ignore=shutil.ignore_patterns("__pycache__")
+        )
+    )
+    for folder in [package, *(p for p in package.rglob("*") if p.is_dir())]:
+        (folder / "__pycache__").write_text("")
+    not_a_folder = tmp_path / "a_file"
+    not_a_folder.write_text("")
+    shared_tmp = tmp_path / "tmp"
+    shared_tmp.mkdir()
+    shared_tmp.chmod(0o1777)  # a shared temporary directory: sticky, writable by all
+    planted = shared_tmp / f"evstereo-numba-cache-{os.getuid()}"
+    env = {k: v for k, v in os.environ.items() if k not in ("XDG_CACHE_HOME",)}
+    env.update(PYTHONPATH=str(site), HOME=str(not_a_folder / "home"), TMPDIR=str(shared_tmp))
+    code = (
+        "import numpy as np, numba, evstereo\n"
+        "from evstereo.events import representations\n"
+        "representations._last_index_numba(np.zeros(3, np.uint16), np.zeros(3, np.uint16), 4, 16)\n"
+        "print(numba.config.CACHE_DIR)\n"
+    )
+    # The attacker's preparation: a real numba cache of the same kernel, made in that folder ...
+    prepared = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**env, "NUMBA_CACHE_DIR": str(planted)},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert prepared.returncode == 0, prepared.stderr[-3000:]
+    index_files = list(planted.rglob("*.nbi"))
+    assert index_files
+    marker = tmp_path / "code_ran"
+    for index in index_files:  # ... whose index files now run code when numba unpickles them
+        index.write_bytes(pickle.dumps(_RunsWhenUnpickled(marker)))
+    for path in [planted, *planted.rglob("*")]:
+        path.chmod(0o777 if path.is_dir() else 0o666)
+        if os.getuid() == 0:
+            os.chown(path, 65534, 65534)  # owned by another user
+    env.pop("NUMBA_CACHE_DIR", None)
+    result = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600, cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    cache = Path(result.stdout.split()[-1])
+    assert not marker.exists(), "code planted in the shared cache folder ran"
+    assert cache != planted and cache.parent == shared_tmp
+    assert stat_module.S_IMODE(cache.stat().st_mode) == 0o700 and any(cache.rglob("*.nbi"))

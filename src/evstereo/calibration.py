@@ -4,6 +4,11 @@ DSEC numbers its cameras 0 = left event, 1 = left frame, 2 = right frame, 3 = ri
 rectified pair of event cameras is (0, 3); ``disparity_to_depth.cams_03`` is its 4x4 matrix Q, with
 ``Q[2, 3]`` the rectified focal length in pixels and ``Q[3, 2]`` the inverse baseline in 1/m, so
 ``Z = Q[2, 3] / (Q[3, 2] * d)`` (for the shared file: ``Z = 349.54 / d`` metres).
+
+Every number is checked as it is read, naming the file and the field: matrices must hold finite
+numbers, focal lengths (``fx``, ``fy`` of every camera matrix, ``Q[2, 3]``) and the baseline must
+be finite and positive, and resolutions whole numbers from 1 to
+:data:`~evstereo.limits.MAX_IMAGE_SIDE`.
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from evstereo.limits import MAX_IMAGE_SIDE
 
 CAMERA_PAIRS = {"event": ("cam0", "cam3", "cams_03"), "frame": ("cam1", "cam2", "cams_12")}
 
@@ -98,13 +105,17 @@ class StereoCalibration:
             raise CalibrationError(f"calibration file not found: {path}")
         try:
             data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise CalibrationError(f"{path}: not valid YAML ({exc})") from exc
+        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:
+            raise CalibrationError(f"{path}: not valid YAML ({type(exc).__name__})") from None
+        if not isinstance(data, dict):
+            raise CalibrationError(f"{path}: not a DSEC cam_to_cam.yaml (no fields at the top level)")
         left_name, right_name, q_name = CAMERA_PAIRS[cameras]
         q = _matrix(data, ("disparity_to_depth", q_name), (4, 4), path)
-        if not q[3, 2] > 0 or not q[2, 3] > 0:
+        focal, inverse_baseline = q[2, 3], q[3, 2]
+        if not (np.isfinite(focal) and focal > 0 and np.isfinite(inverse_baseline) and inverse_baseline > 0):
             raise CalibrationError(
-                f"{path}: disparity_to_depth.{q_name} has focal {q[2, 3]} / 1/baseline {q[3, 2]}"
+                f"{path}: disparity_to_depth.{q_name} has focal {focal} px and 1/baseline {inverse_baseline} 1/m; "
+                "both must be finite and positive"
             )
         left = _camera(data, left_name, path)
         right = _camera(data, right_name, path)
@@ -120,30 +131,57 @@ def _get(data: dict, keys: tuple, path: Path):
     return node
 
 
+def _numbers(data: dict, keys: tuple, path: Path) -> np.ndarray:
+    """The field ``keys`` as finite float64 numbers, or a :class:`CalibrationError` naming it."""
+    field = ".".join(keys)
+    raw = _get(data, keys, path)
+    try:
+        if any(isinstance(v, (str, bytes, bool)) for v in np.ravel(np.asarray(raw, dtype=object))):
+            raise TypeError("holds a string or a boolean")
+        value = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise CalibrationError(f"{path}: field {field!r} must hold numbers only ({exc})") from None
+    if not np.isfinite(value).all():
+        raise CalibrationError(
+            f"{path}: field {field!r} holds a value that is NaN or infinite: {value.tolist()}"
+        )
+    return value
+
+
 def _matrix(data: dict, keys: tuple, shape: tuple, path: Path) -> np.ndarray:
-    value = np.asarray(_get(data, keys, path), dtype=np.float64)
+    value = _numbers(data, keys, path)
     if value.shape != shape:
         raise CalibrationError(f"{path}: field {'.'.join(keys)!r} has shape {value.shape}, expected {shape}")
     return value
 
 
 def _intrinsics_matrix(data: dict, keys: tuple, path: Path) -> np.ndarray:
-    values = np.asarray(_get(data, keys, path), dtype=np.float64)
+    values = _numbers(data, keys, path)
     if values.shape != (4,):
         raise CalibrationError(f"{path}: field {'.'.join(keys)!r} must be [fx, fy, cx, cy]")
     fx, fy, cx, cy = values
+    if not (fx > 0 and fy > 0):
+        raise CalibrationError(
+            f"{path}: field {'.'.join(keys)!r} has focal lengths fx={fx}, fy={fy}; both must be positive"
+        )
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
 def _resolution(data: dict, keys: tuple, path: Path) -> tuple[int, int]:
-    width, height = (int(v) for v in _get(data, keys, path))
+    values = _numbers(data, keys, path)
+    if values.shape != (2,) or not all(v.is_integer() and 1 <= v <= MAX_IMAGE_SIDE for v in values.tolist()):
+        raise CalibrationError(
+            f"{path}: field {'.'.join(keys)!r} must be [width, height], whole numbers from 1 to "
+            f"{MAX_IMAGE_SIDE}, got {values.tolist()}"
+        )
+    width, height = (int(v) for v in values)
     return height, width
 
 
 def _camera(data: dict, name: str, path: Path) -> CameraCalibration:
     index = name[-1]
     rect = f"camRect{index}"
-    distortion = np.asarray(_get(data, ("intrinsics", name, "distortion_coeffs"), path), dtype=np.float64)
+    distortion = _numbers(data, ("intrinsics", name, "distortion_coeffs"), path)
     height, width = _resolution(data, ("intrinsics", name, "resolution"), path)
     rect_height, rect_width = _resolution(data, ("intrinsics", rect, "resolution"), path)
     return CameraCalibration(

@@ -176,7 +176,11 @@ def apply_overrides(config: T, overrides: list[str] | tuple[str, ...]) -> T:
             raise ConfigError(
                 f"unknown config key {key!r} in override {item!r}; known keys here: {', '.join(sorted(node))}"
             )
-        node[parts[-1]] = yaml.safe_load(raw) if raw.strip() else ""
+        try:
+            node[parts[-1]] = yaml.safe_load(raw) if raw.strip() else ""
+        except (yaml.YAMLError, RecursionError) as exc:
+            reason = getattr(exc, "problem", None) or type(exc).__name__
+            raise ConfigError(f"override {item!r}: its value is not plain YAML data ({reason})") from None
     return from_dict(type(config), data)
 
 
@@ -193,6 +197,10 @@ def read_yaml(path: str | os.PathLike) -> dict:
         document = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a YAML config: not UTF-8 text (a binary file?)") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not a usable YAML config: nested too deeply") from None
     if not isinstance(document, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(document).__name__}")
     return document

@@ -1,6 +1,10 @@
 """Safe file output: atomic writes, strict JSON, leftover temporaries, output paths checked up front.
 
 A file written through :func:`atomic_output` appears complete under its final name, or not at all.
+It never replaces anything but a regular file: an existing link, FIFO, device or socket under the
+final name is refused (:class:`NotARegularFileError`), so a planted ``--weights /dev/null`` or a
+link to a file elsewhere is never written through nor replaced. A full file system is reported as
+one ``no space left on device`` error naming the file, whichever library was writing.
 """
 
 from __future__ import annotations
@@ -10,12 +14,79 @@ import errno
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 #: errno values of a write that failed for want of space (a full disk, a full quota).
 NO_SPACE_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+
+
+class NotARegularFileError(OSError):
+    """An output path that exists as a link, FIFO, device or socket: refused, never replaced."""
+
+
+def refuse_non_regular(path: str | os.PathLike) -> None:
+    """Raise :class:`NotARegularFileError` naming ``path`` when it exists as anything but a regular
+    file or a folder (a link is refused whatever it points to; it is never followed)."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    except NotADirectoryError:
+        return  # a parent is a file: check_output_path and make_parents name it
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return
+    kind = "a symbolic link" if stat.S_ISLNK(mode) else _special_kind(mode)
+    raise NotARegularFileError(
+        errno.EEXIST,
+        f"exists and is {kind}, not a regular file: refused (it is never replaced or followed)",
+        str(path),
+    )
+
+
+def _special_kind(mode: int) -> str:
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "a socket" if stat.S_ISSOCK(mode) else "a special file"
+
+
+def make_folder(folder: str | os.PathLike) -> Path:
+    """Create ``folder`` and its parents; a part of the path that is a file is named, not ``File exists``."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocking = next(
+            (p for p in [*reversed(folder.parents), folder] if p.exists() and not p.is_dir()), folder
+        )
+        raise NotADirectoryError(
+            errno.ENOTDIR, f"cannot write {folder}: it is a file, not a folder", str(blocking)
+        ) from None
+    return folder
+
+
+def make_parents(path: Path) -> None:
+    """Create ``path``'s parent folders (:func:`make_folder`)."""
+    make_folder(path.parent)
+
+
+def out_of_space(folder: str | os.PathLike) -> bool:
+    """Whether the file system of ``folder`` has no block left for an ordinary user."""
+    try:
+        info = os.statvfs(folder)
+    except OSError:
+        return False
+    return info.f_bavail == 0 or info.f_favail == 0
+
+
+def no_space_error(path: str | os.PathLike) -> OSError:
+    return OSError(
+        errno.ENOSPC, "no space left on device; the previous file, if any, is unchanged", str(path)
+    )
 
 
 def _read_umask() -> int:
@@ -40,7 +111,10 @@ def atomic_output(path: str | os.PathLike, suffix: str | None = None) -> Iterato
             at the extension, such as ``cv2.imwrite`` or ``np.save``, behave the same).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_parents(path)
+    refuse_non_regular(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     fd, tmp_name = tempfile.mkstemp(
         prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent
     )
@@ -51,13 +125,15 @@ def atomic_output(path: str | os.PathLike, suffix: str | None = None) -> Iterato
         yield tmp
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        refuse_non_regular(path)  # planted while the file was written
         os.replace(tmp, path)
-    except OSError as exc:
+    except Exception as exc:
+        # Writers with their own file layer (torch's zip writer, libpng, HDF5) report a full disk
+        # in their own words; the file system says what happened (asked before the space is freed).
+        full = getattr(exc, "errno", None) in NO_SPACE_ERRNOS or out_of_space(path.parent)
         tmp.unlink(missing_ok=True)
-        if exc.errno in NO_SPACE_ERRNOS:
-            raise OSError(
-                exc.errno, "no space left on device; the previous file, if any, is unchanged", str(path)
-            ) from exc
+        if full:
+            raise no_space_error(path) from exc
         raise
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -119,12 +195,14 @@ def check_output_path(path: str | os.PathLike, kind: str = "folder") -> Path:
         path: the folder (``kind="folder"``) or file (``kind="file"``) a command will write.
 
     Raises:
-        OSError: naming the path: it exists as the other kind, a parent is a file, or the nearest
-            existing folder is not writable.
+        OSError: naming the path: it exists as the other kind, as a link (either kind) or as a FIFO,
+            device or socket (a file), a parent is a file, or the nearest existing folder is not writable.
     """
     path = Path(path)
     if kind not in ("folder", "file"):
         raise ValueError(f"kind must be 'folder' or 'file', got {kind!r}")
+    if kind == "file":
+        refuse_non_regular(path)
     if path.exists():
         if kind == "folder" and not path.is_dir():
             raise NotADirectoryError(errno.ENOTDIR, "exists and is not a folder", str(path))

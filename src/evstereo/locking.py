@@ -3,7 +3,8 @@
 A lock is held through an open file descriptor: the kernel releases it when the process ends, however
 it ends (exit, exception, SIGKILL), so a lock is never stale after a crash. A lock file holds the PID
 of its holder, which a refused process names. Locks are advisory: they keep evstereo processes
-apart, not other programs.
+apart, not other programs. A lock file is opened with ``O_NOFOLLOW``: a ``.lock`` that is a link
+(or a FIFO, a device) is refused, never followed, truncated or written through.
 
 A staging folder (``PARENT/.NAME.partial-<8 random characters>``) is where a command builds its output before
 moving it into place. Its creator holds a lock on the folder itself while it works, so a later run
@@ -12,11 +13,15 @@ can tell an abandoned staging folder (its creator was killed) from one in use, a
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
+
+from evstereo.io_utils import make_folder
 
 #: The lock file of a folder that a command owns while it runs (a training run folder).
 LOCK_FILE = ".lock"
@@ -43,8 +48,8 @@ class FolderLock:
 
     def acquire(self) -> FolderLock:
         """Take the lock now or raise :class:`FolderInUseError` (never waits)."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        make_folder(self.folder)
+        fd = open_lock_file(self.path)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -74,6 +79,35 @@ class FolderLock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+class LockFileError(OSError):
+    """A lock file that is a link or not a regular file: refused, never followed."""
+
+
+def open_lock_file(path: Path) -> int:
+    """A read-write descriptor of the regular file ``path`` (created if absent), never through a link.
+
+    Raises:
+        LockFileError: naming ``path``: it is a symbolic link, a FIFO, a device or a folder.
+    """
+    flags = (
+        os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    )
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        if exc.errno in (errno.ELOOP, errno.EISDIR, errno.ENXIO):
+            raise LockFileError(
+                exc.errno, "lock file is a link or not a regular file: refused (never followed)", str(path)
+            ) from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise LockFileError(
+            errno.EINVAL, "lock file is not a regular file (a FIFO or a device): refused", str(path)
+        )
+    return fd
 
 
 def _lock_directory(path: Path) -> int | None:

@@ -13,6 +13,7 @@ from evstereo.inference.follow import follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
 from evstereo.inference.predict import predict_recording
 from evstereo.inference.predictor import PRECISIONS
+from evstereo.limits import check_thread_count
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"
@@ -114,9 +115,7 @@ def read_timestamps_file(path: Path) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     if args.threads is not None:
-        if args.threads < 1:
-            raise ValueError(f"--threads must be >= 1, got {args.threads}")
-        torch.set_num_threads(args.threads)
+        torch.set_num_threads(check_thread_count(args.threads, "--threads"))
     keep_freed_memory()
     timestamps = args.timestamps
     if args.timestamps_file is not None:

@@ -7,6 +7,11 @@ pixel, into a table of rectified (column, row) as uint16 (column 65535 where the
 outside the image); rectifying is then one gather per event, compiled with numba. The result is
 identical to :func:`~evstereo.events.rectify_events` (tested), and a camera whose map is the
 identity (the synthetic trees) is not rectified at all.
+
+A map is checked when its table is built: at least :data:`MIN_INSIDE_FRACTION` of the raw pixels
+must land inside the rectified image (a map of NaN, one scaled by 1e6, or one of another camera,
+sends nearly all outside and would give empty frames). A pixel whose entry is NaN lands outside; a
+map read from a file must be finite throughout (:func:`~evstereo.events.load_rectify_map`).
 """
 
 from __future__ import annotations
@@ -14,9 +19,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evstereo.events import Events
+from evstereo.events import Events, EventsError
 
 OUTSIDE_COLUMN = np.iinfo(np.uint16).max
+#: The least fraction of raw pixels a rectify map must send inside the rectified image.
+MIN_INSIDE_FRACTION = 0.5
 
 
 class RectifyLookup:
@@ -25,6 +32,10 @@ class RectifyLookup:
     Args:
         rectify_map: float32 (H, W, 2), ``map[y, x] = (x_rect, y_rect)`` (DSEC ``rectify_map.h5``).
         height, width: size of the rectified image (default: the map's).
+        name: what errors call the map (its file, or where it came from).
+
+    Raises:
+        EventsError: naming the map: most pixels sent outside the image.
 
     Attributes:
         table: uint16 (H * W, 2), indexed by raw ``y * W + x``: the rectified (column, row), or
@@ -32,7 +43,15 @@ class RectifyLookup:
         is_identity: True when every raw pixel stays where it is (then :meth:`apply` is a no-op).
     """
 
-    def __init__(self, rectify_map: np.ndarray, height: int | None = None, width: int | None = None):
+    def __init__(
+        self,
+        rectify_map: np.ndarray,
+        height: int | None = None,
+        width: int | None = None,
+        name: str = "rectify map",
+    ):
+        if rectify_map.ndim != 3 or rectify_map.shape[2] != 2:
+            raise EventsError(f"{name}: has shape {rectify_map.shape}, expected (H, W, 2)")
         raw_height, raw_width = rectify_map.shape[:2]
         self.raw_height, self.raw_width = int(raw_height), int(raw_width)
         self.height = self.raw_height if height is None else int(height)
@@ -45,6 +64,11 @@ class RectifyLookup:
         x = np.rint(rectify_map[..., 0])
         y = np.rint(rectify_map[..., 1])
         inside = (x >= 0) & (y >= 0) & (x < self.width) & (y < self.height)
+        if inside.mean() < MIN_INSIDE_FRACTION:
+            raise EventsError(
+                f"{name}: sends {100 * (1 - inside.mean()):.1f} % of the {raw_height}x{raw_width} raw pixels "
+                f"outside the {self.height}x{self.width} rectified image; not a rectify map of this camera"
+            )
         columns = np.where(inside, x, OUTSIDE_COLUMN).astype(np.uint16)
         rows = np.where(inside, y, 0).astype(np.uint16)
         self.table = np.stack([columns.ravel(), rows.ravel()], axis=1)

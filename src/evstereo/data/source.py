@@ -31,6 +31,7 @@ from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import CAMERAS, FrameRepresentation, camera_representation
 from evstereo.events import (
     Events,
+    EventsError,
     EventSource,
     common_time_range,
     identity_rectify_map,
@@ -39,8 +40,16 @@ from evstereo.events import (
     open_event_source,
     rectify_map_from_calibration,
 )
+from evstereo.events.dsec_h5 import check_regular_file
+from evstereo.limits import check_image_size
 
 AS_RECTIFIED = "none (events taken as rectified)"
+#: A window whose events fall outside the image by more than this fraction is refused, not used.
+MAX_OUTSIDE_FRACTION = 0.5
+#: ... when it holds at least this many events (a few stray events say nothing).
+MIN_EVENTS_TO_JUDGE = 100
+#: Events of a lazily read file whose drops (outside the sensor size) are counted when it is opened.
+SENSOR_SAMPLE_EVENTS = 4096
 #: The network input's keys, in the order :func:`~evstereo.data.representation.network_tensors` gives them.
 NETWORK_INPUTS = ("left_mes", "right_mes", "left_motion", "right_motion")
 
@@ -122,6 +131,11 @@ class StereoEventSource:
         it defaults to the rectify maps' size, then to the files' own.
         """
         paths = (Path(left_path), Path(right_path))
+        for path in paths:
+            if path.exists():  # a folder, a FIFO or a device is named as such (absent: by the reader)
+                check_regular_file(path)
+        if sensor_size is not None:
+            sensor_size = check_image_size(*sensor_size, "--sensor-size")
         if paths[0].suffix.lower() != paths[1].suffix.lower():
             raise ValueError(f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}")
         maps, how = choose_rectification(paths, rectify_maps, calibration)
@@ -129,7 +143,20 @@ class StereoEventSource:
             sensor_size = maps[0].shape[:2]
         height, width = sensor_size if sensor_size is not None else (None, None)
         left, right = (open_event_source(path, height, width) for path in paths)
-        lookups = (None, None) if maps is None else tuple(RectifyLookup(m) for m in maps)
+        for source in (left, right):
+            # A file read whole counted its drops then; a lazy one is judged by its first events.
+            sample = getattr(source, "events", None)
+            if sample is None:
+                sample = source.read_indices(0, SENSOR_SAMPLE_EVENTS)
+            total = len(sample) + sample.dropped_outside
+            _check_inside_sensor(source.name, total, sample.dropped_outside, sample)
+        lookups = (
+            (None, None)
+            if maps is None
+            else tuple(
+                RectifyLookup(m, name=f"{camera} rectify map ({how})") for camera, m in zip(CAMERAS, maps)
+            )
+        )
         return cls(left, right, *lookups, rectification=how)
 
     def __repr__(self) -> str:
@@ -150,8 +177,23 @@ class StereoEventSource:
     def windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
         """The rectified left and right event windows before ``timestamp_us``
         (:meth:`raw_windows`, then each camera's rectification)."""
-        left_events, right_events = self.raw_windows(timestamp_us, config)
-        return self.lookups["left"].apply(left_events), self.lookups["right"].apply(right_events)
+        raw = self.raw_windows(timestamp_us, config)
+        rectified = tuple(self.lookups[camera].apply(events) for camera, events in zip(CAMERAS, raw))
+        for camera, before, after in zip(CAMERAS, raw, rectified):
+            self._check_inside(camera, before, after, timestamp_us)
+        return rectified
+
+    def _check_inside(self, camera: str, raw: Events, rectified: Events, timestamp_us: int) -> None:
+        """Refuse a window most of whose events fall outside the sensor or the rectified image
+        (a rectify map or a sensor size that does not fit the recording): frames of it would be empty."""
+        total = len(raw) + raw.dropped_outside
+        _check_inside_sensor(
+            f"{self.sources[camera].name}: the window before {timestamp_us} us",
+            total,
+            total - len(rectified),
+            rectified,
+            self.rectification,
+        )
 
     def raw_windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
         """The left and right event windows before ``timestamp_us``, as the sensors gave them.
@@ -212,6 +254,15 @@ class StereoEventSource:
             close = getattr(source, "close", None)
             if close is not None:
                 close()
+
+
+def _check_inside_sensor(what: str, total: int, outside: int, image: Events, rectification: str = "") -> None:
+    if total >= MIN_EVENTS_TO_JUDGE and outside > MAX_OUTSIDE_FRACTION * total:
+        how = f" (rectification: {rectification})" if rectification else ""
+        raise EventsError(
+            f"{what}: {outside} of {total} events fall outside the {image.height}x{image.width} image{how}; "
+            "the rectify map or the sensor size does not fit this recording"
+        )
 
 
 def _beside_maps(paths: tuple[Path, Path]) -> tuple[Path, Path] | None:

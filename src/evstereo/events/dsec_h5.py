@@ -15,8 +15,10 @@ entry 3). Every event after ``1000 * (K - 1)`` belongs to the last bucket.
 
 A reader relies on that invariant, so it checks it cheaply when it opens a file: ``ms_to_idx`` must
 be non-decreasing and within ``[0, N]``, and the invariant must hold at :data:`INDEX_SAMPLES`
-buckets spread over the file (a few chunk reads). A file that fails is refused with an
-:class:`EventFileError` naming it; :func:`check_ms_to_idx` checks every bucket.
+buckets spread over the file (a few chunk reads). Every bucket a read then uses is checked at both
+ends as it is read (one more event each side), so one bad bucket is refused, never used. A file
+that fails is refused with an :class:`EventFileError` naming it; :func:`check_ms_to_idx` checks
+every bucket.
 
 The datasets are compressed with Blosc + ZSTD, so ``hdf5plugin`` must be imported before reading.
 """
@@ -24,6 +26,7 @@ The datasets are compressed with Blosc + ZSTD, so ``hdf5plugin`` must be importe
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 import h5py
@@ -50,6 +53,29 @@ _HDF5PLUGIN_HINT = (
 
 class EventFileError(OSError):
     """An event file that cannot be read: missing, corrupt, wrong layout, or an absent HDF5 filter."""
+
+
+def check_regular_file(path: str | os.PathLike, what: str = "event file") -> Path:
+    """``path`` when it is a regular file (or a link to one); else an :class:`EventFileError` that
+    says what it is: absent, a folder, a FIFO or a device (never opened: a FIFO would block)."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise EventFileError(f"{path}: {what} not found") from None
+    except OSError as exc:
+        raise EventFileError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if stat.S_ISREG(mode):
+        return path
+    if stat.S_ISDIR(mode):
+        found = "a folder"
+    elif stat.S_ISFIFO(mode):
+        found = "a FIFO (named pipe)"
+    elif stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        found = "a device"
+    else:
+        found = "not a regular file"
+    raise EventFileError(f"{path}: is {found}, not a regular file: cannot be read as the {what}")
 
 
 def blosc_zstd():
@@ -140,8 +166,7 @@ class DsecEventReader:
     def _open(self) -> h5py.File:
         if self._file is not None and self._pid == os.getpid():
             return self._file
-        if not self.path.is_file():
-            raise EventFileError(f"{self.path}: event file not found")
+        check_regular_file(self.path)
         try:
             f = h5py.File(self.path, "r")
         except OSError as exc:
@@ -288,7 +313,10 @@ class DsecEventReader:
     def index_at(self, t_us: int) -> int:
         """Index of the first event with timestamp >= ``t_us`` (sequence clock), exact to the µs.
 
-        Uses ``ms_to_idx`` to find the millisecond bucket and a search inside that bucket only.
+        Uses ``ms_to_idx`` to find the millisecond bucket and a search inside that bucket only. The
+        bucket is read with one event on either side, and the invariant checked on both of its ends
+        (``t[lo - 1] < 1000 ms <= t[lo]``, the same at ``hi``): a bucket that breaks it is refused
+        with an :class:`EventFileError`, never used.
         """
         f = self._open()
         n = self._num_events
@@ -298,15 +326,32 @@ class DsecEventReader:
         ms_to_idx = self._ms_to_idx
         num_ms = len(ms_to_idx)
         if num_ms == 0:
-            lo, hi = 0, n
+            lo, hi, ms = 0, n, None
         else:
             ms = min(t_rel // 1000, num_ms - 1)
             lo = int(ms_to_idx[ms])
             hi = int(ms_to_idx[ms + 1]) if ms + 1 < num_ms else n
-        if lo >= hi:
+        start, stop = max(lo - 1, 0), min(hi + 1, n)
+        if lo > hi or start >= stop:
             return lo
-        bucket = self._read(f, "events/t", slice(lo, hi))
+        times = self._read(f, "events/t", slice(start, stop)).astype(np.int64)
+        if ms is not None:
+            self._check_bucket_end(times, start, lo, 1000 * ms, ms)
+            if ms + 1 < num_ms:
+                self._check_bucket_end(times, start, hi, 1000 * (ms + 1), ms + 1)
+        bucket = times[lo - start : hi - start]
         return lo + int(np.searchsorted(bucket, t_rel, side="left"))
+
+    def _check_bucket_end(self, times: np.ndarray, start: int, index: int, bound: int, ms: int) -> None:
+        """Raise unless ``times[index - 1] < bound <= times[index]`` (``times`` begins at event ``start``)."""
+        before = int(times[index - 1 - start]) if index - 1 >= start else None
+        after = int(times[index - start]) if index - start < len(times) else None
+        if (before is not None and before >= bound) or (after is not None and after < bound):
+            raise EventFileError(
+                f"{self.path}: ms_to_idx[{ms}] = {index} does not point at the first event of millisecond "
+                f"{ms} (t[{index - 1}] = {before}, t[{index}] = {after}, relative us); the index or the "
+                "timestamps are corrupt (evstereo.events.check_ms_to_idx finds the first bad bucket)"
+            )
 
     def read_indices(self, start: int, stop: int) -> Events:
         """Events ``start:stop`` of the file (clipped to the file), timestamps in the sequence clock."""

@@ -7,7 +7,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from evstereo.events.container import Events
-from evstereo.events.dsec_h5 import DSEC_HEIGHT, DSEC_WIDTH, DsecEventReader, EventFileError
+from evstereo.events.dsec_h5 import (
+    DSEC_HEIGHT,
+    DSEC_WIDTH,
+    DsecEventReader,
+    EventFileError,
+    check_regular_file,
+)
 from evstereo.events.npz import read_npz
 from evstereo.events.prophesee import read_evt2
 
@@ -61,8 +67,7 @@ def _kind(path: Path) -> str:
         raise EventFileError(
             f"{path}: unknown event file type {path.suffix!r}; expected one of {sorted(SUFFIXES)}"
         )
-    if not path.is_file():
-        raise EventFileError(f"{path}: event file not found")
+    check_regular_file(path)
     return kind
 
 

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from evstereo.events.container import Events, EventsError
-from evstereo.events.dsec_h5 import EventFileError
+from evstereo.events.dsec_h5 import EventFileError, check_regular_file
 from evstereo.io_utils import atomic_output
+from evstereo.limits import MAX_IMAGE_SIDE
 
 NPZ_KEYS = ("x", "y", "t", "p")
 _ZIP_SIGNATURES = (b"PK\x03\x04", b"PK\x05\x06")  # a zip with members, an empty zip
@@ -40,14 +41,14 @@ def read_npz(path: str | os.PathLike, height: int | None = None, width: int | No
     The sensor size comes from ``height`` / ``width`` arguments, else from the file's ``height`` and
     ``width`` entries; events outside it are dropped and counted.
     """
-    path = Path(path)
-    if path.is_file():
-        with open(path, "rb") as f:
-            signature = f.read(4)
-        if not signature:
-            raise EventFileError(f"{path}: empty file (0 bytes), not an .npz")
-        if signature not in _ZIP_SIGNATURES:
-            raise EventFileError(f"{path}: not an .npz file (no zip signature: {signature!r})")
+    path = check_regular_file(path)
+    with open(path, "rb") as f:
+        signature = f.read(4)
+    if not signature:
+        raise EventFileError(f"{path}: empty file (0 bytes), not an .npz")
+    if signature not in _ZIP_SIGNATURES:
+        raise EventFileError(f"{path}: not an .npz file (no zip signature: {signature!r})")
+    check_npz_sizes(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in NPZ_KEYS if k not in data.files]
@@ -66,8 +67,39 @@ def read_npz(path: str | os.PathLike, height: int | None = None, width: int | No
     return Events.from_arrays(*arrays, height, width, on_outside="drop", source=str(path))
 
 
+def check_npz_sizes(path: Path) -> None:
+    """Refuse an ``.npz`` whose array headers claim more elements than the member holds bytes for
+    (a header that claims 2**40 elements would make NumPy allocate them before reading)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if not info.filename.endswith(".npy"):
+                    continue
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    read_header = (
+                        np.lib.format.read_array_header_1_0
+                        if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0
+                    )
+                    shape, _, dtype = read_header(member)
+                claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                if claimed > info.file_size:
+                    name = info.filename.removesuffix(".npy")
+                    raise EventsError(
+                        f"{path}: array {name!r} claims shape {shape} ({claimed:,} bytes) but its member "
+                        f"holds {info.file_size:,} bytes; the file is damaged"
+                    )
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        if isinstance(exc, EventsError):
+            raise
+        raise EventFileError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+
+
 def _size(data, key: str, path: Path) -> int:
     value = data[key]
     if value.shape != () or value.dtype.kind not in "iu":
         raise EventsError(f"{path}: '{key}' must be one integer, got {value.dtype} {value.shape}")
+    if not 1 <= int(value) <= MAX_IMAGE_SIDE:
+        raise EventsError(f"{path}: '{key}' is {int(value)}, expected 1 to {MAX_IMAGE_SIDE} pixels")
     return int(value)

@@ -8,6 +8,12 @@ followed by little-endian 32-bit words. The top four bits of a word give its typ
     0xA EXT_TRIGGER, 0xE OTHERS, 0xF CONTINUED : skipped
 
 CD events that come before the first EV_TIME_HIGH have no complete timestamp and are skipped.
+
+A camera writes its events in time order, so time that runs backwards means a damaged word (one
+EV_TIME_HIGH with a wrong value moves every event after it until the next one): such a file is
+refused with a :class:`RawFormatError` that gives the byte offset of the first event earlier than
+its predecessor, instead of a silently wrong duration. ``allow_unsorted=True`` sorts it instead,
+with a warning.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from evstereo.events.container import Events
+from evstereo.events.dsec_h5 import check_regular_file
 
 EVT2_CD_OFF = 0x0
 EVT2_CD_ON = 0x1
@@ -91,6 +98,7 @@ def read_evt2(
     width: int | None = None,
     t0_us: int | None = None,
     t1_us: int | None = None,
+    allow_unsorted: bool = False,
 ) -> Events:
     """Decode a Prophesee EVT 2.0 file.
 
@@ -98,15 +106,16 @@ def read_evt2(
         path: the ``.raw`` file.
         height, width: sensor size; default: the header's geometry, else Gen3 VGA (480 x 640).
         t0_us, t1_us: keep only events with ``t0_us <= t < t1_us`` (sensor clock, µs).
+        allow_unsorted: sort a file whose time runs backwards (with a warning) instead of refusing it.
 
     Returns:
         Events in the sensor clock; events outside the sensor are dropped and counted.
 
     Raises:
-        RawFormatError: another EVT version, a word of unknown type, or a truncated file; the
-            message gives the byte offset.
+        RawFormatError: another EVT version, a word of unknown type, a truncated file, or time
+            running backwards (without ``allow_unsorted``); the message gives the byte offset.
     """
-    path = Path(path)
+    path = check_regular_file(path)
     if path.stat().st_size == 0:
         raise RawFormatError(f"{path}: empty file (0 bytes): no EVT 2.0 header, no events")
     header = read_raw_header(path)
@@ -122,9 +131,13 @@ def read_evt2(
     words = np.memmap(path, dtype="<u4", mode="r", offset=header.size_bytes, shape=(data_bytes // 4,))
     parts = []
     time_high = -1
+    last_t = None
     for start in range(0, len(words), _CHUNK_WORDS):
         chunk = np.asarray(words[start : start + _CHUNK_WORDS])
-        decoded, time_high = _decode_chunk(chunk, time_high, path, header.size_bytes + 4 * start)
+        chunk_offset = header.size_bytes + 4 * start
+        decoded, time_high = _decode_chunk(chunk, time_high, path, chunk_offset)
+        if not allow_unsorted:
+            last_t = _check_time_order(decoded[2], last_t, chunk, path, chunk_offset)
         parts.append(decoded)
         if t1_us is not None and len(decoded[2]) and decoded[2][-1] >= t1_us:
             break
@@ -134,7 +147,7 @@ def read_evt2(
         x = y = np.empty(0, np.uint16)
         t = np.empty(0, np.int64)
         p = np.empty(0, np.uint8)
-    if len(t) > 1 and np.any(t[1:] < t[:-1]):
+    if allow_unsorted and len(t) > 1 and np.any(t[1:] < t[:-1]):
         order = np.argsort(t, kind="stable")
         warnings.warn(f"{path}: timestamps were out of order; events sorted by time", stacklevel=2)
         x, y, t, p = x[order], y[order], t[order], p[order]
@@ -143,6 +156,26 @@ def read_evt2(
         hi = len(t) if t1_us is None else int(np.searchsorted(t, t1_us, side="left"))
         x, y, t, p = x[lo:hi], y[lo:hi], t[lo:hi], p[lo:hi]
     return Events.from_arrays(x, y, t, p, height, width, on_outside="drop", source=str(path))
+
+
+def _check_time_order(t: np.ndarray, previous: int | None, words: np.ndarray, path: Path, byte_offset: int):
+    """Raise :class:`RawFormatError` at the first event of ``t`` earlier than the one before it
+    (``previous``: the last time of the words before these); returns the last time seen."""
+    if not len(t):
+        return previous
+    joined = t if previous is None else np.concatenate([[previous], t])
+    back = np.flatnonzero(joined[1:] < joined[:-1])
+    if len(back):
+        i = int(back[0])  # joined[i + 1] < joined[i]
+        event = i + 1 if previous is None else i  # its index in t
+        timed_cd_words = np.flatnonzero((words >> 28) <= EVT2_CD_ON)[-len(t) :]
+        word = int(timed_cd_words[event])
+        raise RawFormatError(
+            f"{path}: time runs backwards at byte offset {byte_offset + 4 * word}: an event at "
+            f"{int(joined[i + 1])} us after one at {int(joined[i])} us (a damaged EV_TIME_HIGH word, "
+            "or events not written in time order); the file's times cannot be trusted"
+        )
+    return int(t[-1])
 
 
 class Evt2Follower:
@@ -161,7 +194,7 @@ class Evt2Follower:
     """
 
     def __init__(self, path: str | os.PathLike, height: int | None = None, width: int | None = None):
-        self.path = Path(path)
+        self.path = check_regular_file(path)
         if self.path.stat().st_size == 0:
             raise RawFormatError(f"{self.path}: empty file (0 bytes): no EVT 2.0 header yet")
         header = read_raw_header(self.path)
@@ -170,25 +203,27 @@ class Evt2Follower:
         self.width = width or header.width or GEN3_VGA[1]
         self._offset = header.size_bytes
         self._time_high = -1
+        self._last_t: int | None = None
 
     def read_new(self) -> Events:
         """The events of the words written since the previous call (none: empty ``Events``).
 
         Raises:
-            RawFormatError: a word of unknown type (the byte offset given); the next call reads
-                the same words again.
-            EventsError: timestamps out of order within the new words.
+            RawFormatError: a word of unknown type, or time running backwards (the byte offset
+                given); the next call reads the same words again.
         """
         with open(self.path, "rb") as f:
             f.seek(self._offset)
             data = f.read()
         words = np.frombuffer(data[: len(data) // 4 * 4], dtype="<u4")
         (x, y, t, p), time_high = _decode_chunk(words, self._time_high, self.path, self._offset)
+        last_t = _check_time_order(t, self._last_t, words, self.path, self._offset)
         events = Events.from_arrays(
             x, y, t, p, self.height, self.width, on_outside="drop", source=str(self.path)
         )
         self._offset += 4 * len(words)
         self._time_high = time_high
+        self._last_t = last_t
         return events
 
 

@@ -16,15 +16,16 @@ import numpy as np
 
 from evstereo.calibration import CameraCalibration
 from evstereo.events.container import Events
-from evstereo.events.dsec_h5 import EventFileError
+from evstereo.events.dsec_h5 import EventFileError, check_regular_file
 from evstereo.io_utils import atomic_output
 
 
 def load_rectify_map(path: str | os.PathLike) -> np.ndarray:
     """Read ``/rectify_map`` from a DSEC ``rectify_map.h5``: float32 (H, W, 2)."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise EventFileError(f"{path}: rectify map not found")
+    check_regular_file(path, "rectify map")
     try:
         with h5py.File(path, "r") as f:
             if "rectify_map" not in f:
@@ -34,6 +35,13 @@ def load_rectify_map(path: str | os.PathLike) -> np.ndarray:
         raise EventFileError(f"{path}: not a readable HDF5 file ({exc})") from exc
     if rectify_map.ndim != 3 or rectify_map.shape[2] != 2:
         raise EventFileError(f"{path}: rectify_map has shape {rectify_map.shape}, expected (H, W, 2)")
+    if rectify_map.dtype.kind not in "fiu":
+        raise EventFileError(f"{path}: rectify_map holds {rectify_map.dtype} values, expected numbers")
+    bad = ~np.isfinite(rectify_map)
+    if bad.any():
+        raise EventFileError(
+            f"{path}: rectify_map holds {int(bad.sum())} values that are NaN or infinite; a rectify map must be finite"
+        )
     return rectify_map.astype(np.float32, copy=False)
 
 

@@ -22,6 +22,7 @@ import os
 import pickle
 import random
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,8 @@ from evstereo.io_utils import atomic_output
 
 CHECKPOINT_FORMAT = 2
 _UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL (\S+)")
+#: torch 2.13's wording for a global of a module it never allows (os, posix, subprocess, ...).
+_BLOCKED_GLOBAL = re.compile(r"unsupported GLOBAL (\S+) whose module \S+ is blocked")
 _UNPICKLER_ERROR = re.compile(r"WeightsUnpickler error:\s*(.+?)(?:\n\s*\n|$)", re.DOTALL)
 
 
@@ -140,11 +143,25 @@ def safe_load(path: str | os.PathLike):
         CheckpointError: naming the file: missing, unreadable, or holding other Python objects.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CheckpointError(f"checkpoint not found: {path}")
+    if not path.is_file():
+        raise CheckpointError(
+            f"{path}: is not a regular file (a folder, a FIFO or a device), not a checkpoint"
+        )
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; a bare pickle is not one
+        raise CheckpointError(
+            f"{path}: not a torch checkpoint (torch.save writes a zip archive; this file is not one)"
+        )
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
+        blocked = _BLOCKED_GLOBAL.search(str(exc))
+        if blocked is not None:
+            raise CheckpointError(
+                f"{path}: refused: would run code ({blocked.group(1)}); evstereo loads only tensors, numbers, "
+                "strings and plain containers from a checkpoint"
+            ) from None
         found = _UNSUPPORTED_GLOBAL.search(str(exc))
         if found is None:  # random bytes, a truncated pickle
             reason = _UNPICKLER_ERROR.search(str(exc))

@@ -16,7 +16,7 @@ from evstereo.experiment.checkpoint import (
     load_model_weights,
 )
 from evstereo.experiment.config import ExperimentConfig, saved_experiment
-from evstereo.io_utils import atomic_output
+from evstereo.io_utils import atomic_output, check_output_path
 from evstereo.models import create_model
 from evstereo.models.pretrained import resolve_model_file
 
@@ -76,7 +76,9 @@ def export_weights(checkpoint: str | os.PathLike, out: str | os.PathLike) -> Pat
     Raises:
         UnknownModelError, CheckpointError: as :func:`load_trained_model` (the weights are checked
             against the model their config builds before anything is written).
+        OSError: ``out`` cannot be written (checked first: a folder, a link, a FIFO or a device).
     """
+    check_output_path(out, "file")
     source = resolve_model_file(checkpoint)
     state = load_checkpoint(source)
     model_of_checkpoint(state, source)  # the weights fit the model their config builds

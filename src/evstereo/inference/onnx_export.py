@@ -25,12 +25,16 @@ from evstereo.data.representation import camera_representation, network_tensors
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH, Events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
-from evstereo.io_utils import atomic_output
+from evstereo.io_utils import atomic_output, check_output_path
+from evstereo.limits import check_image_size, check_memory
 from evstereo.models import EVMGDispNet
 from evstereo.models.ops import export_mode
 
 #: Largest accepted difference between onnxruntime's and PyTorch's disparity, pixels.
 TOLERANCE_PX = 1e-3
+#: A lower bound of the memory an export takes per input pixel (the eager run, the trace and
+#: onnxruntime's run each hold the activations), bytes: sizes that cannot fit are refused up front.
+EXPORT_BYTES_PER_PIXEL = 4096
 
 
 class ExportVerificationError(ValueError):
@@ -77,6 +81,8 @@ def check_export_size(height: int, width: int) -> None:
             f"(padded to a multiple of {multiple} inside the graph), e.g. the sensor's: "
             f"{DSEC_HEIGHT}x{DSEC_WIDTH} for DSEC"
         )
+    check_image_size(height, width, "export size")
+    check_memory(EXPORT_BYTES_PER_PIXEL * height * width, f"an ONNX export at {height}x{width}")
 
 
 def verification_input(
@@ -123,6 +129,7 @@ def export_checkpoint(
 ) -> ExportResult:
     """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""
     check_export_size(height, width)
+    check_output_path(out, "file")
     model, config, _ = load_trained_model(checkpoint)
     return export_model(model, config.data.representation, out, height, width, tolerance_px)
 

@@ -2,8 +2,9 @@
 
 A shipped model is a weights file in ``evstereo/models/weights/``: a checkpoint without training state
 (``evstereo export CHECKPOINT --weights OUT.pt`` writes one), read as safely as any checkpoint (only
-tensors, numbers, strings and plain containers). Wherever a command takes a checkpoint it takes a
-shipped model's name instead:
+tensors, numbers, strings and plain containers). Each shipped file's SHA-256 is kept here and checked
+whenever the file is used (:func:`shipped_path`): a damaged or replaced file is refused by name, never
+loaded. Wherever a command takes a checkpoint it takes a shipped model's name instead:
 
 >>> shipped_names()
 ('small-synthetic',)
@@ -14,6 +15,7 @@ shipped model's name instead:
 
 from __future__ import annotations
 
+import hashlib
 import os
 from importlib import resources
 from pathlib import Path
@@ -26,10 +28,35 @@ from evstereo.models.evmgdispnet import EVMGDispNet
 
 #: name -> file in ``evstereo/models/weights``.
 SHIPPED = {"small-synthetic": "small-synthetic.pt"}
+#: name -> SHA-256 of its file, as shipped (a new weights file needs its digest here).
+SHIPPED_SHA256 = {"small-synthetic": "385a80d836aa844d15627206b03f7d74148ddd32e9a421d65d06d2a10c156388"}
 
 
 class UnknownModelError(ValueError):
     """A name that is neither a file nor a shipped model."""
+
+
+class DamagedWeightsError(ValueError):
+    """A shipped weights file whose SHA-256 is not the one shipped: damaged or replaced."""
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verify_shipped(name: str, path: Path) -> Path:
+    """``path`` when its SHA-256 is the one shipped for ``name``; else :class:`DamagedWeightsError`."""
+    found = sha256_of(path)
+    if found != SHIPPED_SHA256[name]:
+        raise DamagedWeightsError(
+            f"{path}: the shipped weights {name!r} are damaged or were replaced (SHA-256 {found[:16]}..., "
+            f"shipped {SHIPPED_SHA256[name][:16]}...); reinstall evstereo"
+        )
+    return path
 
 
 def shipped_names() -> tuple[str, ...]:
@@ -41,10 +68,12 @@ def shipped_path(name: str) -> Path:
 
     Raises:
         UnknownModelError: ``name`` is not a shipped model (the message lists those that are).
+        DamagedWeightsError: the file's SHA-256 is not the one shipped.
     """
     if name not in SHIPPED:
         raise UnknownModelError(f"{name!r} is not a shipped model; shipped models: {', '.join(SHIPPED)}")
-    return Path(os.fspath(resources.files("evstereo") / "models" / "weights" / SHIPPED[name]))
+    path = Path(os.fspath(resources.files("evstereo") / "models" / "weights" / SHIPPED[name]))
+    return verify_shipped(name, path)
 
 
 def resolve_model_file(name_or_path: str | os.PathLike) -> Path:
@@ -54,7 +83,7 @@ def resolve_model_file(name_or_path: str | os.PathLike) -> Path:
         UnknownModelError: no such file and no shipped model of that name (listing the shipped ones).
     """
     path = Path(name_or_path)
-    if path.is_file():
+    if path.exists():  # a folder or a FIFO is the loader's to refuse, by name
         return path
     if os.fspath(name_or_path) in SHIPPED:
         return shipped_path(os.fspath(name_or_path))

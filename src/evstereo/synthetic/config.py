@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field, fields, is_dataclass
 
 from evstereo.disparity_io import MAX_DISPARITY_PNG
+from evstereo.limits import MAX_FRAMES_PER_SEQUENCE, MAX_IMAGE_SIDE
 
 FAMILIES = ("planes", "flying", "driving", "indoor")
 TEXTURE_MODELS = ("pattern", "dead_leaves", "power_law", "photo")
@@ -456,8 +457,8 @@ def _count_range(name: str, value) -> None:
 
 
 def _validate_rig(rig: RigConfig) -> None:
-    if rig.height < 16 or rig.width < 16:
-        _fail("rig.height/rig.width", (rig.height, rig.width), "at least 16 pixels each")
+    if not (16 <= rig.height <= MAX_IMAGE_SIDE and 16 <= rig.width <= MAX_IMAGE_SIDE):
+        _fail("rig.height/rig.width", (rig.height, rig.width), f"from 16 to {MAX_IMAGE_SIDE} pixels each")
     _positive("rig.focal_px", rig.focal_px)
     _positive("rig.baseline_m", rig.baseline_m)
 
@@ -645,7 +646,9 @@ def _validate_dataset(dataset: DatasetConfig) -> None:
             dataset.num_train_sequences + dataset.num_test_sequences,
             ">= 1",
         )
-    if dataset.frames_per_sequence < 2:
-        _fail("dataset.frames_per_sequence", dataset.frames_per_sequence, ">= 2")
+    if not 2 <= dataset.frames_per_sequence <= MAX_FRAMES_PER_SEQUENCE:
+        _fail(
+            "dataset.frames_per_sequence", dataset.frames_per_sequence, f"from 2 to {MAX_FRAMES_PER_SEQUENCE}"
+        )
     if dataset.test_csv_stride < 1:
         _fail("dataset.test_csv_stride", dataset.test_csv_stride, ">= 1")

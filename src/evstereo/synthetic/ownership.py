@@ -1,18 +1,47 @@
 """Which entries of a synthetic data set's folder a generation wrote, judged from its ``meta.yaml``.
 
 ``evstereo synth --force`` replaces a folder only when everything in it came from a generation:
-``meta.yaml``, the split folders holding the sequences that ``meta.yaml`` lists (each with the DSEC
-layout's ``events/``, ``disparity/``, ``calibration/`` and, for test sequences, ``<seq>.csv``) and
-``preview/<seq>.png`` with the families overview. Anything else (notes, a ``runs/`` folder, a cache, a stray sequence) is the
-user's, and its presence makes the replacement refused.
+``meta.yaml``, the split folders holding the sequences that ``meta.yaml`` lists and
+``preview/<seq>.png`` with the families overview. Each sequence is walked to the bottom and may hold
+only what a generation writes there (:data:`SEQUENCE_TREE`): ``events/{left,right}/`` with
+``events.h5`` and ``rectify_map.h5``, ``disparity/event/NNNNNN.png`` and ``disparity/timestamps.txt``,
+``calibration/cam_to_cam.yaml`` and, for test sequences, ``<seq>.csv``. Anything else, at any depth
+(notes, ``disparity/my_labels.txt``, ``events/left/mywork/``, a ``runs/`` folder, a cache, a stray
+sequence), and any link, is the user's, and its presence makes the replacement refused.
 """
 
 from __future__ import annotations
 
+import re
+import stat
 from pathlib import Path
 
-#: What a generated sequence folder holds at its top level, besides ``<seq>.csv``.
-SEQUENCE_ENTRIES = ("events", "disparity", "calibration")
+_CAMERA_FILES = {"events.h5": None, "rectify_map.h5": None}
+#: The tree a generation writes in a sequence: a folder maps names to sub-trees, None is a file,
+#: a compiled pattern stands for every file whose name it matches.
+SEQUENCE_TREE = {
+    "events": {"left": _CAMERA_FILES, "right": _CAMERA_FILES},
+    "disparity": {"event": re.compile(r"\d{6}\.png"), "timestamps.txt": None},
+    "calibration": {"cam_to_cam.yaml": None},
+}
+
+
+def _foreign_in(folder: Path, tree) -> list[Path]:
+    """The entries under ``folder`` (a real folder) that ``tree`` does not allow, at any depth."""
+    foreign = []
+    for entry in folder.iterdir():
+        mode = entry.lstat().st_mode
+        if isinstance(tree, re.Pattern):
+            allowed = None if tree.fullmatch(entry.name) else False
+        else:
+            allowed = tree.get(entry.name, False)
+        if allowed is None and stat.S_ISREG(mode):
+            continue
+        if isinstance(allowed, (dict, re.Pattern)) and stat.S_ISDIR(mode):
+            foreign.extend(_foreign_in(entry, allowed))
+            continue
+        foreign.append(entry)
+    return foreign
 
 
 def foreign_entries(
@@ -31,7 +60,7 @@ def foreign_entries(
     splits = {split for split, _ in sequences}
     foreign = []
     for entry in root.iterdir():
-        if entry.name == meta_file and entry.is_file():
+        if entry.name == meta_file and stat.S_ISREG(entry.lstat().st_mode):
             continue
         if entry.name in splits and entry.is_dir() and not entry.is_symlink():
             for sequence in entry.iterdir():
@@ -42,12 +71,13 @@ def foreign_entries(
                 ):
                     foreign.append(sequence)
                     continue
-                allowed = {*SEQUENCE_ENTRIES, f"{sequence.name}.csv"}
-                foreign.extend(e for e in sequence.iterdir() if e.name not in allowed)
+                foreign.extend(_foreign_in(sequence, {**SEQUENCE_TREE, f"{sequence.name}.csv": None}))
             continue
         if entry.name == preview_dir and entry.is_dir() and not entry.is_symlink():
             pictures = {f"{name}.png" for _, name in sequences} | set(preview_files)
-            foreign.extend(e for e in entry.iterdir() if e.name not in pictures or not e.is_file())
+            foreign.extend(
+                e for e in entry.iterdir() if e.name not in pictures or not stat.S_ISREG(e.lstat().st_mode)
+            )
             continue
         foreign.append(entry)
     return sorted(foreign)

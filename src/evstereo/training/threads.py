@@ -15,7 +15,7 @@ import os
 
 import torch
 
-from evstereo.config import ConfigError
+from evstereo.limits import check_thread_count
 
 THREADS_ENV = "EVSTEREO_NUM_THREADS"
 
@@ -38,13 +38,12 @@ def choose_threads(
         load: the machine's load from other processes (default: the 1-minute load average).
 
     Raises:
-        ConfigError: ``EVSTEREO_NUM_THREADS`` is set to something other than a positive integer.
+        LimitError: ``EVSTEREO_NUM_THREADS`` is set to something other than a whole number from 1
+            to 4 per available core (:func:`evstereo.limits.check_thread_count`).
     """
     override = os.environ.get(THREADS_ENV)
     if override is not None:
-        if not override.strip().isdigit() or int(override) < 1:
-            raise ConfigError(f"{THREADS_ENV} must be a positive integer, got {override!r}")
-        return int(override)
+        return check_thread_count(override, THREADS_ENV)
     cores = available_cores() if cores is None else cores
     load = os.getloadavg()[0] if load is None else load
     free = cores - load - processes * loader_workers

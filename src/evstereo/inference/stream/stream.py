@@ -181,6 +181,7 @@ class StereoStream:
         source = f"{buffer.name}, packet {buffer.packets}"
         events = packet_events(packet, buffer.height, buffer.width, source)
         buffer.check_continues(events, source)
+        buffer.check_room(events, source)
         buffer.append(events)
         return self._due_frames()
 

@@ -1,0 +1,97 @@
+"""Bounds on the numbers a user gives: image sizes, counts, threads, and memory estimated before allocating.
+
+A number that would make the package allocate more memory than the machine has, or start more
+threads than it can run, is refused here with one line naming the option and the bound, before any
+work: never an out-of-memory kill without a message, a ``MemoryError`` traceback or a crash.
+"""
+
+from __future__ import annotations
+
+import os
+
+from evstereo.config import ConfigError
+
+#: The longest side of any image or sensor the package accepts, pixels (event cameras today: 1280).
+MAX_IMAGE_SIDE = 8192
+#: The most threads per available core that ``--threads`` / ``EVSTEREO_NUM_THREADS`` may ask for.
+THREADS_PER_CORE = 4
+#: The most frames one synthetic sequence may hold (10 Hz: about 28 hours).
+MAX_FRAMES_PER_SEQUENCE = 1_000_000
+
+
+class LimitError(ConfigError):
+    """A number beyond what the package accepts; the message names the option, the value and the bound."""
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def available_memory_bytes() -> int | None:
+    """The memory the kernel says can be allocated without swapping (``MemAvailable``), or None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_image_size(height: int, width: int, what: str) -> tuple[int, int]:
+    """``(height, width)`` as ints when both are whole numbers in ``[1, MAX_IMAGE_SIDE]``.
+
+    Raises:
+        LimitError: naming ``what`` (e.g. ``"--sensor-size"``) and the value.
+    """
+    try:
+        h, w = int(height), int(width)
+    except (TypeError, ValueError, OverflowError):
+        raise LimitError(
+            f"{what} must be two whole numbers (height width), got {height!r} {width!r}"
+        ) from None
+    if h != height or w != width or not (1 <= h <= MAX_IMAGE_SIDE and 1 <= w <= MAX_IMAGE_SIDE):
+        raise LimitError(
+            f"{what} must be two whole numbers of pixels from 1 to {MAX_IMAGE_SIDE}, got {height} {width}"
+        )
+    return h, w
+
+
+def check_memory(needed_bytes: float, what: str) -> None:
+    """Refuse work that needs more memory than the machine has available now.
+
+    Args:
+        needed_bytes: a lower bound of what the work allocates.
+        what: the work and the numbers that size it, for the message.
+    """
+    available = available_memory_bytes()
+    if available is not None and needed_bytes > available:
+        raise LimitError(
+            f"{what} needs at least {needed_bytes / 2**30:,.1f} GiB of memory, and "
+            f"{available / 2**30:,.1f} GiB are available: choose a smaller size"
+        )
+
+
+def check_thread_count(value, what: str) -> int:
+    """``value`` as an int when it is a whole number in ``[1, THREADS_PER_CORE * available cores]``.
+
+    Raises:
+        LimitError: naming ``what`` (``--threads``, ``EVSTEREO_NUM_THREADS``) and the value.
+    """
+    bound = THREADS_PER_CORE * available_cores()
+    try:
+        count = int(str(value).strip())
+    except ValueError:
+        raise LimitError(f"{what} must be a whole number of threads, got {value!r}") from None
+    if not 1 <= count <= bound:
+        raise LimitError(
+            f"{what} must be from 1 to {bound} ({THREADS_PER_CORE} per available core), got {value}"
+        )
+    return count
