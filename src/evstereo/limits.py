@@ -17,6 +17,8 @@ MAX_IMAGE_SIDE = 8192
 THREADS_PER_CORE = 4
 #: The most frames one synthetic sequence may hold (10 Hz: about 28 hours).
 MAX_FRAMES_PER_SEQUENCE = 1_000_000
+#: The most training steps a schedule may have (``train.max_steps``, ``--extend-to``).
+MAX_STEPS = 10**9
 
 
 class LimitError(ConfigError):
@@ -95,3 +97,10 @@ def check_thread_count(value, what: str) -> int:
             f"{what} must be from 1 to {bound} ({THREADS_PER_CORE} per available core), got {value}"
         )
     return count
+
+
+def check_count(value: int, what: str, maximum: int, minimum: int = 1) -> int:
+    """``value`` when it is a whole number in ``[minimum, maximum]``; else :class:`LimitError` naming ``what``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
+        raise LimitError(f"{what} must be a whole number from {minimum} to {maximum:,}, got {value}")
+    return value

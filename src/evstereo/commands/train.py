@@ -16,6 +16,7 @@ from pathlib import Path
 
 from evstereo.commands import CommandError, add_override_option
 from evstereo.experiment.config import load_experiment
+from evstereo.limits import MAX_STEPS, check_count
 from evstereo.training.trainer import TrainingDiverged, train
 
 HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP through torchrun"
@@ -43,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.config is None and args.resume is None:
         raise CommandError("give a CONFIG for a new run or --resume RUN_DIR")
+    if args.extend_to is not None:
+        check_count(args.extend_to, "--extend-to", MAX_STEPS)
     config = load_experiment(args.config, args.overrides) if args.config else None
     if args.resume is not None:
         if args.out is not None and args.out != args.resume:

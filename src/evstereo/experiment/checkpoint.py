@@ -188,6 +188,23 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     return state
 
 
+#: What a checkpoint needs to continue training from (a weights-only file lacks them).
+TRAINING_STATE = ("optimizer", "scheduler", "rng", "epoch", "step", "batch_in_epoch")
+
+
+def load_resumable_checkpoint(path: str | os.PathLike) -> dict:
+    """:func:`load_checkpoint`, refusing a file without the training state that a resume needs
+    (a weights-only file of ``evstereo export --weights`` or a shipped model put in as ``last.pt``)."""
+    state = load_checkpoint(path)
+    missing = [key for key in TRAINING_STATE if state.get(key) is None]
+    if missing:
+        raise CheckpointError(
+            f"{path}: holds no training state to resume from (no {', '.join(repr(k) for k in missing)}): "
+            "a weights-only file (evstereo export --weights); start a new run, or restore the run's last.pt"
+        )
+    return state
+
+
 def check_config(state: dict, config: dict, path: str | os.PathLike, ignore: tuple[str, ...] = ()) -> None:
     """Raise :class:`CheckpointError` listing every setting where the checkpoint's config differs.
 

@@ -28,6 +28,7 @@ from evstereo.experiment.checkpoint import (
     check_config,
     load_checkpoint,
     load_model_weights,
+    load_resumable_checkpoint,
     restore_rng_states,
     save_checkpoint,
 )
@@ -314,7 +315,7 @@ class _Trainer:
         """Continue from last.pt; only ``data.root`` (and ``train.max_steps`` when extended) may differ
         from the config it was written with."""
         last = self.paths.last
-        state = load_checkpoint(last)
+        state = load_resumable_checkpoint(last)
         state["config"] = to_dict(saved_experiment(state["config"]))
         ignore = ("data.root", "train.max_steps") if self.extended else ("data.root",)
         check_config(state, to_dict(self.config), last, ignore=ignore)
