@@ -217,6 +217,10 @@ def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: P
         plant(next((copy / "train").iterdir()))
     busy = bad / "busy_out"
     busy.mkdir()
+    (bad / "existing.zip").write_bytes(b"an earlier submission")
+    (bad / "half_header.raw").write_bytes(b"% evt 2.0\n% geometry 64x")
+    late = np.full(len(events), 2**64 - 1, np.uint64)
+    np.savez(bad / "t_max.npz", x=events.x, y=events.y, t=late, p=events.p, height=48, width=64)
 
 
 def _write_npz_claiming(path: Path, source: Path, array: str, shape: tuple) -> None:
@@ -478,6 +482,10 @@ CASES = [
     case("train-deep-yaml", lambda i, o: ["train", i.deep__yaml, "--out", str(o / "run")], lambda i, o: f"{i.deep__yaml}: "),
     case("train-binary-config", lambda i, o: ["train", i.binary__yaml, "--out", str(o / "run")], lambda i, o: f"{i.binary__yaml}: "),
     case("preprocess-binary-config", lambda i, o: ["preprocess", i.binary__yaml], lambda i, o: f"{i.binary__yaml}: "),
+    case("submit-existing-zip-without-force", lambda i, o: submit(i, o, "--out", i.existing__zip), lambda i, o: f"{i.existing__zip}: exists; choose another --out, or use --force"),
+    case("train-extend-to-1e20", lambda i, o: ["train", "--resume", str(i.locked_run), "--extend-to", str(10**20)], "--extend-to must be a whole number from 1 to 1,000,000,000"),
+    case("info-npz-time-2-64", lambda i, o: ["info", i.t_max__npz], "t[0] = 18446744073709551615 us does not fit a signed 64-bit time"),
+    case("predict-follow-header-half-written", lambda i, o: predict(i, o, "--follow", left=i.half_header__raw, right=i.clean__raw), lambda i, o: f"{i.half_header__raw}: its header is not written whole yet"),
     # demo: checked before any data is generated
     case("demo-zero-minutes", lambda i, o: ["demo", "--minutes", "0", "--out", str(o / "demo")], "--minutes must be a positive number of minutes, got 0"),
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),

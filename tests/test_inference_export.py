@@ -212,3 +212,21 @@ def test_export_and_predict_say_what_to_install_without_onnxruntime(
     ]
     assert main(args) == 2
     assert "need onnxruntime: pip install evstereo[onnx]" in capsys.readouterr().err
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_an_onnx_graph_of_another_checkpoint_is_refused(
+    exported, untrained_checkpoint, tiny_tree, tmp_path, capsys
+):
+    other = tmp_path / "other.pt"
+    state = torch.load(untrained_checkpoint, weights_only=True)
+    state["metrics"]["note"] = "another checkpoint"
+    torch.save(state, other)
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
+    events = [str(sequence / "events" / side / "events.h5") for side in ("left", "right")]
+    args = ["predict", str(other), *events, "--max-frames", "1", "--onnx", str(exported[0])]
+    assert main([*args, "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert "exported from a checkpoint of SHA-256" in err and "not from the given checkpoint" in err, err
+    assert not (tmp_path / "p").exists()

@@ -152,6 +152,35 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def append_text(path: str | os.PathLike, text: str) -> None:
+    """Append ``text`` (UTF-8) to the regular file ``path`` (created if absent), never through a link.
+
+    Raises:
+        NotARegularFileError: ``path`` is a link, a FIFO or a device.
+        OSError: as the write raises it; a full disk as :func:`no_space_error`.
+    """
+    flags = (
+        os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+    )
+    refuse_non_regular(path)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        if exc.errno in (errno.ELOOP, errno.ENXIO):
+            refuse_non_regular(path)
+        raise
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            refuse_non_regular(path)
+        os.write(fd, text.encode("utf-8"))
+    except OSError as exc:
+        if exc.errno in NO_SPACE_ERRNOS:
+            raise no_space_error(path) from exc
+        raise
+    finally:
+        os.close(fd)
+
+
 def remove_leftover_temporaries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
     """Delete the temporary files that :func:`atomic_output` left beside ``folder/NAME`` when its
     process was killed (``.NAME.<8 random characters><suffix>``); returns what was removed. A name may hold glob

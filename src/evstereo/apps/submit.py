@@ -75,6 +75,7 @@ def make_submission(
     device: str = "cpu",
     num_workers: int = 0,
     inference: str | None = None,
+    force: bool = False,
 ) -> Submission:
     """Predict every test frame, validate the PNGs and write ``out_zip`` atomically.
 
@@ -88,6 +89,8 @@ def make_submission(
         raise SubmissionError(f"workers must be >= 0, got {num_workers}")
     torch_device = resolve_device(device)
     check_output_path(out_zip, "file")
+    if out_zip.exists() and not force:
+        raise SubmissionError(f"{out_zip}: exists; choose another --out, or use --force to replace it")
     model, config, _ = load_trained_model(checkpoint, torch_device, inference)
     data_config = dataclasses.replace(config.data, root=os.fspath(dsec_root), sequences=())
     dataset = DsecStereo.from_config(data_config, "test", augment=False)
@@ -97,6 +100,12 @@ def make_submission(
         missing = [name for name in OFFICIAL_TEST_SEQUENCES if name not in expected]
         if missing:
             raise SubmissionError(f"{dsec_root}: official test sequences missing: {missing}")
+        unofficial = [name for name in expected if name not in OFFICIAL_TEST_SEQUENCES]
+        if unofficial:
+            raise SubmissionError(
+                f"{dsec_root}: test sequences that are not DSEC's official ones: {unofficial}; "
+                "a DSEC submission holds the official sequences only"
+            )
         shape = DSEC_SHAPE
     else:
         shape = (dataset.height, dataset.width)

@@ -14,6 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint written by evstereo train, or a shipped model's name")
     parser.add_argument("--dsec-root", required=True, help="DSEC root holding test/ (and its csv timestamps)")
     parser.add_argument("--out", required=True, help="the .zip to write")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out zip")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
     parser.add_argument(
@@ -25,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     submission = make_submission(
-        args.checkpoint, args.dsec_root, args.out, args.device, args.workers, args.inference
+        args.checkpoint, args.dsec_root, args.out, args.device, args.workers, args.inference, args.force
     )
     total = sum(submission.sequences.values())
     kind = (

@@ -87,7 +87,13 @@ class Events:
                 raise EventsError(
                     f"{source}: field {name!r} must hold integers, got dtype {arrays[name].dtype}"
                 )
-        t_arr = _as_dtype(arrays["t"], TIME_DTYPE)
+        t_raw = arrays["t"]
+        if t_raw.dtype == np.uint64 and len(t_raw) and int(t_raw.max()) > np.iinfo(np.int64).max:
+            i = int(np.argmax(t_raw > np.iinfo(np.int64).max))
+            raise EventsError(
+                f"{source}: t[{i}] = {int(t_raw[i])} us does not fit a signed 64-bit time (at most 2**63 - 1)"
+            )
+        t_arr = _as_dtype(t_raw, TIME_DTYPE)
         _check_sorted(t_arr, source)
         p_arr = _polarity_to_uint8(arrays["p"], source)
 

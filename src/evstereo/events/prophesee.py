@@ -49,18 +49,24 @@ class RawHeader:
     size_bytes: int
     height: int | None
     width: int | None
+    #: False when the last header line has no newline yet (a camera still writing the header).
+    complete: bool = True
 
 
 def read_raw_header(path: str | os.PathLike) -> RawHeader:
     """Parse the ``%`` header lines (the data starts right after them)."""
     fields: dict[str, str] = {}
     offset = 0
+    complete = True
     with open(path, "rb") as f:
         while True:
             line = f.readline()
             if not line.startswith(b"%"):
                 break
             offset += len(line)
+            if not line.endswith(b"\n"):
+                complete = False
+                break
             text = line[1:].decode("ascii", errors="replace").strip()
             if text == "end":
                 break
@@ -76,7 +82,7 @@ def read_raw_header(path: str | os.PathLike) -> RawHeader:
         sizes = dict(re.findall(r"(height|width)=(\d+)", fields["format"]))
         if sizes:
             height, width = int(sizes["height"]), int(sizes["width"])
-    return RawHeader(fields, offset, height, width)
+    return RawHeader(fields, offset, height, width, complete)
 
 
 def _check_format(path: Path, header: RawHeader) -> None:
@@ -198,6 +204,11 @@ class Evt2Follower:
         if self.path.stat().st_size == 0:
             raise RawFormatError(f"{self.path}: empty file (0 bytes): no EVT 2.0 header yet")
         header = read_raw_header(self.path)
+        if not header.complete:
+            raise RawFormatError(
+                f"{self.path}: its header is not written whole yet ({header.size_bytes} bytes so far, the last "
+                "line unfinished): start following once the camera has written it"
+            )
         _check_format(self.path, header)
         self.height = height or header.height or GEN3_VGA[0]
         self.width = width or header.width or GEN3_VGA[1]

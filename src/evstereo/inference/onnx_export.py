@@ -24,11 +24,18 @@ from evstereo.data.config import RepresentationConfig
 from evstereo.data.representation import camera_representation, network_tensors
 from evstereo.events import DSEC_HEIGHT, DSEC_WIDTH, Events
 from evstereo.experiment.loading import load_trained_model
-from evstereo.inference.onnx_runtime import INPUT_NAMES, OUTPUT_NAMES, OnnxDisparityModel, require
+from evstereo.inference.onnx_runtime import (
+    CHECKPOINT_SHA256_KEY,
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    OnnxDisparityModel,
+    require,
+)
 from evstereo.io_utils import atomic_output, check_output_path
 from evstereo.limits import check_image_size, check_memory
 from evstereo.models import EVMGDispNet
 from evstereo.models.ops import export_mode
+from evstereo.models.pretrained import resolve_model_file, sha256_of
 
 #: Largest accepted difference between onnxruntime's and PyTorch's disparity, pixels.
 TOLERANCE_PX = 1e-3
@@ -131,7 +138,8 @@ def export_checkpoint(
     check_export_size(height, width)
     check_output_path(out, "file")
     model, config, _ = load_trained_model(checkpoint)
-    return export_model(model, config.data.representation, out, height, width, tolerance_px)
+    digest = sha256_of(resolve_model_file(checkpoint))
+    return export_model(model, config.data.representation, out, height, width, tolerance_px, digest)
 
 
 def export_model(
@@ -141,8 +149,12 @@ def export_model(
     height: int,
     width: int,
     tolerance_px: float = TOLERANCE_PX,
+    checkpoint_sha256: str | None = None,
 ) -> ExportResult:
     """Export ``model`` (eval mode) for inputs of ``height x width``, verify it, and write ``out``.
+
+    ``checkpoint_sha256`` (the digest of the checkpoint file the model came from) is stored in the
+    graph's metadata, so ``predict CHECKPOINT --onnx OUT`` can tell a graph of another checkpoint.
 
     Raises:
         MissingOnnxError: onnx, onnxscript or onnxruntime is missing (the message says what to install).
@@ -162,6 +174,8 @@ def export_model(
     with atomic_output(out) as tmp:
         start = time.perf_counter()
         write_onnx(graph, inputs, tmp)
+        if checkpoint_sha256 is not None:
+            _store_metadata(tmp, {CHECKPOINT_SHA256_KEY: checkpoint_sha256})
         export_s = time.perf_counter() - start
         got = OnnxDisparityModel(tmp)(batch)["disparity"]
         difference = float((got - expected).abs().max())
@@ -171,3 +185,11 @@ def export_model(
                 f"(tolerance {tolerance_px:g} px); nothing written"
             )
     return ExportResult(out, height, width, difference, export_s)
+
+
+def _store_metadata(path: Path, entries: dict[str, str]) -> None:
+    """Add ``entries`` to the metadata of the ONNX file ``path`` (rewritten in place)."""
+    onnx = require("onnx")
+    graph = onnx.load(os.fspath(path))
+    onnx.helper.set_model_props(graph, {**{p.key: p.value for p in graph.metadata_props}, **entries})
+    onnx.save(graph, os.fspath(path))

@@ -13,6 +13,10 @@ name               dtype          shape
 =================  =============  ==========================================================
 
 H and W are the export size (padding to the network's multiple of 24 happens inside the graph).
+
+The file's metadata holds the SHA-256 of the checkpoint it was exported from
+(:data:`CHECKPOINT_SHA256_KEY`); given the checkpoint's digest, :class:`OnnxDisparityModel` refuses a
+graph exported from another one. An output whose size is not the input's is refused too.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ import torch
 INPUT_NAMES = ("left_mes", "right_mes", "left_motion", "right_motion")
 OUTPUT_NAMES = ("disparity",)
 INSTALL_HINT = "pip install evstereo[onnx]"
+#: The ONNX metadata key holding the SHA-256 of the checkpoint a graph was exported from.
+CHECKPOINT_SHA256_KEY = "evstereo_checkpoint_sha256"
 
 
 class MissingOnnxError(ImportError):
@@ -49,12 +55,15 @@ class OnnxDisparityModel:
     Args:
         path: an ``.onnx`` file written by ``evstereo export``.
         threads: intra-op threads of the session (default: torch's thread count).
+        checkpoint_sha256: the SHA-256 of the checkpoint the graph must come from (None: not checked).
 
     Calling it with a batch dict (``left_mes``, ``right_mes`` (1, L, H, W), ``left_motion``,
     ``right_motion`` (1, 1, H, W)) returns ``{"disparity": (1, 1, H, W) float32 CPU tensor}``.
     """
 
-    def __init__(self, path: str | os.PathLike, threads: int | None = None):
+    def __init__(
+        self, path: str | os.PathLike, threads: int | None = None, checkpoint_sha256: str | None = None
+    ):
         ort = require("onnxruntime")
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads or torch.get_num_threads()
@@ -69,6 +78,17 @@ class OnnxDisparityModel:
         if names != INPUT_NAMES:
             raise ValueError(f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)}")
         self.input_shapes = {i.name: tuple(i.shape) for i in self.session.get_inputs()}
+        exported_from = self.session.get_modelmeta().custom_metadata_map.get(CHECKPOINT_SHA256_KEY)
+        if checkpoint_sha256 is not None and exported_from != checkpoint_sha256:
+            origin = (
+                f"a checkpoint of SHA-256 {exported_from[:16]}..."
+                if exported_from
+                else "an unknown checkpoint"
+            )
+            raise ValueError(
+                f"{path}: exported from {origin}, not from the given checkpoint ({checkpoint_sha256[:16]}...); "
+                "export it again from this checkpoint"
+            )
 
     def expected_shape(self, name: str) -> tuple:
         """The graph's shape of input ``name``; a dimension is an int, or a name where it is dynamic."""
@@ -87,6 +107,12 @@ class OnnxDisparityModel:
                 )
             feeds[name] = np.ascontiguousarray(array)
         (disparity,) = self.session.run(list(OUTPUT_NAMES), feeds)
+        size = feeds[INPUT_NAMES[0]].shape[2:]
+        if disparity.ndim != 4 or disparity.shape[2:] != size:
+            raise ValueError(
+                f"{self.path}: the graph's disparity is {_shape_text(disparity.shape)} for inputs of "
+                f"{_shape_text(size)}; not an evstereo export"
+            )
         return {"disparity": torch.from_numpy(disparity)}
 
 

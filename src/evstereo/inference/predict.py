@@ -41,6 +41,7 @@ from evstereo.experiment.device import resolve_device
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.inference.predictor import frame_disparity, load_for_prediction
 from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.models.pretrained import resolve_model_file, sha256_of
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
 
@@ -183,7 +184,7 @@ def predict_recording(
         checkpoint, torch_device, inference, representation, precision, compiled
     )
     if onnx_model is not None:
-        model = OnnxDisparityModel(onnx_model)
+        model = OnnxDisparityModel(onnx_model, checkpoint_sha256=sha256_of(resolve_model_file(checkpoint)))
     calibration = StereoCalibration.from_dsec_yaml(calibration_path) if calibration_path else None
     source = StereoEventSource.from_files(left_path, right_path, rectify_maps, calibration, sensor_size)
     try:

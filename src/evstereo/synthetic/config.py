@@ -458,7 +458,11 @@ def _count_range(name: str, value) -> None:
 
 def _validate_rig(rig: RigConfig) -> None:
     if not (16 <= rig.height <= MAX_IMAGE_SIDE and 16 <= rig.width <= MAX_IMAGE_SIDE):
-        _fail("rig.height/rig.width", (rig.height, rig.width), f"from 16 to {MAX_IMAGE_SIDE} pixels each")
+        _fail(
+            "rig.height/rig.width",
+            (rig.height, rig.width),
+            f"at least 16 pixels each and at most {MAX_IMAGE_SIDE}",
+        )
     _positive("rig.focal_px", rig.focal_px)
     _positive("rig.baseline_m", rig.baseline_m)
 
@@ -648,7 +652,9 @@ def _validate_dataset(dataset: DatasetConfig) -> None:
         )
     if not 2 <= dataset.frames_per_sequence <= MAX_FRAMES_PER_SEQUENCE:
         _fail(
-            "dataset.frames_per_sequence", dataset.frames_per_sequence, f"from 2 to {MAX_FRAMES_PER_SEQUENCE}"
+            "dataset.frames_per_sequence",
+            dataset.frames_per_sequence,
+            f">= 2 and <= {MAX_FRAMES_PER_SEQUENCE}",
         )
     if dataset.test_csv_stride < 1:
         _fail("dataset.test_csv_stride", dataset.test_csv_stride, ">= 1")

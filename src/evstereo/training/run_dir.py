@@ -19,7 +19,7 @@ import os
 import warnings
 from pathlib import Path
 
-from evstereo.io_utils import json_text, remove_leftover_temporaries
+from evstereo.io_utils import append_text, json_text, remove_leftover_temporaries
 from evstereo.locking import FolderLock
 
 
@@ -68,8 +68,7 @@ class RunDirectory:
         if not self._writer:
             return
         line = json_text(record)
-        with open(self.metrics, "a") as f:
-            f.write(line + "\n")
+        append_text(self.metrics, line + "\n")
         if self._tensorboard is not None:
             kind, step = record.get("kind", "train"), int(record.get("step", 0))
             for key, value in record.items():
