@@ -219,6 +219,7 @@ def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: P
     busy.mkdir()
     (bad / "existing.zip").write_bytes(b"an earlier submission")
     (bad / "half_header.raw").write_bytes(b"% evt 2.0\n% geometry 64x")
+    (bad / "header_only.raw").write_bytes(b"% evt 2.0\n% geometry 64x48\n% end\n")
     late = np.full(len(events), 2**64 - 1, np.uint64)
     np.savez(bad / "t_max.npz", x=events.x, y=events.y, t=late, p=events.p, height=48, width=64)
 
@@ -486,6 +487,8 @@ CASES = [
     case("train-extend-to-1e20", lambda i, o: ["train", "--resume", str(i.locked_run), "--extend-to", str(10**20)], "--extend-to must be a whole number from 1 to 1,000,000,000"),
     case("info-npz-time-2-64", lambda i, o: ["info", i.t_max__npz], "t[0] = 18446744073709551615 us does not fit a signed 64-bit time"),
     case("predict-follow-header-half-written", lambda i, o: predict(i, o, "--follow", left=i.half_header__raw, right=i.clean__raw), lambda i, o: f"{i.half_header__raw}: its header is not written whole yet"),
+    case("predict-follow-nothing-written", lambda i, o: predict(i, o, "--follow", "--follow-idle", "0.2", left=i.header_only__raw, right=i.header_only__raw), "no frame was made"),
+    case("predict-rate-1e9", lambda i, o: predict(i, o, "--rate", "1e9"), "--rate must be at most 1e+06 frames per second (one per microsecond), got 1e+09"),
     # demo: checked before any data is generated
     case("demo-zero-minutes", lambda i, o: ["demo", "--minutes", "0", "--out", str(o / "demo")], "--minutes must be a positive number of minutes, got 0"),
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),

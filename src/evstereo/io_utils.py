@@ -199,6 +199,13 @@ def remove_leftover_temporaries(folder: str | os.PathLike, names: Iterable[str])
     return removed
 
 
+def remove_if_empty(folder: str | os.PathLike) -> None:
+    """Remove ``folder`` when it is a real, empty folder (what a command that wrote nothing leaves)."""
+    folder = Path(folder)
+    if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
+        folder.rmdir()
+
+
 def json_safe(value):
     """``value`` with every NaN or infinite float (nested in dicts, lists, tuples) replaced by None."""
     if isinstance(value, float):

@@ -17,6 +17,8 @@ MAX_IMAGE_SIDE = 8192
 THREADS_PER_CORE = 4
 #: The most frames one synthetic sequence may hold (10 Hz: about 28 hours).
 MAX_FRAMES_PER_SEQUENCE = 1_000_000
+#: The highest frame rate: frame times are whole microseconds, so a higher one repeats them.
+MAX_RATE_HZ = 1e6
 #: The most training steps a schedule may have (``train.max_steps``, ``--extend-to``).
 MAX_STEPS = 10**9
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from evstereo.calibration import StereoCalibration
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import choose_rectification
-from evstereo.events import Evt2Follower
+from evstereo.events import EventsError, Evt2Follower
 from evstereo.experiment.device import resolve_device
 from evstereo.inference.predict import (
     PredictionSummary,
@@ -28,7 +28,7 @@ from evstereo.inference.predict import (
 )
 from evstereo.inference.predictor import load_for_prediction
 from evstereo.inference.stream import StereoStream
-from evstereo.io_utils import check_output_path
+from evstereo.io_utils import check_output_path, remove_if_empty
 from evstereo.output_folder import OutputFolderError
 
 
@@ -116,4 +116,10 @@ def follow_recording(
             break
         else:
             time.sleep(poll_s)
+    if not timestamps:
+        remove_if_empty(target)
+        raise EventsError(
+            f"{paths[0]}, {paths[1]}: no frame was made: the files never held a whole window both cameras "
+            f"recorded before they stopped growing for {idle_s:g} s"
+        )
     return PredictionSummary(target, len(timestamps), how, calibration is not None)

@@ -41,6 +41,7 @@ from evstereo.experiment.device import resolve_device
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.inference.predictor import frame_disparity, load_for_prediction
 from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.limits import MAX_RATE_HZ, LimitError
 from evstereo.models.pretrained import resolve_model_file, sha256_of
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
@@ -106,6 +107,10 @@ def check_prediction_arguments(
     """Raise ValueError naming the first impossible value (before any file is read)."""
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"--rate must be a positive, finite number of frames per second, got {rate_hz}")
+    if rate_hz is not None and rate_hz > MAX_RATE_HZ:
+        raise LimitError(
+            f"--rate must be at most {MAX_RATE_HZ:g} frames per second (one per microsecond), got {rate_hz:g}"
+        )
     if sensor_size is not None and min(sensor_size) < 1:
         raise ValueError(
             f"--sensor-size must be two positive numbers (height width), got {sensor_size[0]} {sensor_size[1]}"
