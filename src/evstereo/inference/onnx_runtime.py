@@ -35,6 +35,10 @@ INSTALL_HINT = "pip install evstereo[onnx]"
 CHECKPOINT_SHA256_KEY = "evstereo_checkpoint_sha256"
 
 
+class OnnxModelError(ValueError):
+    """An ONNX file that is not the evstereo export asked for: another checkpoint's, or another contract."""
+
+
 class MissingOnnxError(ImportError):
     """onnx, onnxscript or onnxruntime is not installed (the message says how to install it)."""
 
@@ -85,7 +89,7 @@ class OnnxDisparityModel:
                 if exported_from
                 else "an unknown checkpoint"
             )
-            raise ValueError(
+            raise OnnxModelError(
                 f"{path}: exported from {origin}, not from the given checkpoint ({checkpoint_sha256[:16]}...); "
                 "export it again from this checkpoint"
             )
@@ -109,7 +113,7 @@ class OnnxDisparityModel:
         (disparity,) = self.session.run(list(OUTPUT_NAMES), feeds)
         size = feeds[INPUT_NAMES[0]].shape[2:]
         if disparity.ndim != 4 or disparity.shape[2:] != size:
-            raise ValueError(
+            raise OnnxModelError(
                 f"{self.path}: the graph's disparity is {_shape_text(disparity.shape)} for inputs of "
                 f"{_shape_text(size)}; not an evstereo export"
             )
