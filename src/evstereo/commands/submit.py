@@ -15,6 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="checkpoint written by evstereo train, or a shipped model's name")
     parser.add_argument("--dsec-root", required=True, help="DSEC root holding test/ (and its csv timestamps)")
     parser.add_argument("--out", required=True, help="the .zip to write")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out zip")
     add_run_options(parser)
     parser.add_argument(
         "--inference",
@@ -24,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    submission = make_submission(args.checkpoint, args.dsec_root, args.out, run_options(args), args.inference)
+    submission = make_submission(
+        args.checkpoint, args.dsec_root, args.out, run_options(args), args.inference, args.force
+    )
     total = sum(submission.sequences.values())
     kind = (
         "DSEC benchmark submission" if submission.official else "submission-format zip (not DSEC's test set)"

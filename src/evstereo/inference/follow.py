@@ -28,7 +28,7 @@ from evstereo.inference.predict import (
 )
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, Predictor, PredictorOptions, Rectification
 from evstereo.inference.stream import StereoStream
-from evstereo.io_utils import check_output_path
+from evstereo.io_utils import check_output_path, remove_if_empty
 from evstereo.output_folder import OutputFolderError
 
 
@@ -114,6 +114,12 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
             break
         else:
             time.sleep(options.poll_s)
+    if not timestamps:
+        remove_if_empty(target)
+        raise EventsError(
+            f"{options.left}, {options.right}: no frame was made: the files never held a whole window both "
+            f"cameras recorded before they stopped growing for {options.idle_s:g} s"
+        )
     return PredictionSummary(
         target, len(timestamps), rectification.description, predictor.calibration is not None
     )

@@ -50,6 +50,7 @@ from evstereo.inference.predictor import (
     rate_frames_until,
 )
 from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.limits import MAX_RATE_HZ, LimitError
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
 
@@ -104,6 +105,10 @@ def check_rate_and_frames(rate_hz: float | None, max_frames: int | None) -> None
     None: frames at given timestamps."""
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"--rate must be a positive, finite number of frames per second, got {rate_hz}")
+    if rate_hz is not None and rate_hz > MAX_RATE_HZ:
+        raise LimitError(
+            f"--rate must be at most {MAX_RATE_HZ:g} frames per second (one per microsecond), got {rate_hz:g}"
+        )
     if max_frames is not None and max_frames < 1:
         raise ConfigError(f"--max-frames must be >= 1, got {max_frames}")
 

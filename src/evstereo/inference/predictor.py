@@ -41,6 +41,7 @@ from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.models.folding import fold_batchnorm
+from evstereo.models.pretrained import resolve_model_file, sha256_of
 
 #: How ``predict`` and the stream may run the network: float32, or bfloat16 autocast (its error and
 #: speed are measured in docs/performance.md; it pays only on CPUs with native bfloat16).
@@ -270,7 +271,8 @@ class Predictor:
             fold_batchnorm(model)
             network = InferenceModel(model, device, options.precision, options.compiled).eval()
         else:
-            network = OnnxDisparityModel(options.onnx_model)
+            checkpoint_sha256 = sha256_of(resolve_model_file(options.checkpoint))
+            network = OnnxDisparityModel(options.onnx_model, checkpoint_sha256=checkpoint_sha256)
         calibration = StereoCalibration.from_dsec_yaml(options.calibration) if options.calibration else None
         self._hold(options, network, representation, calibration, device, config.model.max_disparity)
 

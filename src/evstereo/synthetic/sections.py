@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from evstereo.limits import MAX_FRAMES_PER_SEQUENCE, MAX_IMAGE_SIDE
 from evstereo.synthetic.checks import (
     SynthConfigError,
     check_finite,
@@ -41,8 +42,12 @@ class RigConfig:
 
     def __post_init__(self):
         check_finite(self, "rig.")
-        if self.height < 16 or self.width < 16:
-            fail("rig.height/rig.width", (self.height, self.width), "at least 16 pixels each")
+        if not (16 <= self.height <= MAX_IMAGE_SIDE and 16 <= self.width <= MAX_IMAGE_SIDE):
+            fail(
+                "rig.height/rig.width",
+                (self.height, self.width),
+                f"at least 16 pixels each and at most {MAX_IMAGE_SIDE}",
+            )
         positive("rig.focal_px", self.focal_px)
         positive("rig.baseline_m", self.baseline_m)
 
@@ -297,7 +302,11 @@ class DatasetConfig:
                 self.num_train_sequences + self.num_test_sequences,
                 ">= 1",
             )
-        if self.frames_per_sequence < 2:
-            fail("dataset.frames_per_sequence", self.frames_per_sequence, ">= 2")
+        if not 2 <= self.frames_per_sequence <= MAX_FRAMES_PER_SEQUENCE:
+            fail(
+                "dataset.frames_per_sequence",
+                self.frames_per_sequence,
+                f">= 2 and <= {MAX_FRAMES_PER_SEQUENCE}",
+            )
         if self.test_csv_stride < 1:
             fail("dataset.test_csv_stride", self.test_csv_stride, ">= 1")
