@@ -80,6 +80,7 @@ def test_cached_equals_on_the_fly_on_the_synthetic_tree(tree, tmp_path):
 
 def test_loader_with_two_workers_on_the_synthetic_tree(tree):
     data = DsecStereo(tree, "train", augment=True, crop=CROP)
-    batches = list(make_loader(data, batch_size=2, shuffle=True, num_workers=2))
-    assert sum(len(b["sequence"]) for b in batches) == len(data)
+    order = torch.randperm(len(data), generator=torch.Generator().manual_seed(0)).tolist()
+    batches = list(make_loader(data, batch_size=2, indices=order, num_workers=2))
+    assert sum(len(b["sequence"]) for b in batches) == len(data) // 2 * 2  # the last odd one is dropped
     assert batches[0]["left_mes"].shape == (2, 10, *CROP)
