@@ -11,7 +11,8 @@ from evstereo.data import DEFAULT_NIGHT_SEQUENCES, DataConfig, RepresentationCon
 
 def test_defaults_are_the_dsec_configuration():
     config = DataConfig()
-    assert config.representation == RepresentationConfig(10, "count", 5_000_000, 50_000, 50_000.0)
+    assert config.representation == RepresentationConfig(10, "count", None, 50_000, 50_000.0)
+    assert config.representation.events_for(480, 640) == 5_000_000
     assert config.crop == (432, 576) and config.vflip_probability == 0.5
     assert config.pad_multiple is None  # the model's multiple in an experiment (engine.config.resolve)
     assert config.night_sequences == DEFAULT_NIGHT_SEQUENCES
@@ -25,7 +26,7 @@ def test_yaml_round_trip_and_overrides(tmp_path):
     changed = apply_overrides(config, ["crop=[96, 128]", "representation.window=time", "val_split="])
     assert changed.crop == (96, 128) and changed.representation.window == "time"
     assert changed.role_splits == ("ablation_train", "test")
-    assert to_dict(changed)["representation"]["num_events"] == 5_000_000
+    assert to_dict(changed)["representation"]["num_events"] is None  # N_e: the default 5,000,000
 
 
 @pytest.mark.parametrize(

@@ -7,9 +7,15 @@ preprocess`` reads either such a file or one whose top level is a :class:`DataCo
 
 Defaults and where they come from:
 
-* ``num_channels = 10``, ``window = "count"``, ``num_events = 5_000_000``: the DSEC configuration of
+* ``num_channels = 10``, ``window = "count"`` and, with neither ``num_events`` nor
+  ``events_per_pixel`` set, N_e = :data:`DEFAULT_NUM_EVENTS` = 5,000,000: the DSEC configuration of
   the Concentration Net code (``configs/config.yaml`` of yonseivnl/se-cff: ``stack_size: 10``,
-  ``num_of_event: 5000000``), which the paper builds on.
+  ``num_of_event: 5000000``), which the paper builds on (16.3 events per pixel at 480x640).
+* The count window's size, in one place (:meth:`RepresentationConfig.events_for`): an explicit
+  ``num_events`` wins; otherwise ``events_per_pixel`` k gives N_e = round(k * H * W) of the rectified
+  image the window is taken for, so that a network sees the same density at any resolution;
+  otherwise :data:`DEFAULT_NUM_EVENTS`.
+* ``density_jitter = (1, 1)`` and ``event_dropout = 0``: no density augmentation (the paper has none).
 * ``tau_us = 50_000`` (50 ms), the decay of the motion confidence map; the paper does not give it.
   With it the map tells apart the current edges (the finest MES channels, a few milliseconds old:
   M > 0.9), the motion of the previous ground-truth period (100 ms at DSEC's 10 Hz: M = 0.14) and
@@ -32,6 +38,11 @@ from evstereo.config import ConfigError, from_dict, load_yaml
 from evstereo.data.splits import DEFAULT_NIGHT_SEQUENCES
 
 MAX_CHANNELS = 127  # the cache stores "how many channels" in one int8 per pixel
+#: N_e of a count window whose config sets neither ``num_events`` nor ``events_per_pixel``.
+DEFAULT_NUM_EVENTS = 5_000_000
+#: Bounds of ``events_per_pixel`` (DSEC's default is 16.3) and of the jitter factors.
+MAX_EVENTS_PER_PIXEL = 1000.0
+MAX_JITTER_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -40,9 +51,13 @@ class RepresentationConfig:
 
     Attributes:
         num_channels: L, the channels of the mixed-density event stack (1..127).
-        window: ``"count"``: the newest ``num_events`` events before the timestamp (paper,
-            Concentration Net); ``"time"``: the events of the last ``window_us`` microseconds.
-        num_events: N_e, used when ``window == "count"``.
+        window: ``"count"``: the newest N_e events before the timestamp (paper, Concentration
+            Net; N_e from :meth:`events_for`); ``"time"``: the events of the last ``window_us``
+            microseconds.
+        num_events: an absolute N_e for ``window == "count"``; when set it wins over
+            ``events_per_pixel``.
+        events_per_pixel: k, N_e = round(k * H * W) of the rectified image, when ``num_events``
+            is not set (``null``).
         window_us: the window length, used when ``window == "time"``.
         tau_us: decay constant of the motion confidence map, microseconds.
 
@@ -54,9 +69,10 @@ class RepresentationConfig:
 
     num_channels: int = 10
     window: Literal["count", "time"] = "count"
-    num_events: int = 5_000_000
+    num_events: int | None = None
     window_us: int = 50_000
     tau_us: float = 50_000.0
+    events_per_pixel: float | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.num_channels <= MAX_CHANNELS:
@@ -65,18 +81,55 @@ class RepresentationConfig:
             )
         if self.window not in ("count", "time"):
             raise ConfigError(f"representation.window must be 'count' or 'time', got {self.window!r}")
-        if self.num_events < 1:
-            raise ConfigError(f"representation.num_events must be >= 1, got {self.num_events}")
+        if self.num_events is not None and self.num_events < 1:
+            raise ConfigError(f"representation.num_events must be >= 1 or null, got {self.num_events}")
+        if self.events_per_pixel is not None and not 0 < self.events_per_pixel <= MAX_EVENTS_PER_PIXEL:
+            raise ConfigError(
+                f"representation.events_per_pixel must be in (0, {MAX_EVENTS_PER_PIXEL:g}] or null, "
+                f"got {self.events_per_pixel}"
+            )
         if self.window_us < 1:
             raise ConfigError(f"representation.window_us must be >= 1, got {self.window_us}")
         if not self.tau_us > 0:
             raise ConfigError(f"representation.tau_us must be > 0, got {self.tau_us}")
 
+    def events_for(self, height: int, width: int) -> int:
+        """N_e of a count window over a rectified ``height x width`` image: ``num_events`` when set,
+        else ``round(events_per_pixel * height * width)`` (at least 1), else :data:`DEFAULT_NUM_EVENTS`.
+
+        >>> RepresentationConfig(events_per_pixel=1.085).events_for(144, 192)
+        29998
+        >>> RepresentationConfig(num_events=30_000, events_per_pixel=2.0).events_for(480, 640)
+        30000
+        """
+        if self.num_events is not None:
+            return int(self.num_events)
+        if self.events_per_pixel is not None:
+            return max(1, round(self.events_per_pixel * int(height) * int(width)))
+        return DEFAULT_NUM_EVENTS
+
+    def describe_window(self, height: int | None = None, width: int | None = None) -> str:
+        """Which window is in force, in words (``"30000-event window (events_per_pixel 1.085 at 144x192)"``)."""
+        if self.window == "time":
+            return f"{self.window_us} us window"
+        if self.num_events is not None:
+            return f"{self.num_events}-event window (num_events)"
+        if self.events_per_pixel is None:
+            return f"{DEFAULT_NUM_EVENTS}-event window (the default)"
+        if height is None or width is None:
+            return f"{self.events_per_pixel:g} events per pixel"
+        return (
+            f"{self.events_for(height, width)}-event window "
+            f"(events_per_pixel {self.events_per_pixel:g} at {height}x{width})"
+        )
+
     def key_fields(self) -> dict:
         """The settings that determine the output, with normalised types (for the cache key)."""
         fields = {"num_channels": int(self.num_channels), "window": self.window, "tau_us": float(self.tau_us)}
-        if self.window == "count":
-            fields["num_events"] = int(self.num_events)
+        if self.window == "count" and self.num_events is None and self.events_per_pixel is not None:
+            fields["events_per_pixel"] = float(self.events_per_pixel)
+        elif self.window == "count":
+            fields["num_events"] = int(self.num_events or DEFAULT_NUM_EVENTS)
         else:
             fields["window_us"] = int(self.window_us)
         return fields
@@ -95,6 +148,11 @@ class DataConfig:
         representation: the event representation.
         crop: random crop (height, width) for training; ``None`` trains on whole frames.
         vflip_probability: probability of flipping both views upside down in training.
+        density_jitter: (low, high) factors: in training each sample's count window holds N_e
+            times a factor drawn log-uniformly from this range (the same for both cameras);
+            ``(1, 1)``: off.
+        event_dropout: in training each camera independently drops a share of its window's
+            events drawn uniformly from ``[0, event_dropout]`` (a camera that fires less); 0: off.
         pad_multiple: frames are padded at the bottom and right to multiples of this (1 or
             ``None``: never; an experiment sets it to the model's multiple).
         cache_dir: where ``evstereo preprocess`` writes and the data set reads cached
@@ -114,6 +172,8 @@ class DataConfig:
     representation: RepresentationConfig = field(default_factory=RepresentationConfig)
     crop: tuple[int, int] | None = (432, 576)
     vflip_probability: float = 0.5
+    density_jitter: tuple[float, float] = (1.0, 1.0)
+    event_dropout: float = 0.0
     pad_multiple: int | None = None
     cache_dir: str = ""
     num_workers: int = 2
@@ -127,6 +187,14 @@ class DataConfig:
             raise ConfigError(f"data.crop must be two positive integers or null, got {self.crop}")
         if not 0.0 <= self.vflip_probability <= 1.0:
             raise ConfigError(f"data.vflip_probability must be in [0, 1], got {self.vflip_probability}")
+        low, high = self.density_jitter if len(self.density_jitter) == 2 else (0.0, 0.0)
+        if not (1.0 / MAX_JITTER_FACTOR <= low <= high <= MAX_JITTER_FACTOR):
+            raise ConfigError(
+                f"data.density_jitter must be two factors low <= high in [{1 / MAX_JITTER_FACTOR:g}, "
+                f"{MAX_JITTER_FACTOR:g}], got {list(self.density_jitter)}"
+            )
+        if not 0.0 <= self.event_dropout < 1.0:
+            raise ConfigError(f"data.event_dropout must be in [0, 1), got {self.event_dropout}")
         if self.pad_multiple is not None and self.pad_multiple < 1:
             raise ConfigError(f"data.pad_multiple must be >= 1, got {self.pad_multiple}")
         if self.num_workers < 0:
@@ -135,6 +203,11 @@ class DataConfig:
             raise ConfigError(
                 f"data.ablation_val_fraction must be in (0, 1), got {self.ablation_val_fraction}"
             )
+
+    @property
+    def jitters_density(self) -> bool:
+        """Whether training samples get density jitter or event dropout (built from the events, not the cache)."""
+        return tuple(self.density_jitter) != (1.0, 1.0) or self.event_dropout > 0
 
     @property
     def role_splits(self) -> tuple[str, ...]:

@@ -30,6 +30,10 @@ split; test splits of synthetic trees) — DSEC's test split has none, and then 
 ``augment=True`` and the frame size otherwise, each padded to ``pad_multiple`` (when set); padded pixels hold no
 events, no motion and no valid ground truth.
 
+With ``data.density_jitter`` or ``data.event_dropout`` set, a training sample's window is scaled
+and its events thinned first (:mod:`evstereo.data.density`), from the events even where a cache
+holds the frame.
+
 Augmentation draws from torch's global generator (seeded per DataLoader worker by PyTorch), or,
 once :attr:`DsecStereo.augmentation_seed` is set, from a generator seeded with (seed, epoch, sample
 index), so that a sample's crop and flip depend on nothing else (:meth:`DsecStereo.set_epoch`): not
@@ -56,6 +60,7 @@ from evstereo.config import from_dict
 from evstereo.data.cache import RepresentationCache
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
+from evstereo.data.density import density_augmented_representation, draw_density
 from evstereo.data.errors import DatasetError
 from evstereo.data.representation import CAMERAS, FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
@@ -171,13 +176,20 @@ class DsecStereo(Dataset):
     def __getitem__(self, index: int) -> dict:
         number, frame = self.locate(index)
         sequence = self.sequences[number]
-        maps = self.frame_representation(index).maps()
+        generator = self.augmentation_generator(index) if self.augment else None
+        if self.augment and self.config.jitters_density:
+            draw = draw_density(self.config, generator)
+            timestamp = int(sequence.timestamps[frame])
+            representation = density_augmented_representation(
+                sequence.source, timestamp, self.config.representation, draw
+            )
+        else:
+            representation = self.frame_representation(index)
+        maps = representation.maps()
         if self.has_ground_truth:
             maps["disparity"] = sequence.disparity(frame)
         if self.augment:
-            maps = augment(
-                maps, self.config.crop, self.config.vflip_probability, self.augmentation_generator(index)
-            )
+            maps = augment(maps, self.config.crop, self.config.vflip_probability, generator)
         tensors, padding = pad_frame(maps, self.config.pad_multiple or 1)
         if self.compact_mes:
             sample = {f"{side}_mes_code": tensors[f"{side}_code"].unsqueeze(0) for side in CAMERAS}

@@ -156,14 +156,16 @@ class StereoEventSource:
     def raw_windows(self, timestamp_us: int, config: RepresentationConfig) -> tuple[Events, Events]:
         """The left and right event windows before ``timestamp_us``, as the sensors gave them.
 
-        ``"count"``: the newest ``num_events`` events of each camera before the timestamp, both
-        then clipped to the time span both windows cover. ``"time"``: ``[t - window_us, t)``
+        ``"count"``: the newest N_e events of each camera before the timestamp (N_e of
+        :meth:`~evstereo.data.config.RepresentationConfig.events_for` at this source's rectified
+        size), both then clipped to the time span both windows cover. ``"time"``: ``[t - window_us, t)``
         clipped to :attr:`common_range`. Both are empty when a camera has no event before ``t``.
         """
         left, right = self.sources["left"], self.sources["right"]
         if config.window == "count":
-            left_events = left.read_newest(config.num_events, timestamp_us)
-            right_events = right.read_newest(config.num_events, timestamp_us)
+            count = config.events_for(self.height, self.width)
+            left_events = left.read_newest(count, timestamp_us)
+            right_events = right.read_newest(count, timestamp_us)
             if len(left_events) and len(right_events):
                 start = max(int(left_events.t[0]), int(right_events.t[0]))
                 stop = min(int(left_events.t[-1]), int(right_events.t[-1])) + 1

@@ -73,10 +73,10 @@ def frame_timestamps(
         if rep is not None:
             outside = [t for t in times if not source.window_inside(t, rep)]
             if outside:
-                window = f"{rep.window_us} us" if rep.window == "time" else f"{rep.num_events}-event"
+                window = rep.describe_window(source.height, source.width)
                 raise ValueError(
                     f"{len(outside)} of {len(times)} timestamps lie outside the recording (first: {outside[0]} us): "
-                    f"a frame's {window} window must lie inside [{first}, {last}] us, the time both cameras recorded"
+                    f"a frame's {window} must lie inside [{first}, {last}] us, the time both cameras recorded"
                 )
         return times
     if rate_hz is None or not (math.isfinite(rate_hz) and rate_hz > 0):

@@ -226,7 +226,9 @@ class StereoStream:
         for buffer in self._buffers.values():
             t = buffer.events().t
             if rep.window == "count":
-                keep_from = int(np.searchsorted(t, next_timestamp, side="left")) - rep.num_events
+                keep_from = int(np.searchsorted(t, next_timestamp, side="left")) - rep.events_for(
+                    self.height, self.width
+                )
             else:
                 keep_from = int(np.searchsorted(t, next_timestamp - rep.window_us, side="left"))
             buffer.drop_before(keep_from)
