@@ -56,8 +56,6 @@ from evstereo.training.run_dir import RunDirectory
 
 #: ``--minutes`` above this is refused (a week).
 MAX_MINUTES = 7 * 24 * 60.0
-#: The agreement is measured on at most this many frames, evenly spread.
-AGREEMENT_FRAMES = 24
 
 
 class AdaptError(ValueError):
@@ -78,6 +76,8 @@ class AdaptConfig:
             where the proxies have no label (confidence ``self_training_confidence``).
         min_proxy_density: refuse to adapt when the proxies label fewer pixels than this share.
         checkpoint_every_steps: save ``last.pt`` this often (and at the end).
+        agreement_frames: the agreement with the proxies is measured on this many frames, evenly
+            spread (each costs a forward pass before and after).
         seed: of the batch order.
         proxy: the proxy matcher's settings.
     """
@@ -91,6 +91,7 @@ class AdaptConfig:
     self_training_confidence: float = 0.3
     min_proxy_density: float = 0.005
     checkpoint_every_steps: int = 50
+    agreement_frames: int = 12
     seed: int = 0
     proxy: ProxyParams = field(default_factory=ProxyParams)
 
@@ -105,6 +106,8 @@ class AdaptConfig:
             raise ConfigError(f"adapt.self_training_rounds must be in 0..10, got {self.self_training_rounds}")
         if not 0 <= self.min_proxy_density < 1:
             raise ConfigError(f"adapt.min_proxy_density must be in [0, 1), got {self.min_proxy_density}")
+        if not 1 <= self.agreement_frames <= 10_000:
+            raise ConfigError(f"adapt.agreement_frames must be in 1..10000, got {self.agreement_frames}")
         if self.checkpoint_every_steps < 1:
             raise ConfigError(f"adapt.checkpoint_every_steps must be >= 1, got {self.checkpoint_every_steps}")
         if not 0 < self.self_training_confidence <= 1:
@@ -319,12 +322,12 @@ def _right_view(
 
 
 def agreement(
-    model: torch.nn.Module, frames: list[_Frame], config: ExperimentConfig, device: torch.device
+    model: torch.nn.Module, frames: list[_Frame], config: ExperimentConfig, device: torch.device, count: int
 ) -> dict:
-    """The model's agreement with the proxies on up to :data:`AGREEMENT_FRAMES` frames: the mean
+    """The model's agreement with the proxies on up to ``count`` frames, evenly spread: the mean
     absolute difference on the labelled pixels (px) and the share of them within 1 px (%)."""
     model.eval()
-    picked = sorted({int(i) for i in np.linspace(0, len(frames) - 1, min(len(frames), AGREEMENT_FRAMES))})
+    picked = sorted({int(i) for i in np.linspace(0, len(frames) - 1, min(len(frames), count))})
     differences = []
     for index in picked:
         frame = frames[index]
@@ -499,7 +502,7 @@ class _Session:
         step = self._start(optimizer)
         paths.log({"kind": "proxies", "step": step, "frames": len(self.frames), "density": self.density})
         eval_start = time.perf_counter()
-        before = agreement(self.model, self.frames, self.config, self.device)
+        before = agreement(self.model, self.frames, self.config, self.device, settings.agreement_frames)
         eval_seconds = time.perf_counter() - eval_start
         paths.log({"kind": "before", "step": step, **before})
         loss_config = LossConfig(census_weight=settings.census_weight)
@@ -526,7 +529,7 @@ class _Session:
                 if step % settings.checkpoint_every_steps == 0:
                     self._save(optimizer, step)
                 step_seconds = time.perf_counter() - step_start
-        after = agreement(self.model, self.frames, self.config, self.device)
+        after = agreement(self.model, self.frames, self.config, self.device, settings.agreement_frames)
         seconds = time.perf_counter() - started
         metrics = {
             "proxy_density": self.density,

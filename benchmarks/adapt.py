@@ -1,0 +1,178 @@
+"""Adaptation without ground truth, per synthetic family: the model before and after ``evstereo adapt``
+on the family's events, beside SGBM, the proxy labels alone and the median.
+
+For each family F and seed: the model is adapted to the events of ``test:F`` (transductive: the
+recordings it is then evaluated on, their ground truth never read by the adaptation), then the
+ground truth of ``test:F`` scores the model before and after, SGBM on its own pixels and hole-filled
+(settings tuned on the training frames of the other families), the median disparity of those
+frames, and the proxy labels on their own pixels. Finished runs are reused (``OUT/F_seedS/``).
+
+    python benchmarks/adapt.py --data DATA --checkpoint small-synthetic --minutes 3 --seeds 0 1 --out OUT
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from common import machine_description
+from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
+from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
+from evstereo.data import DsecStereo
+from evstereo.events import event_count_images
+from evstereo.experiment.loading import load_trained_model
+from evstereo.io_utils import atomic_write_text, json_text
+from evstereo.metrics import MetricsTable, image_errors
+from evstereo.proxy import proxy_labels
+
+METHODS = ("before", "after", "sgbm", "sgbm_filled", "proxies", "median")
+
+
+def proxy_table(test_set: DsecStereo, max_disparity: int) -> MetricsTable:
+    """The proxy labels of every frame of ``test_set`` scored on their own pixels."""
+    table = MetricsTable()
+    for index in range(len(test_set)):
+        number, frame = test_set.locate(index)
+        sequence = test_set.sequences[number]
+        timestamp = int(sequence.timestamps[frame])
+        left, right = sequence.source.windows(timestamp, test_set.config.representation)
+        size = (test_set.height, test_set.width)
+        labels = proxy_labels(
+            event_count_images(left, *size), event_count_images(right, *size), max_disparity
+        )
+        target = torch.from_numpy(sequence.disparity(frame))
+        prediction = torch.from_numpy(np.nan_to_num(labels.disparity))
+        table.add(
+            image_errors(
+                prediction, target, target > 0, sequence.name, timestamp, torch.from_numpy(labels.valid)
+            )
+        )
+    return table
+
+
+def pooled(table: MetricsTable) -> dict:
+    return table.overall()["pooled"].as_dict()
+
+
+def family_baselines(model, config, root: str, family: str, device) -> dict:
+    """Model before adaptation, SGBM, median and proxies on ``test:family``."""
+    data = dataclasses.replace(config.data, root=root)
+    test_set = DsecStereo.from_config(data, f"test:{family}")
+    train_set = DsecStereo.from_config(data, f"train:-{family}")
+    max_disparity = int(config.model.max_disparity)
+    before, maps = evaluate_with_maps(model, test_set, device)
+    baselines = tune_baselines(train_set, max_disparity)
+    tables = baseline_tables(test_set, baselines, max_disparity, maps)
+    return {
+        "before": pooled(before.table),
+        "sgbm": pooled(tables["sgbm"]),
+        "sgbm_filled": pooled(tables["sgbm_filled"]),
+        "median": pooled(tables["median"]),
+        "proxies": pooled(proxy_table(test_set, max_disparity)),
+        "frames": len(test_set),
+    }
+
+
+def adapted(checkpoint: str, root: str, family: str, seed: int, minutes: float, out: Path, device) -> dict:
+    """Adapt to the events of ``test:family`` and score the adapted model on its ground truth."""
+    job = AdaptJob(
+        checkpoint,
+        AdaptTarget(root=root, split=f"test:{family}"),
+        str(out),
+        minutes,
+        (f"adapt.seed={seed}",),
+        str(device),
+        progress=False,
+    )
+    result = adapt(job)
+    model, config, _ = load_trained_model(out / "checkpoints" / "last.pt", device)
+    test_set = DsecStereo.from_config(dataclasses.replace(config.data, root=root), f"test:{family}")
+    evaluation, _ = evaluate_with_maps(model, test_set, device)
+    return {
+        "after": pooled(evaluation.table),
+        "steps": result.steps,
+        "adapt_seconds": result.seconds,
+        "proxy_density_train": result.proxy_density,
+        "agreement_before": result.before,
+        "agreement_after": result.after,
+    }
+
+
+def _row(name: str, errors: dict) -> str:
+    return f"| {name} | {errors['mae']:.3f} | {errors['pe1']:.1f} | {100 * errors['density']:.1f} % |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True, help="the synthetic demo set (evstereo synth --preset demo)")
+    parser.add_argument("--checkpoint", default="small-synthetic")
+    parser.add_argument("--families", nargs="+", default=["indoor", "planes", "flying", "driving"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--minutes", type=float, default=3.0)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+    device = torch.device(args.device)
+    model, config, _ = load_trained_model(args.checkpoint, device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {machine_description()}")
+    lines = []
+    for family in args.families:
+        cached = args.out / f"{family}_baselines.json"
+        if cached.is_file():
+            base = json.loads(cached.read_text())
+        else:
+            start = time.perf_counter()
+            base = family_baselines(model, config, args.data, family, device)
+            base["seconds"] = time.perf_counter() - start
+            atomic_write_text(cached, json_text(base, indent=2))
+        runs = []
+        for seed in args.seeds:
+            result_path = args.out / f"{family}_seed{seed}.json"
+            if result_path.is_file():
+                runs.append(json.loads(result_path.read_text()))
+                continue
+            run = adapted(
+                args.checkpoint,
+                args.data,
+                family,
+                seed,
+                args.minutes,
+                args.out / f"{family}_seed{seed}",
+                device,
+            )
+            atomic_write_text(result_path, json_text(run, indent=2))
+            runs.append(run)
+        lines += [
+            f"### {family} ({base['frames']} test frames)",
+            "",
+            "| method | MAE px | 1PE % | density |",
+            "|---|---|---|---|",
+        ]
+        lines.append(_row("model before adaptation", base["before"]))
+        for seed, run in zip(args.seeds, runs):
+            lines.append(
+                _row(
+                    f"model after adaptation, seed {seed} ({run['steps']} steps, {run['adapt_seconds'] / 60:.1f} min)",
+                    run["after"],
+                )
+            )
+        lines += [
+            _row("StereoSGBM, its own pixels", base["sgbm"]),
+            _row("StereoSGBM, holes filled", base["sgbm_filled"]),
+            _row("proxy labels, their own pixels", base["proxies"]),
+            _row("constant median", base["median"]),
+            "",
+        ]
+        print("\n".join(lines[-(len(runs) + 9) :]), flush=True)
+    atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
