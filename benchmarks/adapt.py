@@ -105,7 +105,7 @@ def adapted(checkpoint: str, root: str, family: str, seed: int, minutes: float, 
 
 
 def _row(name: str, errors: dict) -> str:
-    return f"| {name} | {errors['mae']:.3f} | {errors['pe1']:.1f} | {100 * errors['density']:.1f} % |"
+    return f"| {name} | {errors['mae']:.3f} | {errors['1pe']:.1f} | {100 * errors['density']:.1f} % |"
 
 
 def main() -> None:

@@ -46,8 +46,20 @@ def test_demo_on_the_tiny_preset_writes_report_metrics_pictures_and_a_usable_che
         "held_out_mae_vs_sgbm_filled",
         "held_out_mae_vs_in_family",
     }
+    adapted = content["held_out_adapted"]
+    assert adapted["adapt_split"] == "train:indoor" and adapted["test_split"] == "test:indoor"
+    assert set(adapted["methods"]) == {"before", "after", "after_on_sgbm_pixels", "sgbm", "sgbm_filled"}
+    assert adapted["methods"]["before"] == held["methods"]["ev_mgdispnet_small"]
+    assert adapted["methods"]["after"]["pooled"]["num_images"] == held["test_frames"]
+    assert set(adapted["checks"]) == {
+        "mae_below_sgbm_on_its_pixels",
+        "1pe_below_sgbm",
+        "not_worse_than_before",
+    }
+    assert (out / "adapt" / "checkpoints" / "last.pt").is_file()
     report = (out / "report.md").read_text()
     assert "A scene family never seen in training: indoor" in report
+    assert "After adapting to indoor without its ground truth" in report
     assert "EV-MGDispNet on the pixels SGBM answers" in report
     assert "held-out family (test:indoor)" in printed
     for picture in ("training_curve.png", "network_input.png"):

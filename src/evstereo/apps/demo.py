@@ -8,9 +8,12 @@
 4. run the baselines on the same frames: StereoSGBM on event count images (settings tuned once on
    training frames) and the constant median disparity of the training frames; and the model
    again on only the pixels SGBM answers (the like-for-like comparison with SGBM's own figure);
-5. write ``report.md`` (the two tables, training curve, Fig. 4-style panels, timings),
-   ``metrics.json`` (one entry per method, in family and held out) and keep the checkpoint for
-   ``evaluate`` / ``predict``.
+5. adapt the model to the held-out family from its events alone (``evstereo adapt`` on the
+   family's training sequences, never their ground truth, :data:`ADAPT_SHARE` of the time budget)
+   and evaluate it again on the held-out test frames;
+6. write ``report.md`` (the tables, training curve, Fig. 4-style panels, timings),
+   ``metrics.json`` (one entry per method, in family, held out and held out after adaptation:
+   ``held_out_adapted``) and keep the checkpoints for ``evaluate`` / ``predict``.
 
 The held-out families are those the training split leaves out with a ``-`` family filter
 (:func:`evstereo.data.splits.split_families`); a training split without one gives no second table.
@@ -29,6 +32,7 @@ import numpy as np
 import torch
 
 import evstereo
+from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
 from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides, from_dict
@@ -49,6 +53,8 @@ from evstereo.viz import frame_figure, network_input_figure
 #: The default training budget in minutes of each synthetic preset, on CPU and on a GPU.
 DEFAULT_MINUTES = {"demo": {"cpu": 10.0, "cuda": 20.0}, "tiny": {"cpu": 1.0, "cuda": 1.0}}
 SGBM_TUNING_FRAMES = 24
+#: The share of the demo's time budget given to adapting to the held-out family (the rest trains).
+ADAPT_SHARE = 0.2
 NUM_PANELS = 4
 
 
@@ -231,7 +237,8 @@ def run_demo(
 
     Args:
         out_dir: where the report, metrics, pictures, the run and (by default) the data go.
-        minutes: training budget; default :data:`DEFAULT_MINUTES` (``demo``: 10 on CPU, 20 on a GPU).
+        minutes: training and adaptation budget; default :data:`DEFAULT_MINUTES` (``demo``: 10 on
+            CPU, 20 on a GPU); with a held-out family :data:`ADAPT_SHARE` of it adapts.
         device: ``auto``, ``cpu`` or ``cuda``.
         data_dir: the demo data set (generated there if absent); default ``out_dir/data``.
         seed: seed of the data set and of training.
@@ -249,7 +256,12 @@ def run_demo(
         Path(data_dir) if data_dir else out / "data", preset, seed
     )
 
-    train_cfg = dataclasses.replace(config.train, device=str(torch_device), time_budget_s=60.0 * minutes)
+    held_split = held_out_split(config.data.train_split, config.data.test_split)
+    adapt_minutes = ADAPT_SHARE * minutes if held_split is not None else 0.0
+    train_minutes = minutes - adapt_minutes
+    train_cfg = dataclasses.replace(
+        config.train, device=str(torch_device), time_budget_s=60.0 * train_minutes
+    )
     config = dataclasses.replace(
         config, seed=seed, data=dataclasses.replace(config.data, root=str(root)), train=train_cfg
     )
@@ -286,8 +298,7 @@ def run_demo(
     baseline_results = baseline_tables(test_set, baselines, max_disparity, model_maps)
     timings["baselines_s"] = time.perf_counter() - start
 
-    held_out = None
-    held_split = held_out_split(trained_config.data.train_split, trained_config.data.test_split)
+    held_out = held_adapted = None
     if held_split is not None:
         start = time.perf_counter()
         held_set = DsecStereo.from_config(trained_config.data, held_split, augment=False)
@@ -303,6 +314,17 @@ def run_demo(
             },
         }
         timings["held_out_evaluation_s"] = time.perf_counter() - start
+        start = time.perf_counter()
+        held_adapted = adapt_to_held_out(
+            checkpoint,
+            held_set,
+            baselines,
+            held_out,
+            AdaptJob(
+                "", AdaptTarget(), str(out / "adapt"), adapt_minutes, device=str(torch_device), progress=False
+            ),
+        )
+        timings["held_out_adaptation_s"] = time.perf_counter() - start
 
     panels = []
     for frame in frames:
@@ -349,6 +371,8 @@ def run_demo(
         }
         held_out["methods"] = _methods_json(held_summaries)
         content["held_out"] = held_out
+    if held_adapted is not None:
+        content["held_out_adapted"] = held_adapted
     content["target"] = _target(summaries, model_method, held_summaries)
     atomic_write_text(out / "metrics.json", json_text(content, indent=2))
     atomic_write_text(
@@ -356,6 +380,51 @@ def run_demo(
         _report(content, summaries, held_summaries, curve, panels, network_input, trained_config),
     )
     return content
+
+
+def adapt_to_held_out(
+    checkpoint: Path, held_set: DsecStereo, baselines: Baselines, held_out: dict, job: AdaptJob
+) -> dict:
+    """Adapt the trained model to the held-out families' training sequences from their events alone
+    (``job`` gives the run folder, budget and device), then score it on ``held_set``: the content of
+    ``metrics.json``'s ``held_out_adapted`` (before / after beside SGBM, and the targets)."""
+    config = held_set.config
+    adapt_split = f"train:{'+'.join(held_out['families'])}"
+    target = AdaptTarget(root=config.root, split=adapt_split)
+    result = adapt(dataclasses.replace(job, checkpoint=str(checkpoint), target=target))
+    device = resolve_device(job.device)
+    model, adapted_config, _ = load_trained_model(result.run_dir / "checkpoints" / "last.pt", device)
+    evaluation, maps = evaluate_with_maps(model, held_set, device)
+    tables = baseline_tables(held_set, baselines, int(adapted_config.model.max_disparity), maps)
+    before = held_out["summaries"]
+    summaries = {
+        "before": before["model"],
+        "after": evaluation.table.overall(),
+        "after_on_sgbm_pixels": tables["model_on_sgbm_pixels"].overall(),
+        "sgbm": before["sgbm"],
+        "sgbm_filled": before["sgbm_filled"],
+    }
+    pooled = {name: summary["pooled"] for name, summary in summaries.items()}
+    checks = {
+        "mae_below_sgbm_on_its_pixels": pooled["after"].mae < pooled["sgbm"].mae,
+        "1pe_below_sgbm": pooled["after"].pe1 < pooled["sgbm"].pe1,
+        "not_worse_than_before": pooled["after"].mae <= pooled["before"].mae,
+    }
+    return {
+        "families": held_out["families"],
+        "adapt_split": adapt_split,
+        "test_split": held_out["test_split"],
+        "run": str(result.run_dir),
+        "minutes": job.minutes,
+        "steps": result.steps,
+        "frames": result.frames,
+        "proxy_density": result.proxy_density,
+        "agreement_before": result.before,
+        "agreement_after": result.after,
+        "methods": _methods_json(summaries),
+        "checks": checks,
+        "met": all(checks.values()),
+    }
 
 
 def _method_name(name: str, model_method: str) -> str:
@@ -472,6 +541,9 @@ def _report(
             f"/ in-family MAE = {target['held_out_ratio_to_in_family']:.2f} (target <= 1.5).",
             "",
         ]
+    adapted = content.get("held_out_adapted")
+    if adapted is not None:
+        lines += _adapted_lines(adapted)
     lines += [
         "SGBM settings, tuned once on "
         f"{content['baselines']['sgbm_tuning']['frames']} training frames by hole-filled MAE: "
@@ -516,6 +588,39 @@ def _report(
         "",
     ]
     return "\n".join(lines)
+
+
+def _adapted_lines(adapted: dict) -> list[str]:
+    """The report's section on the adaptation to the held-out family."""
+    methods = adapted["methods"]
+
+    def row(label: str, name: str) -> str:
+        e = methods[name]["pooled"]
+        return f"| {label} | {e['mae']:.3f} | {e['rmse']:.3f} | {e['1pe']:.3f} | {e['2pe']:.3f} | {100 * e['density']:.1f} % |"
+
+    before, after = adapted["agreement_before"], adapted["agreement_after"]
+    checks = adapted["checks"]
+    return [
+        f"## After adapting to {', '.join(adapted['families'])} without its ground truth",
+        "",
+        f"`evstereo adapt` on the events of `{adapted['adapt_split']}` ({adapted['frames']} frames, "
+        f"{adapted['steps']} steps in {adapted['minutes']:.1f} min; proxy labels on "
+        f"{100 * adapted['proxy_density']:.1f} % of the pixels; agreement with them "
+        f"{before['mae_px']:.3f} px before, {after['mae_px']:.3f} px after), scored on `{adapted['test_split']}`.",
+        "",
+        "| Method | MAE | RMSE | 1PE | 2PE | Density |",
+        "|---|---|---|---|---|---|",
+        row("EV-MGDispNet before adaptation", "before"),
+        row("EV-MGDispNet after adaptation", "after"),
+        row("after adaptation, on the pixels SGBM answers", "after_on_sgbm_pixels"),
+        row("StereoSGBM on event counts (its own pixels)", "sgbm"),
+        row("StereoSGBM, holes filled", "sgbm_filled"),
+        "",
+        f"Targets: MAE below SGBM's on its pixels {'met' if checks['mae_below_sgbm_on_its_pixels'] else 'NOT met'}, "
+        f"1PE below SGBM's {'met' if checks['1pe_below_sgbm'] else 'NOT met'}, "
+        f"no worse than before {'met' if checks['not_worse_than_before'] else 'NOT met'}.",
+        "",
+    ]
 
 
 def _timing_row(name: str, value: float) -> str:

@@ -46,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
         tables.append(
             (f"held-out family ({content['held_out']['test_split']})", content["held_out"]["methods"])
         )
+    if "held_out_adapted" in content:
+        adapted = content["held_out_adapted"]
+        tables.append((f"held-out family after adaptation to {adapted['adapt_split']}", adapted["methods"]))
     for title, methods in tables:
         print(f"{title}:\n{'method':<36} {'MAE':>7} {'RMSE':>7} {'1PE':>7} {'2PE':>7} {'density':>8}")
         for name, result in methods.items():
