@@ -79,14 +79,30 @@ def family_baselines(model, config, root: str, family: str, device) -> dict:
     }
 
 
-def adapted(checkpoint: str, root: str, family: str, seed: int, minutes: float, out: Path, device) -> dict:
+def proxy_comparison(config, root: str, family: str) -> dict:
+    """The proxies and SGBM (settings tuned on the other families) on their own pixels of ``test:family``."""
+    data = dataclasses.replace(config.data, root=root)
+    test_set = DsecStereo.from_config(data, f"test:{family}")
+    max_disparity = int(config.model.max_disparity)
+    baselines = tune_baselines(DsecStereo.from_config(data, f"train:-{family}"), max_disparity)
+    tables = baseline_tables(test_set, baselines, max_disparity)
+    return {
+        "sgbm": pooled(tables["sgbm"]),
+        "proxies": pooled(proxy_table(test_set, max_disparity)),
+        "frames": len(test_set),
+    }
+
+
+def adapted(
+    checkpoint: str, root: str, family: str, seed: int, minutes: float, out: Path, device, overrides=()
+) -> dict:
     """Adapt to the events of ``test:family`` and score the adapted model on its ground truth."""
     job = AdaptJob(
         checkpoint,
         AdaptTarget(root=root, split=f"test:{family}"),
         str(out),
         minutes,
-        (f"adapt.seed={seed}",),
+        (f"adapt.seed={seed}", *overrides),
         str(device),
         progress=False,
     )
@@ -117,12 +133,32 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=3.0)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--proxies-only", action="store_true", help="only the proxy labels against SGBM")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], help="adapt.KEY=VALUE for every run"
+    )
     args = parser.parse_args()
     device = torch.device(args.device)
     model, config, _ = load_trained_model(args.checkpoint, device)
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_description()}")
     lines = []
+    if args.proxies_only:
+        lines += [
+            "| family | proxies: density | MAE px | 1PE % | SGBM: density | MAE px | 1PE % |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for family in args.families:
+            result = proxy_comparison(config, args.data, family)
+            atomic_write_text(args.out / f"{family}_proxies.json", json_text(result, indent=2))
+            p, g = result["proxies"], result["sgbm"]
+            lines.append(
+                f"| {family} | {100 * p['density']:.1f} % | {p['mae']:.3f} | {p['1pe']:.1f} | "
+                f"{100 * g['density']:.1f} % | {g['mae']:.3f} | {g['1pe']:.1f} |"
+            )
+            print(lines[-1], flush=True)
+        atomic_write_text(args.out / "proxies.md", "\n".join(lines) + "\n")
+        return
     for family in args.families:
         cached = args.out / f"{family}_baselines.json"
         if cached.is_file():
@@ -146,6 +182,7 @@ def main() -> None:
                 args.minutes,
                 args.out / f"{family}_seed{seed}",
                 device,
+                args.overrides,
             )
             atomic_write_text(result_path, json_text(run, indent=2))
             runs.append(run)

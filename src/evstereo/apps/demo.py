@@ -584,7 +584,7 @@ def _report(
         "",
         f"Config: `{content['config']}` (data `{config.data.root}`, "
         f"{'whole frames' if config.data.crop is None else f'crops {config.data.crop}'}, "
-        f"N_e {config.data.representation.num_events}, batch {config.train.batch_size}, lr {config.optim.lr}).",
+        f"window {config.data.representation.describe_window()}, batch {config.train.batch_size}, lr {config.optim.lr}).",
         "",
     ]
     return "\n".join(lines)

@@ -16,7 +16,7 @@ data:
   crop: null  # whole frames: crops of them cut objects and learn slower (docs/demo.md)
   num_workers: 1
   representation:
-    num_events: 30000
+    events_per_pixel: 1.085  # 29,998 events at 144x192: the 30,000 of the shipped weights, per pixel
 optim:
   lr: 6.0e-3
   warmup_epochs: 1.0

@@ -82,7 +82,9 @@ class RepresentationConfig:
         if self.window not in ("count", "time"):
             raise ConfigError(f"representation.window must be 'count' or 'time', got {self.window!r}")
         if self.num_events is not None and self.num_events < 1:
-            raise ConfigError(f"representation.num_events must be >= 1 or null, got {self.num_events}")
+            raise ConfigError(
+                f"representation.num_events must be >= 1, got {self.num_events} (or null: N_e from events_per_pixel)"
+            )
         if self.events_per_pixel is not None and not 0 < self.events_per_pixel <= MAX_EVENTS_PER_PIXEL:
             raise ConfigError(
                 f"representation.events_per_pixel must be in (0, {MAX_EVENTS_PER_PIXEL:g}] or null, "
