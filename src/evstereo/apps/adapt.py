@@ -53,6 +53,7 @@ from evstereo.losses import LossConfig
 from evstereo.losses.proxy import proxy_loss
 from evstereo.proxy import ProxyLabels, ProxyParams, proxy_labels
 from evstereo.training.run_dir import RunDirectory
+from evstereo.training.threads import apply_thread_policy
 
 #: ``--minutes`` above this is refused (a week).
 MAX_MINUTES = 7 * 24 * 60.0
@@ -400,6 +401,7 @@ def adapt(job: AdaptJob) -> AdaptResult:
     _check_out_folder(paths, job.resume)
     adapt_items, data_items = split_overrides(tuple(job.overrides))
     device = resolve_device(job.device)
+    apply_thread_policy(device, loader_workers=0)
     if job.resume:
         source_checkpoint, target, settings = _read_adapt_file(paths.root / "adapt.yaml")
         if adapt_items or data_items:
