@@ -49,6 +49,7 @@ from evstereo.experiment.config import ExperimentConfig
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text
+from evstereo.locking import FolderLock
 from evstereo.losses import LossConfig
 from evstereo.losses.proxy import proxy_loss
 from evstereo.proxy import ProxyLabels, ProxyParams, proxy_labels
@@ -398,6 +399,7 @@ def adapt(job: AdaptJob) -> AdaptResult:
     started = time.perf_counter()
     budget_s = 60.0 * check_minutes(job.minutes)
     paths = RunDirectory(job.out, writer=True)
+    paths.lock = FolderLock(paths.root, "another evstereo adapt")
     _check_out_folder(paths, job.resume)
     adapt_items, data_items = split_overrides(tuple(job.overrides))
     device = resolve_device(job.device)
