@@ -20,6 +20,7 @@ LAYERS = {
     "losses": 4,
     "metrics": 4,
     "baselines": 4,
+    "proxy": 4,
     "experiment": 5,
     "inference": 6,
     "training": 6,
@@ -31,7 +32,7 @@ LAYERS = {
 }
 #: Single-module parts of the package root that are layers of their own; every other root module
 #: (config, io_utils, locking, calibration, ...) is a basic.
-ROOT_PARTS = {"baselines", "stream", "cli", "__main__"}
+ROOT_PARTS = {"baselines", "proxy", "stream", "cli", "__main__"}
 
 
 def module_name(path: Path) -> str:
