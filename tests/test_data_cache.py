@@ -208,6 +208,21 @@ def test_preprocess_command_reads_a_data_config_or_a_data_section(tmp_path, caps
     assert main([*argv, "--workers", "2"]) == 0 and "already cached: 7" in capsys.readouterr().out
 
 
+def test_preprocess_takes_a_split_with_a_family_filter(tiny_tree, tmp_path, capsys):
+    config = write_yaml(
+        tmp_path / "config.yaml", {"root": str(tiny_tree), "representation": {"num_events": 2_000}}
+    )
+    argv = ["preprocess", config, "--set", f"cache_dir={tmp_path / 'cache'}", "--no-progress", "--splits"]
+    assert main([*argv, "test:-indoor"]) == 0
+    written = capsys.readouterr().out
+    assert main([*argv, "test:indoor"]) == 0
+    assert "written: 0 frames" not in written and "written: 0 frames" not in capsys.readouterr().out
+    cached = {path.name for path in (tmp_path / "cache").glob("*/test/*")}
+    assert cached and all(name.startswith("synth_") for name in cached)
+    assert any("_indoor_" in name for name in cached) and any("_indoor_" not in name for name in cached)
+    assert main([*argv, "tset:-indoor"]) == 2 and "unknown split 'tset:-indoor'" in capsys.readouterr().err
+
+
 def test_preprocess_command_errors_are_one_line(tmp_path, capsys):
     config = write_yaml(tmp_path / "config.yaml", {"root": str(tmp_path)})
     assert main(["preprocess", config]) == 2

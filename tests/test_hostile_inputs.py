@@ -351,6 +351,12 @@ CASES = [
     case("synth-force-on-user-files", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "used")), "not a synthetic data set"),
     case("synth-zero-workers", lambda i, o: ["synth", "--preset", "tiny", "--workers", "0", "--out", str(o / "d")], "workers must be a positive integer, got 0"),
     case("synth-negative-seed", lambda i, o: synth(i, o, "--seed", "-1", "--out", str(o / "d")), "seed must be a non-negative integer, got -1"),
+    # plan: GPU counts and memory
+    case("plan-zero-gpus", lambda i, o: ["plan", TINY, "--gpus", "0"], "--gpus must be a positive integer, got 0"),
+    case("plan-missing-config", lambda i, o: ["plan", str(o / "absent.yaml")], "config file not found"),
+    # adapt: time budgets and output folders
+    case("adapt-zero-minutes", lambda i, o: ["adapt", str(i.checkpoint), "--data", str(i.tree), "--out", str(o / "a"), "--minutes", "0"], "--minutes must be a number of minutes in (0,"),
+    case("adapt-missing-checkpoint", lambda i, o: ["adapt", str(o / "absent.pt"), "--data", str(i.tree), "--out", str(o / "a")], "checkpoint not found"),
     # preprocess: configs and workers
     case("preprocess-missing-config", lambda i, o: ["preprocess", str(o / "absent.yaml")], "config file not found"),
     case("preprocess-invalid-yaml", lambda i, o: ["preprocess", i.bad__yaml], lambda i, o: f"{i.bad__yaml}: not valid YAML"),
@@ -375,6 +381,7 @@ CASES = [
     case("evaluate-code-in-checkpoint", lambda i, o: evaluate(i, o, "--out", str(o / "e"), checkpoint=i.evil__pt), lambda i, o: f"{i.evil__pt}: refused: it holds the Python object 'io.open'"),
     case("evaluate-random-checkpoint", lambda i, o: evaluate(i, o, checkpoint=i.random__pt), lambda i, o: f"{i.random__pt}: not a torch checkpoint"),
     case("evaluate-out-under-a-file", lambda i, o: evaluate(i, o, "--out", str(Path(i.a_file) / "e")), lambda i, o: f"{i.a_file}: cannot write"),
+    case("evaluate-missing-cache-dir", lambda i, o: evaluate(i, o, "--cache-dir", str(o / "nonexistent")), lambda i, o: f"--cache-dir {o / 'nonexistent'}: no such folder"),
     case("evaluate-out-not-empty", lambda i, o: evaluate(i, o, "--out", str(i.bad / "used")), "is not empty: choose another, or use --force"),
     case("evaluate-cuda-on-cpu", lambda i, o: evaluate(i, o, "--device", "cuda"), "CUDA is not available", marks=NO_CUDA),
     case("evaluate-unknown-device", lambda i, o: evaluate(i, o, "--device", "banana"), "unknown device 'banana'"),

@@ -6,10 +6,12 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from conftest import random_events
 from evstereo.cli import main
 from evstereo.events import Evt2Follower, concatenate, read_events
+from evstereo.events.prophesee import RawFormatError
 from test_prophesee import encode_evt2
 
 SEQUENCE = "synth_planes_test_00"
@@ -52,6 +54,26 @@ def test_a_follower_reads_a_growing_file_in_whole_words(tmp_path):
     assert concatenate(parts).equals(events)
 
 
+def test_a_follower_refuses_a_file_that_shrinks_or_is_replaced(tmp_path):
+    """Either would mix the old file's time base into the new one's events."""
+    data = encode_evt2(random_events(500, 48, 64, seed=5).shifted(10**9), b"")
+    path = tmp_path / "camera.raw"
+    path.write_bytes(HEADER + data)
+    follower = Evt2Follower(path)
+    assert len(follower.read_new()) == 500
+    path.write_bytes(HEADER + data[: len(data) // 2])  # truncated in place
+    with pytest.raises(RawFormatError, match=r"camera.raw: shrank to \d+ bytes while it was followed"):
+        follower.read_new()
+    replaced = Evt2Follower(path)
+    replaced.read_new()
+    fresh = tmp_path / "new.raw"
+    fresh.write_bytes(HEADER + data)
+    fresh.replace(path)  # a new recording under the same name
+    with pytest.raises(RawFormatError, match="replaced by another file while it was followed"):
+        replaced.read_new()
+
+
+@pytest.mark.slow
 def test_follow_writes_the_frames_predict_writes_for_the_finished_files(
     untrained_checkpoint, tiny_tree, tmp_path
 ):

@@ -87,6 +87,27 @@ def test_set_changes_the_representation_as_the_shorthand_flags_do(untrained_chec
     assert (predictor.representation.window, predictor.representation.window_us) == ("time", 60_000)
 
 
+def test_predict_says_how_many_frames_come_and_quiet_says_nothing(
+    untrained_checkpoint, tiny_tree, tmp_path, capfd
+):
+    events, _, _ = sequence_files(tiny_tree)
+    common = [
+        "predict",
+        str(untrained_checkpoint),
+        *map(str, events),
+        "--rate",
+        str(RATE_HZ),
+        "--max-frames",
+        "3",
+    ]
+    assert main([*common, "--out", str(tmp_path / "loud")]) == 0
+    err = capfd.readouterr().err
+    assert re.search(r"predicting 3 frames over 0\.\d+ s of the recording", err) and "3/3" in err
+    assert main([*common, "--out", str(tmp_path / "quiet"), "--quiet"]) == 0
+    assert capfd.readouterr().err == ""
+    assert files_of(tmp_path / "loud") == files_of(tmp_path / "quiet")
+
+
 @pytest.mark.parametrize(
     "arguments, message",
     [

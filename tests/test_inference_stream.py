@@ -13,7 +13,7 @@ from evstereo.events import Events, EventsError, read_events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import PredictorOptions
-from evstereo.stream import StereoStream
+from evstereo.stream import BufferBound, StereoStream
 
 HEIGHT, WIDTH = 48, 64
 SEQUENCE = "synth_planes_test_00"
@@ -201,3 +201,30 @@ def test_a_stream_refuses_what_it_cannot_run(untrained_checkpoint):
     stream = StereoStream(model, rep, rate_hz=RATE_HZ, sensor_size=(HEIGHT, WIDTH))
     with pytest.raises(ValueError, match="camera must be 'left' or 'right', got 'middle'"):
         stream.push("middle", random_events(3, HEIGHT, WIDTH))
+
+
+def test_a_stalled_camera_meets_the_streams_buffer_bound(untrained_checkpoint):
+    """The left camera delivers, the right stalls: no frame can be made, and the left buffer stops
+    at the stream's bound (refused, the stream unchanged), or keeps only the newest (dropped)."""
+    model, config, _ = load_trained_model(untrained_checkpoint)
+    rep = config.data.representation
+    packets = [
+        random_events(500, HEIGHT, WIDTH, seed, 50_000).shifted(k * 50_000) for k, seed in enumerate(range(4))
+    ]
+    refusing = StereoStream(
+        model, rep, sensor_size=(HEIGHT, WIDTH), buffer_bound=BufferBound(max_events=1_200)
+    )
+    for packet in packets[:2]:
+        assert refusing.push("left", packet) == []
+    with pytest.raises(EventsError, match="over its bound of 1,200"):
+        refusing.push("left", packets[2])
+    assert refusing.buffered_events["left"] == 1_000
+    dropping = StereoStream(
+        model, rep, sensor_size=(HEIGHT, WIDTH), buffer_bound=BufferBound(1_200, on_overflow="drop")
+    )
+    with pytest.warns(UserWarning, match="dropping the oldest"):
+        for packet in packets:
+            dropping.push("left", packet)
+    assert dropping.buffered_events["left"] == 1_200
+    with pytest.raises(ValueError, match="on_overflow must be one of"):
+        StereoStream(model, rep, sensor_size=(HEIGHT, WIDTH), buffer_bound=BufferBound(10, "wait"))

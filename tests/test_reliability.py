@@ -274,6 +274,7 @@ def test_a_run_that_stopped_before_its_first_checkpoint_says_how_to_resume_or_re
 
 
 # -- 9. two runs in one folder -----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_second_run_is_refused_while_the_first_holds_the_folder_and_not_after_it_was_killed(
     tiny_tree, tmp_path, capsys
 ):
@@ -367,6 +368,7 @@ def _running(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find worker processes")
 def test_a_killed_synth_leaves_no_workers_and_the_next_run_removes_its_partial_folder(tmp_path):
     out = tmp_path / "data"

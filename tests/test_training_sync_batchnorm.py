@@ -72,6 +72,7 @@ def two_processes(tmp_path_factory):
     return dict(results)
 
 
+@pytest.mark.slow
 def test_two_processes_normalise_as_one_process_with_the_whole_batch(two_processes):
     model = small_network()
     x, weights = whole_batch()

@@ -52,6 +52,7 @@ class Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [0, 2])
 def test_resume_continues_exactly(tiny_tree, tmp_path, monkeypatch, workers):
     """N steps, interruption, resume, M steps == N + M steps without interruption (losses and weights)."""

@@ -65,6 +65,8 @@ def evaluate_checkpoint(
     count as errors (``non_finite``).
     """
     check_counts(figures=(figures, 0))
+    if cache_dir is not None and not Path(cache_dir).is_dir():
+        raise DatasetError(f"--cache-dir {cache_dir}: no such folder (make it with evstereo preprocess)")
     device, amp, num_workers = run.resolve()
     output = None if out_dir is None else OutputFolder(out_dir, EVALUATE_OUTPUTS, force, "evstereo evaluate")
     model, config, _ = load_trained_model(checkpoint, device, inference)

@@ -66,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--max-frames", type=int, help="predict at most this many frames")
     parser.add_argument(
+        "--quiet", action="store_true", help="no frame count and no progress bar (on standard error)"
+    )
+    parser.add_argument(
         "--follow",
         action="store_true",
         help="read LEFT and RIGHT (.raw) as the cameras write them, writing each frame as it comes (with --rate)",
@@ -205,7 +208,13 @@ def run(args: argparse.Namespace) -> int:
             summary = follow_recording(options)
         else:
             options = PredictOptions(
-                predictor_options(args), *recording, timestamps, args.rate, args.max_frames, args.force
+                predictor_options(args),
+                *recording,
+                timestamps,
+                args.rate,
+                args.max_frames,
+                args.force,
+                progress=not args.quiet,
             )
             summary = predict_recording(options)
     except MissingOnnxError as exc:

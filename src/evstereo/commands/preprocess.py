@@ -14,7 +14,7 @@ import argparse
 from evstereo.commands import add_override_option
 from evstereo.data.cache import preprocess
 from evstereo.data.config import load_data_config
-from evstereo.data.splits import SPLIT_NAMES
+from evstereo.data.splits import SPLIT_NAMES, parse_split
 
 HELP = "cache the event representations (MES, motion maps) of a data config's splits"
 
@@ -25,9 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--splits",
         nargs="+",
-        choices=SPLIT_NAMES,
         metavar="SPLIT",
-        help="splits to cache (default: the config's train_split, val_split and test_split)",
+        help=f"splits to cache, each one of {', '.join(SPLIT_NAMES)} with an optional family filter "
+        "(test:-indoor); default: the config's train_split, val_split and test_split",
     )
     parser.add_argument(
         "--workers", type=int, metavar="N", help="processes (default: the config's num_workers; 0: this one)"
@@ -36,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    for split in args.splits or ():
+        parse_split(split)  # an unknown name is refused before the config is read
     config = load_data_config(args.config, args.overrides)
     report = preprocess(config, args.splits, args.workers, progress=not args.no_progress)
     print("\n".join(report.lines()))

@@ -215,15 +215,29 @@ class Evt2Follower:
         self._offset = header.size_bytes
         self._time_high = -1
         self._last_t: int | None = None
+        self._identity = _file_identity(self.path)
 
     def read_new(self) -> Events:
         """The events of the words written since the previous call (none: empty ``Events``).
 
         Raises:
             RawFormatError: a word of unknown type, or time running backwards (the byte offset
-                given); the next call reads the same words again.
+                given); the next call reads the same words again. A file that was replaced by
+                another, or shrank below what was read: its events would mix two time bases.
         """
         with open(self.path, "rb") as f:
+            identity = _file_identity(f.fileno())
+            if identity != self._identity:
+                raise RawFormatError(
+                    f"{self.path}: replaced by another file while it was followed (a new recording?): "
+                    "follow the new file from its start"
+                )
+            size = os.fstat(f.fileno()).st_size
+            if size < self._offset:
+                raise RawFormatError(
+                    f"{self.path}: shrank to {size} bytes while it was followed ({self._offset} bytes "
+                    "were read): a file being followed may only grow"
+                )
             f.seek(self._offset)
             data = f.read()
         words = np.frombuffer(data[: len(data) // 4 * 4], dtype="<u4")
@@ -236,6 +250,12 @@ class Evt2Follower:
         self._time_high = time_high
         self._last_t = last_t
         return events
+
+
+def _file_identity(file: str | os.PathLike | int) -> tuple[int, int]:
+    """(device, inode) of a path or an open file descriptor: the same while a file only grows."""
+    status = os.fstat(file) if isinstance(file, int) else os.stat(file)
+    return status.st_dev, status.st_ino
 
 
 def _decode_chunk(words: np.ndarray, time_high: int, path: Path, byte_offset: int):

@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from evstereo.config import ConfigError
 from evstereo.data.config import RepresentationConfig
@@ -125,6 +127,8 @@ class PredictOptions:
         rate_hz: frames per second over the recording, when no timestamps are given.
         max_frames: predict at most this many frames.
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
+        progress: say how many frames are coming, over which time, and show a progress bar
+            (on standard error).
 
     Raises:
         ConfigError: a rate that is not positive and finite (without timestamps), or ``max_frames < 1``.
@@ -138,6 +142,7 @@ class PredictOptions:
     rate_hz: float = DEFAULT_RATE_HZ
     max_frames: int | None = None
     force: bool = False
+    progress: bool = False
 
     def __post_init__(self) -> None:
         if self.timestamps is not None:
@@ -185,7 +190,11 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
         # The writer is the innermost context: it finishes before the staging folder is moved in
         # or discarded.
-        with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer:
+        if options.progress:
+            span_s = (times[-1] - times[0]) / 1e6
+            print(f"predicting {len(times)} frames over {span_s:.3f} s of the recording", file=sys.stderr)
+        bar = tqdm(total=len(times), desc="predict", unit="frame", disable=not options.progress)
+        with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer, bar:
             writing = None
             for index, timestamp in enumerate(times):
                 frame = f"{options.predictor.checkpoint}: frame {index} ({timestamp} us)"
@@ -200,6 +209,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
                     prediction.depth,
                     predictor.max_disparity,
                 )
+                bar.update()
             writing.result()
             write_timestamps(staging, times)
     finally:

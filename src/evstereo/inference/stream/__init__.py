@@ -5,8 +5,8 @@
 are those ``predict`` computes from the recorded files. See ``docs/engine.md``, "Streaming".
 """
 
-from evstereo.inference.stream.buffer import CameraBuffer
+from evstereo.inference.stream.buffer import BufferBound, CameraBuffer
 from evstereo.inference.stream.packets import PACKET_FIELDS, packet_events
 from evstereo.inference.stream.stream import StereoStream, StreamFrame
 
-__all__ = ["PACKET_FIELDS", "CameraBuffer", "StereoStream", "StreamFrame", "packet_events"]
+__all__ = ["PACKET_FIELDS", "BufferBound", "CameraBuffer", "StereoStream", "StreamFrame", "packet_events"]

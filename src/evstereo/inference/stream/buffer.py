@@ -11,15 +11,34 @@ buffer is left as it was), or accepted after the oldest events are dropped, with
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import Events, EventsError, concatenate
 from evstereo.limits import check_image_size
 
 #: The most events one camera's buffer holds by default.
 DEFAULT_MAX_BUFFERED_EVENTS = 10_000_000
 OVERFLOW_POLICIES = ("raise", "drop")
+
+
+@dataclass(frozen=True)
+class BufferBound:
+    """How many events each camera's buffer of a stream may hold, and what a packet past it does.
+
+    Attributes:
+        max_events: the most events per camera (None: no bound; see the module doc).
+        on_overflow: ``"raise"`` (refuse the packet, the stream unchanged) or ``"drop"`` (drop the
+            oldest events, with a warning).
+    """
+
+    max_events: int | None = DEFAULT_MAX_BUFFERED_EVENTS
+    on_overflow: str = "raise"
+
+
+DEFAULT_BUFFER_BOUND = BufferBound()
 
 
 class CameraBuffer:
@@ -48,11 +67,11 @@ class CameraBuffer:
         self.name = name
         self.height, self.width = check_image_size(height, width, "sensor_size")
         if max_events is not None and not (isinstance(max_events, int) and max_events >= 1):
-            raise ValueError(
+            raise InvalidArgumentError(
                 f"max_buffered_events must be a positive whole number or None, got {max_events!r}"
             )
         if on_overflow not in OVERFLOW_POLICIES:
-            raise ValueError(f"on_overflow must be one of {OVERFLOW_POLICIES}, got {on_overflow!r}")
+            raise InvalidArgumentError(f"on_overflow must be one of {OVERFLOW_POLICIES}, got {on_overflow!r}")
         self.max_events = max_events
         self.on_overflow = on_overflow
         self.dropped_for_bound = 0

@@ -34,7 +34,7 @@ from evstereo.inference.predictor import (
     rate_frame_time,
     rate_frames_until,
 )
-from evstereo.inference.stream.buffer import CameraBuffer
+from evstereo.inference.stream.buffer import DEFAULT_BUFFER_BOUND, BufferBound, CameraBuffer
 from evstereo.inference.stream.packets import packet_events
 
 
@@ -68,6 +68,9 @@ class StereoStream:
             ``calibration``; without either, the events are taken as rectified.
         calibration: gives depth (and the rectification when no maps are given).
         device: where the model runs.
+        buffer_bound: the most events a camera's buffer holds while the other camera lags, and
+            what a packet past it does (:class:`~evstereo.inference.stream.buffer.BufferBound`:
+            10,000,000 events, refused, by default).
 
     :meth:`from_checkpoint` loads a checkpoint as ``predict`` does; :meth:`from_predictor` runs a
     :class:`~evstereo.inference.predictor.Predictor` already built.
@@ -97,11 +100,11 @@ class StereoStream:
         rectify_maps: tuple[np.ndarray, np.ndarray] | None = None,
         calibration: StereoCalibration | None = None,
         device: torch.device | str = "cpu",
+        buffer_bound: BufferBound = DEFAULT_BUFFER_BOUND,
     ):
         predictor = Predictor.from_model(model, representation, calibration=calibration, device=device)
-        self._start(
-            predictor, rate_hz, Rectification.given_or_calibrated(rectify_maps, calibration, sensor_size)
-        )
+        rectification = Rectification.given_or_calibrated(rectify_maps, calibration, sensor_size)
+        self._start(predictor, rate_hz, rectification, buffer_bound)
 
     @classmethod
     def from_predictor(
@@ -110,16 +113,22 @@ class StereoStream:
         *,
         rate_hz: float = DEFAULT_RATE_HZ,
         rectification: Rectification | None = None,
+        buffer_bound: BufferBound = DEFAULT_BUFFER_BOUND,
     ) -> StereoStream:
         """A stream of ``predictor``'s frames, rectified as ``rectification`` says (default: as
         :meth:`Predictor.rectification` says)."""
         stream = cls.__new__(cls)
-        stream._start(predictor, rate_hz, rectification or predictor.rectification())
+        stream._start(predictor, rate_hz, rectification or predictor.rectification(), buffer_bound)
         return stream
 
     @classmethod
     def from_checkpoint(
-        cls, checkpoint: str | os.PathLike, *, rate_hz: float = DEFAULT_RATE_HZ, **options
+        cls,
+        checkpoint: str | os.PathLike,
+        *,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        buffer_bound: BufferBound = DEFAULT_BUFFER_BOUND,
+        **options,
     ) -> StereoStream:
         """A stream of a checkpoint written by ``evstereo train`` (or a shipped model's name), set up like ``predict``.
 
@@ -131,9 +140,12 @@ class StereoStream:
                 ``device``, ``inference`` (``"soft"``, ``"local"`` or ``"wta"``), ``precision``,
                 ``compiled``, ``onnx_model``.
         """
-        return cls.from_predictor(Predictor(PredictorOptions(checkpoint, **options)), rate_hz=rate_hz)
+        predictor = Predictor(PredictorOptions(checkpoint, **options))
+        return cls.from_predictor(predictor, rate_hz=rate_hz, buffer_bound=buffer_bound)
 
-    def _start(self, predictor: Predictor, rate_hz: float, rectification: Rectification) -> None:
+    def _start(
+        self, predictor: Predictor, rate_hz: float, rectification: Rectification, bound: BufferBound
+    ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InvalidArgumentError(
                 f"rate must be a positive, finite number of frames per second, got {rate_hz}"
@@ -148,7 +160,10 @@ class StereoStream:
         self.predictor = predictor
         self.rectification = rectification.description
         self.rate_hz = float(rate_hz)
-        self._buffers = {camera: CameraBuffer(f"{camera} camera", height, width) for camera in CAMERAS}
+        self._buffers = {
+            camera: CameraBuffer(f"{camera} camera", height, width, bound.max_events, bound.on_overflow)
+            for camera in CAMERAS
+        }
         self._next_number = 1
         self._frames_made = 0
         checked = self._stereo_source((0, 0))  # refuses a rectification that does not fit the sensor
