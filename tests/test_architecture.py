@@ -133,3 +133,45 @@ def test_no_import_circle():
 def test_the_checker_sees_lazy_and_relative_imports():
     source = "def f():\n    from evstereo.cli import main\n    from ..config import ConfigError\n"
     assert imported_modules("evstereo.models.example", source) == {"evstereo.cli", "evstereo.config"}
+
+
+def _numba_decorators(tree: ast.Module) -> set[str]:
+    """Module-level names bound to ``numba.njit(...)`` / ``numba.jit(...)`` (``_jit = numba.njit(cache=True)``)."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            target = node.value.func
+            if isinstance(target, ast.Attribute) and target.attr in ("njit", "jit"):
+                names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+    return names
+
+
+def _is_numba_kernel(node: ast.FunctionDef, aliases: set[str]) -> bool:
+    """Compiled by numba (``@numba.njit(...)`` or an alias of it): nopython code takes arrays and
+    numbers, not the option objects that keep other functions' signatures short."""
+    for decorator in node.decorator_list:
+        target = decorator.func if isinstance(decorator, ast.Call) else decorator
+        if isinstance(target, ast.Attribute) and target.attr in ("njit", "jit"):
+            return True
+        if isinstance(target, ast.Name) and target.id in aliases:
+            return True
+    return False
+
+
+def test_no_function_takes_more_than_ten_parameters():
+    long = []
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text())
+        aliases = _numba_decorators(tree)
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) or _is_numba_kernel(
+                node, aliases
+            ):
+                continue
+            args = node.args
+            names = [a.arg for a in (*args.posonlyargs, *args.args, *args.kwonlyargs)]
+            names += [a.arg for a in (args.vararg, args.kwarg) if a is not None]
+            count = len(names) - (names[:1] in (["self"], ["cls"]))
+            if count > 10:
+                long.append(f"{name}.{node.name}: {count} parameters")
+    assert not long, "\n".join(long)

@@ -189,9 +189,8 @@ def sample(rng: np.random.Generator, rig: StereoRig, config: WholeConfig, durati
     outer = kerb + sidewalk
     sky_distance = rng.uniform(*d.sky_distance_m)
     surfaces = [_sky(rng, rig, bank, travel + sky_distance), _far_ground(rng, bank, sky_distance + travel)]
-    surfaces += _road_tiles(
-        rng, rig, bank, road_half, kerb, outer, num_lanes, d.lane_width_m, height, travel, z_far
-    )
+    street = _Street(road_half, kerb, outer, num_lanes, d.lane_width_m, height, travel, z_far)
+    surfaces += _road_tiles(rng, rig, bank, street)
     for side in (-1.0, 1.0):
         surfaces += _buildings(rng, bank, d, side, outer, z_far, shading_range)
         surfaces += _poles(rng, bank, d, side, kerb, z_far, shading_range)
@@ -263,8 +262,27 @@ def _far_ground(rng, bank, extent) -> PlanarSurface:
     return common.backdrop_plane([0.0, 0.01, extent / 2], [1.0, 0, 0], [0, 0, 1.0], texture)
 
 
-def _road_tiles(rng, rig, bank, road_half, kerb, outer, num_lanes, lane_width, height, travel, z_far):
+@dataclass(frozen=True)
+class _Street:
+    """The drawn street, in metres: half the road's width, the kerb's and the sidewalks' outer
+    distance from the centre line, the lanes, the camera height, the distance the rig travels and
+    the farthest distance drawn."""
+
+    road_half: float
+    kerb: float
+    outer: float
+    num_lanes: int
+    lane_width: float
+    height: float
+    travel: float
+    z_far: float
+
+
+def _road_tiles(rng, rig, bank, street: _Street):
     """Tiles of road, parking strips and sidewalks; markings are painted into the road texture."""
+    road_half, kerb, outer = street.road_half, street.kerb, street.outer
+    num_lanes, lane_width, height = street.num_lanes, street.lane_width, street.height
+    travel, z_far = street.travel, street.z_far
     tiles = []
     road_shade, walk_shade = rng.uniform(0.5, 1.0), rng.uniform(0.8, 1.6)
     dash = rng.uniform(2.0, 4.0)
