@@ -13,6 +13,7 @@ import dataclasses
 import enum
 import math
 import os
+import statistics
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,10 +49,11 @@ from evstereo.training.evaluation import evaluate_model
 from evstereo.training.run_dir import RunDirectory, read_metrics
 from evstereo.training.schedule import warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
-from evstereo.training.threads import apply_thread_policy
+from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
 
-#: With a time budget (and no max_steps) the speed is measured over steps 5 to 25 of the run, and
-#: this share of the remaining time is planned for (validation and checkpoints take the rest).
+#: With a time budget (and no max_steps) the speed is measured over steps 5 to 25 of the run (or
+#: the 20 steps after the thread trial, when there is one), and this share of the remaining time is
+#: planned for (validation and checkpoints take the rest).
 BUDGET_WARMUP_STEPS = 5
 BUDGET_CALIBRATION_STEPS = 20
 BUDGET_SAFETY = 0.95
@@ -293,6 +295,7 @@ class _Trainer:
         self.epoch = self.step = self.batch_in_epoch = 0
         self.best_val_mae = math.inf
         self.validation_pending: int | None = None
+        self.thread_trial: ThreadTrial | None = None
 
     # -- state ------------------------------------------------------------------------------------
     def _checkpoint(self, path: Path, metrics: dict | None = None) -> None:
@@ -353,6 +356,9 @@ class _Trainer:
     def run(self, resume: bool) -> TrainResult:
         self._start(resume)
         clock = _RunClock(first_step=self.step)
+        self.thread_trial = plan_thread_trial(
+            self.device, self.config.data.num_workers, self.info.world_size, self.total_steps - self.step
+        )
         stopped = StopReason.FINISHED
         with self._progress_bar() as bar:
             while self.step < self.total_steps:
@@ -395,7 +401,11 @@ class _Trainer:
     def _train_batches(self, bar: tqdm, clock: _RunClock) -> StopReason:
         """The rest of this epoch's batches, up to the end of the schedule or of the time budget."""
         for batch in self._loader():
+            done = self.step - clock.first_step
+            if self.thread_trial is not None:
+                self.thread_trial.before_step(done)
             loss, parts = self._train_step(batch)
+            self._record_thread_trial(done)
             self.step += 1
             self.batch_in_epoch += 1
             clock.window_samples += self.config.train.batch_size
@@ -409,6 +419,16 @@ class _Trainer:
             if self.step >= self.total_steps:
                 break
         return StopReason.FINISHED
+
+    def _record_thread_trial(self, done: int) -> None:
+        """Time step ``done`` of the thread trial; at its end, keep the faster count and log a ``threads`` record."""
+        if self.thread_trial is None or self.thread_trial.after_step(done) is None:
+            return
+        self.threads = self.thread_trial.choice
+        record = {"kind": "threads", "step": self.step + 1, "threads": self.threads}
+        for count, seconds in self.thread_trial.seconds.items():
+            record[f"s_per_step_{count}_threads"] = statistics.median(seconds)
+        self.paths.log(record)
 
     def _log_step(self, loss: float, parts: dict, lr: float, clock: _RunClock) -> None:
         """A ``train`` record every ``log_every_steps`` steps and at the last step."""
@@ -437,13 +457,18 @@ class _Trainer:
 
     def _budget_spent(self, clock: _RunClock, bar: tqdm) -> bool:
         """Whether the time budget is spent (on any process); fits the schedule to it once the
-        speed is measured (steps 5 to 25 of this run)."""
+        speed is measured (steps 5 to 25 of this run, or the 20 after its thread trial)."""
         budget = self.config.train.time_budget_s
         elapsed = clock.elapsed()
         done = self.step - clock.first_step
-        if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS:
+        first = (
+            BUDGET_WARMUP_STEPS
+            if self.thread_trial is None
+            else max(BUDGET_WARMUP_STEPS, self.thread_trial.end)
+        )
+        if self.fit_schedule_to_budget and done == first:
             clock.calibration_start = elapsed
-        if self.fit_schedule_to_budget and done == BUDGET_WARMUP_STEPS + BUDGET_CALIBRATION_STEPS:
+        if self.fit_schedule_to_budget and done == first + BUDGET_CALIBRATION_STEPS:
             step_seconds = (elapsed - clock.calibration_start) / BUDGET_CALIBRATION_STEPS
             self._fit_schedule(elapsed, step_seconds, budget)
             bar.total = self.total_steps
