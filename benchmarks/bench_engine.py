@@ -21,6 +21,16 @@ and gradients of the two revisions are compared. It prints every round, the medi
 of the per-round ratios, the machine and the load average:
 
     python benchmarks/bench_engine.py --compare cd86e8d [--rounds 5] [--steps 10] [--threads 1]
+
+``--compare REV --defaults`` measures what a user gets instead: each process runs its revision's
+whole ``train`` of ``configs/demo.yaml`` with a time budget of ``--budget`` seconds, as ``evstereo
+demo`` does (its DataLoader worker, its thread policy, no ``EVSTEREO_NUM_THREADS``), one process
+at a time, the revisions taking turns (the order flips every round). Speed: steps per second
+between the first logged step at or after ``--skip`` and the last (start-up, the first steps and
+this checkout's thread trial left out), and over the whole run. It prints every round, the
+medians and the median of the per-round ratios:
+
+    python benchmarks/bench_engine.py --compare cd86e8d --defaults [--rounds 3] [--budget 90] [--skip 30]
 """
 
 from __future__ import annotations
@@ -263,6 +273,77 @@ def compare(args) -> None:
     )
 
 
+def run_speed(metrics: Path, skip: int) -> dict:
+    """Steps per second of a finished run from its ``metrics.jsonl``: after step ``skip``, and overall."""
+    records = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    steps = [r for r in records if r.get("kind", "train") == "train" and "time_s" in r]
+    later = [r for r in steps if r["step"] >= skip]
+    if len(later) < 2:
+        raise RuntimeError(f"{metrics}: fewer than two logged steps after step {skip}: raise --budget")
+    chosen = [r["threads"] for r in records if r.get("kind") == "threads"]
+    return {
+        "steady": (later[-1]["step"] - later[0]["step"]) / (later[-1]["time_s"] - later[0]["time_s"]),
+        "overall": steps[-1]["step"] / steps[-1]["time_s"],
+        "steps": steps[-1]["step"],
+        "threads": chosen[0] if chosen else None,
+    }
+
+
+def compare_defaults(args) -> None:
+    """Whole time-budgeted demo runs of this checkout and of ``args.compare``, taking turns."""
+    print(machine_description())
+    if not (args.data / "meta.yaml").is_file():
+        print(f"generating the demo data set into {args.data} ...")
+        generate("demo", args.data, progress=False)
+    here = Path(__file__).resolve().parent.parent
+    worker = Path(__file__).with_name("train_run_worker.py")
+    env = {key: value for key, value in os.environ.items() if key != "EVSTEREO_NUM_THREADS"}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "baseline").mkdir()
+        commit = export_revision(args.compare, tmp / "baseline")
+        sources = {f"baseline {commit}": tmp / "baseline", "this checkout": here}
+        print(
+            f"demo training at defaults (configs/demo.yaml, time budget {args.budget:.0f} s, no thread "
+            f"override), {args.rounds} rounds of one run per revision, one at a time; steady speed "
+            f"from step {args.skip}; load average {os.getloadavg()[0]:.2f}"
+        )
+        speeds = {name: [] for name in sources}
+        for round_index in range(args.rounds):
+            order = list(sources) if round_index % 2 == 0 else list(sources)[::-1]
+            for name in order:
+                run_dir = tmp / f"run_{round_index}_{len(speeds[name])}_{name.split()[0]}"
+                spec = {
+                    "src": str(sources[name]),
+                    "data": str(args.data.resolve()),
+                    "run_dir": str(run_dir),
+                    "budget_s": args.budget,
+                }
+                subprocess.run(
+                    [sys.executable, str(worker), json.dumps(spec)],
+                    env={**env, "PYTHONPATH": str(sources[name] / "src")},
+                    check=True,
+                    stdout=subprocess.DEVNULL,
+                )
+                speeds[name].append(run_speed(run_dir / "metrics.jsonl", args.skip))
+                speed = speeds[name][-1]
+                print(
+                    f"round {round_index + 1}, {name}: {speed['steady']:.2f} steps/s steady, "
+                    f"{speed['overall']:.2f} overall, {speed['steps']} steps, thread trial chose "
+                    f"{speed['threads']}; load {os.getloadavg()[0]:.2f}",
+                    flush=True,
+                )
+    base, cand = (speeds[name] for name in sources)
+    for kind in ("steady", "overall"):
+        ratios = [c[kind] / b[kind] for b, c in zip(base, cand)]
+        print(
+            f"{kind}: baseline {statistics.median(b[kind] for b in base):.2f} steps/s, this checkout "
+            f"{statistics.median(c[kind] for c in cand):.2f}; ratio per round "
+            f"{', '.join(f'x{r:.2f}' for r in ratios)}; median x{statistics.median(ratios):.2f}"
+        )
+    print(f"load average {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/demo"), help="the demo data set")
@@ -278,7 +359,15 @@ def main() -> None:
     parser.add_argument(
         "--candidate-threads", type=int, help="--compare: torch threads of this checkout, if not --threads"
     )
+    parser.add_argument(
+        "--defaults", action="store_true", help="--compare: whole demo runs at defaults (no thread override)"
+    )
+    parser.add_argument("--budget", type=float, default=90.0, help="--defaults: seconds of training per run")
+    parser.add_argument("--skip", type=int, default=30, help="--defaults: steady speed from this step")
     args = parser.parse_args()
+    if args.compare and args.defaults:
+        compare_defaults(args)
+        return
     if args.compare:
         args.steps = 10 if args.steps == parser.get_default("steps") else args.steps
         compare(args)

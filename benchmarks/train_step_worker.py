@@ -25,10 +25,17 @@ import torch
 
 def main(spec: dict) -> None:
     import evstereo
-    from evstereo.apps.demo import demo_config
-    from evstereo.training.distributed import DistInfo
-    from evstereo.training.run_dir import RunDirectory
-    from evstereo.training.trainer import _Trainer
+
+    try:
+        from evstereo.apps.demo import demo_config
+        from evstereo.training.distributed import DistInfo
+        from evstereo.training.run_dir import RunDirectory
+        from evstereo.training.trainer import _Trainer
+    except ImportError:  # revisions before the layered restructure
+        from evstereo.engine.demo import demo_config
+        from evstereo.engine.distributed import DistInfo
+        from evstereo.engine.run_dir import RunDirectory
+        from evstereo.engine.trainer import _Trainer
 
     if not Path(evstereo.__file__).resolve().is_relative_to(Path(spec["src"]).resolve()):
         raise RuntimeError(f"imported {evstereo.__file__}, not the revision under {spec['src']}")

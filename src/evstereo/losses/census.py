@@ -8,7 +8,9 @@ images are compared with the Charbonnier penalty ``sqrt(diff^2 + eps^2)``, avera
 whose whole window has valid ground truth and a source inside the right image.
 
 On the CPU the census transform comes from compiled kernels (:mod:`census_cpu`), tested equal to
-the shifted-copies formulation that serves every other case.
+the shifted-copies formulation that serves every other case; they are the operators
+``evstereo::census`` and ``evstereo::census_backward`` (``torch.library``), which ``torch.compile``
+calls as they are.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def census_transform(image: torch.Tensor, radius: int, sign_constant: float) -> 
         sign_constant: ``c`` of :func:`smooth_sign`.
     """
     if kernels_apply(image) and image.dim() == 4 and image.shape[1] == 1:
-        return _CompiledCensus.apply(image.contiguous(), radius, sign_constant)
+        return _census(image.contiguous(), radius, sign_constant)
     return shifted_census_transform(image, radius, sign_constant)
 
 
@@ -86,16 +88,38 @@ def census_loss(
     return torch.where(usable, penalty, 0).sum() / usable.sum().clamp(min=1)
 
 
-class _CompiledCensus(torch.autograd.Function):
-    """(B, 1, H, W) -> (B, 1, H, W) census codes by the numba kernels of :mod:`census_cpu`."""
+@torch.library.custom_op("evstereo::census", mutates_args=())
+def _census(image: torch.Tensor, radius: int, sign_constant: float) -> torch.Tensor:
+    """(B, 1, H, W) contiguous -> (B, 1, H, W) census codes by the numba kernel of :mod:`census_cpu`."""
+    return census_cpu.forward(image, radius, sign_constant)
 
-    @staticmethod
-    def forward(ctx, image, radius, sign_constant):
-        ctx.save_for_backward(image)
-        ctx.window = radius, sign_constant
-        return census_cpu.forward(image, radius, sign_constant)
 
-    @staticmethod
-    def backward(ctx, grad):
-        (image,) = ctx.saved_tensors
-        return census_cpu.backward(image, grad.contiguous(), *ctx.window), None, None
+@_census.register_fake
+def _(image, radius, sign_constant):
+    return torch.empty_like(image)
+
+
+@torch.library.custom_op("evstereo::census_backward", mutates_args=())
+def _census_backward(
+    image: torch.Tensor, grad: torch.Tensor, radius: int, sign_constant: float
+) -> torch.Tensor:
+    """The gradient of :func:`_census` for ``grad`` (B, 1, H, W): (B, 1, H, W)."""
+    return census_cpu.backward(image, grad.detach().contiguous(), radius, sign_constant)
+
+
+@_census_backward.register_fake
+def _(image, grad, radius, sign_constant):
+    return torch.empty_like(image)
+
+
+def _census_setup(ctx, inputs, output):
+    ctx.save_for_backward(inputs[0])
+    ctx.window = inputs[1:]
+
+
+def _census_grad(ctx, grad):
+    (image,) = ctx.saved_tensors
+    return _census_backward(image, grad, *ctx.window), None, None
+
+
+_census.register_autograd(_census_grad, setup_context=_census_setup)

@@ -2,7 +2,9 @@
 
 On the CPU the volume comes from compiled kernels (:mod:`evstereo.models.ops.correlation_cpu`,
 about 10x faster forward and backward than the slice-by-slice formulation, which serves every
-other case and is what they are tested against).
+other case and is what they are tested against). The kernels are the operators
+``evstereo::correlation`` and ``evstereo::correlation_backward`` (``torch.library``), so that
+``torch.compile`` calls them as they are instead of breaking its graph.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ def correlation_volume(left: torch.Tensor, right: torch.Tensor, num_disparities:
         (B, D, H, W) (channels-last in memory when computed by the CPU kernels).
     """
     if kernels_apply(left, right) and left.dtype == right.dtype:
-        return _CompiledCorrelation.apply(left, right, num_disparities)
+        return _correlation(left, right, num_disparities)
     return sliced_correlation_volume(left, right, num_disparities)
 
 
@@ -45,17 +47,45 @@ def correlation_pyramid(
     return [correlation_volume(lf, rf, d) for lf, rf, d in zip(left, right, num_disparities)]
 
 
-class _CompiledCorrelation(torch.autograd.Function):
-    """(B, C, H, W) left and right -> (B, D, H, W), by the numba kernels on channel-last copies."""
+def _channels_last_empty(like: torch.Tensor, channels: int) -> torch.Tensor:
+    """An empty (B, channels, H, W) tensor like ``like`` (B, C, H, W), channel-last in memory."""
+    b, _, h, w = like.shape
+    return like.new_empty((b, h, w, channels)).permute(0, 3, 1, 2)
 
-    @staticmethod
-    def forward(ctx, left, right, num_disparities):
-        left, right = (x.detach().permute(0, 2, 3, 1).contiguous() for x in (left, right))
-        ctx.save_for_backward(left, right)
-        return correlation_cpu.forward(left, right, num_disparities).permute(0, 3, 1, 2)
 
-    @staticmethod
-    def backward(ctx, grad):
-        left, right = ctx.saved_tensors
-        grads = correlation_cpu.backward(left, right, grad.permute(0, 2, 3, 1))
-        return *(g.permute(0, 3, 1, 2) for g in grads), None
+@torch.library.custom_op("evstereo::correlation", mutates_args=())
+def _correlation(left: torch.Tensor, right: torch.Tensor, num_disparities: int) -> torch.Tensor:
+    """(B, C, H, W) left and right -> (B, D, H, W) channel-last in memory, by the numba kernel."""
+    left, right = (x.detach().permute(0, 2, 3, 1).contiguous() for x in (left, right))
+    return correlation_cpu.forward(left, right, num_disparities).permute(0, 3, 1, 2)
+
+
+@_correlation.register_fake
+def _(left, right, num_disparities):
+    return _channels_last_empty(left, num_disparities)
+
+
+@torch.library.custom_op("evstereo::correlation_backward", mutates_args=())
+def _correlation_backward(
+    left: torch.Tensor, right: torch.Tensor, grad: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The gradients of :func:`_correlation` for ``grad`` (B, D, H, W): left and right (B, C, H, W)."""
+    left, right = (x.detach().permute(0, 2, 3, 1).contiguous() for x in (left, right))
+    grads = correlation_cpu.backward(left, right, grad.detach().permute(0, 2, 3, 1))
+    return tuple(g.permute(0, 3, 1, 2) for g in grads)
+
+
+@_correlation_backward.register_fake
+def _(left, right, grad):
+    return _channels_last_empty(left, left.shape[1]), _channels_last_empty(right, right.shape[1])
+
+
+def _correlation_setup(ctx, inputs, output):
+    ctx.save_for_backward(inputs[0], inputs[1])
+
+
+def _correlation_grad(ctx, grad):
+    return *_correlation_backward(*ctx.saved_tensors, grad), None
+
+
+_correlation.register_autograd(_correlation_grad, setup_context=_correlation_setup)

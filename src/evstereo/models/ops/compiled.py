@@ -1,8 +1,10 @@
 """What the compiled (numba) CPU kernels of the model share: when they apply, and their threads.
 
-The kernels serve eager calls on CPU tensors of float32 or float64; CUDA tensors, other dtypes and
-calls made while tracing, scripting, ``torch.compile``-ing or exporting take the PyTorch formulation
-beside each kernel (which is also what the tests compare the kernels against).
+The kernels serve CPU tensors of float32 or float64, eagerly and under ``torch.compile`` (they are
+registered as operators with ``torch.library.custom_op``, forward and backward, so a compiled graph
+calls them without a break); CUDA tensors, other dtypes and calls made while tracing, scripting or
+exporting take the PyTorch formulation beside each kernel (which is also what the tests compare the
+kernels against).
 """
 
 from __future__ import annotations
@@ -19,14 +21,13 @@ _enabled = True
 
 
 def kernels_apply(*tensors: torch.Tensor) -> bool:
-    """True when the compiled kernels can take these tensors (CPU, float32/64, eager mode, not exporting)."""
+    """True when the compiled kernels can take these tensors (CPU, float32/64, not tracing or exporting)."""
     return (
         _enabled
         and not exporting()
         and all(t.device.type == "cpu" and t.dtype in DTYPES for t in tensors)
         and not torch.jit.is_tracing()
         and not torch.jit.is_scripting()
-        and not torch.compiler.is_compiling()
     )
 
 

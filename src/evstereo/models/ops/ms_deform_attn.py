@@ -1,10 +1,12 @@
 """Multi-scale deformable attention (Deformable DETR): compiled CPU kernels and a plain-PyTorch path.
 
-On the CPU (eager mode) the work goes to the numba kernels of :mod:`ms_deform_attn_cpu`: one loop
-over the samples of each (item, head) plane, forward and backward, without temporaries. While
-exporting (:mod:`~evstereo.models.ops.export`) it takes the gather formulation of
-:mod:`ms_deform_attn_gather`. Elsewhere (CUDA, tracing, ``torch.compile``) it takes the PyTorch
-path described next; all three are tested against an explicit loop or against each other.
+On the CPU (eager mode and ``torch.compile``) the work goes to the numba kernels of
+:mod:`ms_deform_attn_cpu`: one loop over the samples of each (item, head) plane, forward and
+backward, without temporaries; they are the operators ``evstereo::ms_deform_attn`` and
+``evstereo::ms_deform_attn_backward`` (``torch.library``), so ``torch.compile`` calls them without
+a graph break. While exporting (:mod:`~evstereo.models.ops.export`) it takes the gather formulation
+of :mod:`ms_deform_attn_gather`. Elsewhere (CUDA, tracing) it takes the PyTorch path described
+next; all three are tested against an explicit loop or against each other.
 
 Each query, in each head, reads ``P`` points on each of ``L`` feature levels by bilinear interpolation
 and sums them with its attention weights. The straightforward formulation (one ``grid_sample`` per
@@ -97,7 +99,8 @@ def ms_deform_attn(
     elif implementation == "compiled" and not kernels_apply(*inputs):
         raise ValueError(f"the compiled implementation takes eager CPU tensors, not {value.device} ones")
     if implementation == "compiled":
-        out = _CompiledDeformableAttention.apply(inputs[0], spatial_shapes, *inputs[1:])
+        level_shapes = [int(size) for shape in spatial_shapes for size in shape]
+        out = _compiled_attention(inputs[0], level_shapes, *inputs[1:])[0]
     elif implementation == "gather":
         out = ms_deform_attn_gather(inputs[0], spatial_shapes, *inputs[1:])
     else:
@@ -108,28 +111,63 @@ def ms_deform_attn(
     return out.view(n, num_queries, heads * head_dim).to(value.dtype)
 
 
-class _CompiledDeformableAttention(torch.autograd.Function):
-    """The numba kernels (:mod:`ms_deform_attn_cpu`) as an autograd function: -> (N, Lq, M, Dh).
+def _levels(level_shapes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Flat ``[H_0, W_0, H_1, W_1, ...]`` -> the kernels' level shapes (L, 2) and starts (L,), int64."""
+    shapes = np.asarray(level_shapes, dtype=np.int64).reshape(-1, 2)
+    return shapes, np.concatenate(([0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]))
 
-    The kernels read the values plane by plane, (N, M, S, Dh): transposed once here and kept so.
-    """
 
-    @staticmethod
-    def forward(ctx, value, spatial_shapes, locations, weights):
-        shapes = torch.tensor(spatial_shapes, dtype=torch.long).numpy()
-        starts = np.concatenate(([0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]))
-        planes = value.detach().transpose(1, 2).contiguous()
-        ctx.save_for_backward(planes, locations, weights)
-        ctx.levels = shapes, starts
-        return ms_deform_attn_cpu.forward(planes, shapes, starts, locations, weights)
+@torch.library.custom_op("evstereo::ms_deform_attn", mutates_args=())
+def _compiled_attention(
+    value: torch.Tensor, level_shapes: list[int], locations: torch.Tensor, weights: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The numba forward kernel: value (N, S, M, Dh), flat level shapes, locations, weights ->
+    the output (N, Lq, M, Dh) and the values by plane (N, M, S, Dh) that the backward reads."""
+    planes = value.detach().transpose(1, 2).contiguous()
+    out = ms_deform_attn_cpu.forward(planes, *_levels(level_shapes), locations, weights)
+    return out, planes
 
-    @staticmethod
-    def backward(ctx, grad_out):
-        planes, locations, weights = ctx.saved_tensors
-        grad_planes, grad_locations, grad_weights = ms_deform_attn_cpu.backward(
-            planes, *ctx.levels, locations, weights, grad_out.contiguous()
-        )
-        return grad_planes.transpose(1, 2), None, grad_locations, grad_weights
+
+@_compiled_attention.register_fake
+def _(value, level_shapes, locations, weights):
+    n, s, heads, head_dim = value.shape
+    return weights.new_empty((n, weights.shape[1], heads, head_dim)), value.new_empty((n, heads, s, head_dim))
+
+
+@torch.library.custom_op("evstereo::ms_deform_attn_backward", mutates_args=())
+def _compiled_attention_backward(
+    planes: torch.Tensor,
+    level_shapes: list[int],
+    locations: torch.Tensor,
+    weights: torch.Tensor,
+    grad_out: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The numba backward kernel: the gradients of the planes (N, M, S, Dh), locations and weights."""
+    return ms_deform_attn_cpu.backward(
+        planes, *_levels(level_shapes), locations, weights, grad_out.detach().contiguous()
+    )
+
+
+@_compiled_attention_backward.register_fake
+def _(planes, level_shapes, locations, weights, grad_out):
+    return torch.empty_like(planes), torch.empty_like(locations), torch.empty_like(weights)
+
+
+def _attention_setup(ctx, inputs, output):
+    _, ctx.level_shapes, locations, weights = inputs
+    ctx.save_for_backward(output[1], locations, weights)
+    ctx.mark_non_differentiable(output[1])
+
+
+def _attention_grad(ctx, grad_out, _grad_planes):
+    planes, locations, weights = ctx.saved_tensors
+    grad_planes, grad_locations, grad_weights = _compiled_attention_backward(
+        planes, ctx.level_shapes, locations, weights, grad_out
+    )
+    return grad_planes.transpose(1, 2), None, grad_locations, grad_weights
+
+
+_compiled_attention.register_autograd(_attention_grad, setup_context=_attention_setup)
 
 
 def _bordered_table(value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int]]) -> torch.Tensor:
