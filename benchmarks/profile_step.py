@@ -8,13 +8,22 @@ profiler's sequence numbers). The table gives milliseconds per step and the shar
 It also lists the most expensive operators and counts the ``copy_`` calls.
 
     python benchmarks/profile_step.py [--threads 1] [--steps 5] [--amp off|bf16] [--top 25]
+
+``--compile`` measures ``torch.compile`` of the model instead (inductor; the numba kernels are
+``torch.library`` operators, so they stay in the graph): the first compiled step (compilation
+included), then eager and compiled steps of two copies of the same model taking turns, their
+medians, and the steps after which the compilation has paid for itself:
+
+    python benchmarks/profile_step.py --compile [--threads 1] [--steps 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import os
+import statistics
 import sys
 import time
 from collections import defaultdict
@@ -128,12 +137,47 @@ def stage_table(events, steps: int) -> list[tuple[str, float, float]]:
     return [(name, forward_ms[name] / steps, backward_ms[name] / steps) for name in names]
 
 
+def timed(step) -> float:
+    start = time.perf_counter()
+    step()
+    return time.perf_counter() - start
+
+
+def compare_compiled(model, batch, loss_config, args) -> None:
+    """Eager against ``torch.compile`` of a copy of ``model``, steps taking turns after the compilation."""
+    compiled_model = copy.deepcopy(model)
+    eager = make_step(model, batch, loss_config, args.amp)
+    compiled = make_step(torch.compile(compiled_model), batch, loss_config, args.amp)
+    first_eager = timed(eager)
+    compile_s = timed(compiled)
+    print(f"first step: eager {first_eager:.1f} s, compiled {compile_s:.1f} s (compilation included)")
+    for _ in range(2):
+        eager(), compiled()
+    times = {"eager": [], "compiled": []}
+    for _ in range(args.steps):
+        times["eager"].append(timed(eager))
+        times["compiled"].append(timed(compiled))
+    medians = {name: statistics.median(values) for name, values in times.items()}
+    ratios = [e / c for e, c in zip(times["eager"], times["compiled"])]
+    print(
+        f"median step: eager {medians['eager'] * 1e3:.0f} ms, compiled {medians['compiled'] * 1e3:.0f} ms; "
+        f"speed-up x{statistics.median(ratios):.2f} (median of {len(ratios)} paired steps); "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
+    saved = medians["eager"] - medians["compiled"]
+    if saved > 0:
+        print(f"compilation paid back after {(compile_s - medians['compiled']) / saved:.0f} steps")
+    else:
+        print("compiled steps are not faster: the compilation never pays back")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--amp", choices=("off", "bf16"), default="off")
     parser.add_argument("--top", type=int, default=25, help="operators listed by self time")
+    parser.add_argument("--compile", action="store_true", help="time torch.compile against eager instead")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(machine_description(), f"load average {os.getloadavg()[0]:.2f}", sep="; ")
@@ -142,6 +186,9 @@ def main() -> int:
     model = create_model(config.model).train()
     loss_config = config.loss
     batch = random_batch(DEMO_BATCH, DEMO_HEIGHT, DEMO_WIDTH, max_disparity=40.0)
+    if args.compile:
+        compare_compiled(model, batch, loss_config, args)
+        return 0
     step = make_step(model, batch, loss_config, args.amp)
     for _ in range(3):
         step()

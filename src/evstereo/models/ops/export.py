@@ -14,7 +14,7 @@ import contextlib
 import torch
 
 _export_mode = False
-#: ``torch.compiler.is_exporting`` appeared in torch 2.5; the package supports torch >= 2.2.
+#: ``torch.compiler.is_exporting`` appeared in torch 2.5; the package supports torch >= 2.4.
 _torch_is_exporting = getattr(torch.compiler, "is_exporting", lambda: False)
 
 
