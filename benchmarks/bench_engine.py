@@ -26,11 +26,11 @@ of the per-round ratios, the machine and the load average:
 whole ``train`` of ``configs/demo.yaml`` with a time budget of ``--budget`` seconds, as ``evstereo
 demo`` does (its DataLoader worker, its thread policy, no ``EVSTEREO_NUM_THREADS``), one process
 at a time, the revisions taking turns (the order flips every round). Speed: steps per second
-between the first logged step at or after ``--skip`` and the last (start-up, the first steps and
+between the first logged step at or after ``--skip`` and the last (both revisions log every step) (start-up, the first steps and
 this checkout's thread trial left out), and over the whole run. It prints every round, the
 medians and the median of the per-round ratios:
 
-    python benchmarks/bench_engine.py --compare cd86e8d --defaults [--rounds 3] [--budget 90] [--skip 30]
+    python benchmarks/bench_engine.py --compare cd86e8d --defaults [--rounds 3] [--budget 90] [--skip 25]
 """
 
 from __future__ import annotations
@@ -278,7 +278,7 @@ def run_speed(metrics: Path, skip: int) -> dict:
     records = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
     steps = [r for r in records if r.get("kind", "train") == "train" and "time_s" in r]
     later = [r for r in steps if r["step"] >= skip]
-    if len(later) < 2:
+    if len(later) < 2 or not steps:
         raise RuntimeError(f"{metrics}: fewer than two logged steps after step {skip}: raise --budget")
     chosen = [r["threads"] for r in records if r.get("kind") == "threads"]
     return {
@@ -363,7 +363,7 @@ def main() -> None:
         "--defaults", action="store_true", help="--compare: whole demo runs at defaults (no thread override)"
     )
     parser.add_argument("--budget", type=float, default=90.0, help="--defaults: seconds of training per run")
-    parser.add_argument("--skip", type=int, default=30, help="--defaults: steady speed from this step")
+    parser.add_argument("--skip", type=int, default=25, help="--defaults: steady speed from this step")
     args = parser.parse_args()
     if args.compare and args.defaults:
         compare_defaults(args)

@@ -3,8 +3,8 @@
 Run with ``PYTHONPATH`` at the revision's ``src`` folder, so that it imports that revision's
 ``evstereo``; the argument is a JSON object (``src``, ``data``, ``run_dir``, ``budget_s``). It
 trains the revision's ``configs/demo.yaml`` on ``data`` for ``budget_s`` seconds as ``evstereo demo``
-does (a time budget, no step limit, the revision's own thread policy and DataLoader worker, nothing
-overridden) into ``run_dir``; the parent reads the speed from the run's ``metrics.jsonl``.
+does (a time budget, no step limit, the revision's own thread policy and DataLoader worker; only
+``train.log_every_steps`` is set, to 1) into ``run_dir``; the parent reads the speed from the run's ``metrics.jsonl``.
 """
 
 from __future__ import annotations
@@ -30,7 +30,10 @@ def main(spec: dict) -> None:
     config = dataclasses.replace(
         config,
         data=dataclasses.replace(config.data, root=spec["data"]),
-        train=dataclasses.replace(config.train, time_budget_s=float(spec["budget_s"]), progress=False),
+        # every step logged (in both revisions alike), so that slow runs still give a speed
+        train=dataclasses.replace(
+            config.train, time_budget_s=float(spec["budget_s"]), progress=False, log_every_steps=1
+        ),
     )
     train(config, spec["run_dir"])
 

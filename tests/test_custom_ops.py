@@ -1,15 +1,17 @@
 """The numba CPU kernels as ``torch.library`` operators: their registrations (fake shapes, autograd)
-pass ``torch.library.opcheck``, and ``torch.compile`` calls them in one graph with eager's gradients."""
+pass ``torch.library.opcheck``, ``torch.compile`` calls them in one graph with eager's gradients, and
+a compiled training step of the whole model equals the eager one (float64)."""
 
 from __future__ import annotations
 
+import copy
 import importlib
 
 import pytest
 import torch
 
-from evstereo.losses import census
-from evstereo.models import cost
+from evstereo.losses import LossConfig, census, compute_loss
+from evstereo.models import cost, create_model, disparity, random_batch
 
 # the package exports the function under the module's name
 attention = importlib.import_module("evstereo.models.ops.ms_deform_attn")
@@ -71,3 +73,40 @@ def test_torch_compile_calls_the_kernels_without_a_graph_break_and_keeps_the_gra
     torch.testing.assert_close(compiled, eager, rtol=1e-12, atol=1e-12)
     for a, b in zip(compiled_grads, eager_grads):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+
+
+def soft_argmax_in_the_volume_dtype(volume):
+    probabilities = volume.softmax(dim=1)
+    candidates = torch.arange(volume.shape[1], dtype=volume.dtype).view(1, -1, 1, 1)
+    return (probabilities * candidates).sum(dim=1, keepdim=True)
+
+
+@pytest.mark.slow
+def test_a_compiled_training_step_has_the_eager_loss_outputs_and_gradients(monkeypatch):
+    """One float64 training step of the ``small`` model through ``torch.compile`` (inductor) against
+    eager: loss, outputs, every gradient and BatchNorm statistic within 1e-9."""
+    monkeypatch.setattr(disparity, "soft_argmax", soft_argmax_in_the_volume_dtype)  # float32 otherwise
+    torch._dynamo.reset()
+    torch.manual_seed(0)
+    model = create_model("small").double().train()
+    with torch.no_grad():  # samples off pixel centres
+        model.mga.layers[0].attention.sampling_offsets.weight.normal_(0, 0.3)
+    eager_model = copy.deepcopy(model)
+    batch = random_batch(2, 48, 72, max_disparity=20.0, valid_fraction=0.9, seed=0)
+    batch = {k: v.double() if v.is_floating_point() else v for k, v in batch.items()}
+
+    def step(network):
+        outputs = network(batch)
+        loss, _ = compute_loss(outputs, batch, LossConfig(), model.config.max_disparity)
+        loss.backward()
+        return [loss, outputs["disparity"], outputs["eaa_left"], *outputs["pyramid"]]
+
+    compiled = step(torch.compile(model))
+    eager = step(eager_model)
+    tolerance = dict(rtol=1e-9, atol=1e-9)
+    for a, b in zip(compiled, eager):
+        torch.testing.assert_close(a, b, **tolerance)
+    for (name, a), b in zip(model.named_buffers(), eager_model.buffers()):
+        torch.testing.assert_close(a, b, **tolerance, msg=name)
+    for (name, a), b in zip(model.named_parameters(), eager_model.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, **tolerance, msg=name)
