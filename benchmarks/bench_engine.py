@@ -274,17 +274,20 @@ def compare(args) -> None:
 
 
 def run_speed(metrics: Path, skip: int) -> dict:
-    """Steps per second of a finished run from its ``metrics.jsonl``: after step ``skip``, and overall."""
+    """Steps per second of a finished run from its ``metrics.jsonl``: after step ``skip`` (after the
+    first half of the run's steps when it made fewer than ``skip + 2``), and overall."""
     records = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
     steps = [r for r in records if r.get("kind", "train") == "train" and "time_s" in r]
-    later = [r for r in steps if r["step"] >= skip]
-    if len(later) < 2 or not steps:
-        raise RuntimeError(f"{metrics}: fewer than two logged steps after step {skip}: raise --budget")
+    if len(steps) < 4:
+        raise RuntimeError(f"{metrics}: fewer than four logged steps: raise --budget")
+    first = skip if steps[-1]["step"] >= skip + 2 else steps[-1]["step"] // 2
+    later = [r for r in steps if r["step"] >= first]
     chosen = [r["threads"] for r in records if r.get("kind") == "threads"]
     return {
         "steady": (later[-1]["step"] - later[0]["step"]) / (later[-1]["time_s"] - later[0]["time_s"]),
         "overall": steps[-1]["step"] / steps[-1]["time_s"],
         "steps": steps[-1]["step"],
+        "from_step": first,
         "threads": chosen[0] if chosen else None,
     }
 
@@ -329,7 +332,7 @@ def compare_defaults(args) -> None:
                 speed = speeds[name][-1]
                 print(
                     f"round {round_index + 1}, {name}: {speed['steady']:.2f} steps/s steady, "
-                    f"{speed['overall']:.2f} overall, {speed['steps']} steps, thread trial chose "
+                    f"(from step {speed['from_step']}), {speed['overall']:.2f} overall, {speed['steps']} steps, thread trial chose "
                     f"{speed['threads']}; load {os.getloadavg()[0]:.2f}",
                     flush=True,
                 )
