@@ -122,6 +122,21 @@ def test_the_trial_keeps_one_thread_where_two_are_slower():
         torch.set_num_threads(saved)
 
 
+def test_a_count_far_slower_than_another_is_dropped_at_its_first_step():
+    """On a loaded machine two threads can take 10x as long: one such step ends the trial."""
+    saved = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        trial = ThreadTrial([1, 2], start=2, block=3, rounds=3)
+        used = run_trial(trial, lambda threads: {1: 0.5, 2: 5.0}[threads])
+        assert used[2:6] == [1, 1, 1, 2]  # one block at one thread, one step at two
+        assert trial.end == 6 and trial.choice == 1
+        assert used[6:] == [1] * (len(used) - 6)
+        assert trial.seconds == {1: pytest.approx([0.5, 0.5]), 2: pytest.approx([5.0])}
+    finally:
+        torch.set_num_threads(saved)
+
+
 @pytest.mark.parametrize(
     "candidates, block, rounds", [([2], 3, 3), ([2, 2], 3, 3), ([0, 2], 3, 3), ([1, 2], 1, 3), ([1, 2], 3, 0)]
 )

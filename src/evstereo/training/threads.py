@@ -78,6 +78,10 @@ TRIAL_ROUNDS = 3
 #: A larger thread count is kept only when it is at least this much faster (a smaller count leaves
 #: room to the rest of the machine and suffers less when its load rises).
 TRIAL_MARGIN = 0.05
+#: A count whose step takes this many times the best median of another is dropped from the trial
+#: at once: on a loaded machine OpenMP threads that wait for each other can make a step 10x slower,
+#: and the trial's remaining blocks at that count would cost minutes.
+TRIAL_GIVE_UP = 2.0
 
 
 def pick_threads(seconds: Mapping[int, Sequence[float]], margin: float = TRIAL_MARGIN) -> int:
@@ -108,8 +112,11 @@ class ThreadTrial:
     flips every round, so a load that rises or falls during the trial favours none). A step's time
     is the wall time from the end of the previous step to the end of this one, the wait for its
     batch included; the first step of each block is not counted (its batch was prepared while the
-    previous block ran). The trainer calls :meth:`before_step` and :meth:`after_step` around every
-    step; once the trial is over :attr:`choice` holds the count kept and :attr:`seconds` the times.
+    previous block ran), except that any step, the first of a block too, that takes
+    :data:`TRIAL_GIVE_UP` times the best median of another count drops its count from the rest of
+    the trial (its time is kept as its evidence). The trainer calls :meth:`before_step` and
+    :meth:`after_step` around every step; once the trial is over :attr:`choice` holds the count kept
+    and :attr:`seconds` the times.
     """
 
     def __init__(
@@ -148,14 +155,29 @@ class ThreadTrial:
         """Record step ``step``'s end; on the trial's last step, set and return the chosen count."""
         now = time.perf_counter() if now is None else now
         position = step - self.start
-        if 0 <= position < len(self.schedule) and position % self.block and self._last_end is not None:
-            self.seconds[self.schedule[position]].append(now - self._last_end)
+        if 0 <= position < len(self.schedule) and self._last_end is not None:
+            count, seconds = self.schedule[position], now - self._last_end
+            if self._too_slow(count, seconds):
+                self.seconds[count].append(seconds)
+                self.schedule = self.schedule[: position + 1] + [
+                    c for c in self.schedule[position + 1 :] if c != count
+                ]
+                if len(set(self.schedule[position + 1 :])) < 2:  # one count left: nothing to compare
+                    self.schedule = self.schedule[: position + 1]
+            elif position % self.block:
+                self.seconds[count].append(seconds)
         self._last_end = now
         if position == len(self.schedule) - 1:
             self.choice = pick_threads(self.seconds)
             torch.set_num_threads(self.choice)
             return self.choice
         return None
+
+    def _too_slow(self, count: int, seconds: float) -> bool:
+        others = [
+            statistics.median(times) for other, times in self.seconds.items() if other != count and times
+        ]
+        return bool(others) and seconds > TRIAL_GIVE_UP * min(others)
 
 
 def plan_thread_trial(
