@@ -47,8 +47,19 @@ def features(*shape):
                 *(t.requires_grad_() for t in attention_inputs()[1:]),
             ),
         ),
+        (  # locations and weights as views with other strides, as the model makes them
+            attention._compiled_attention,
+            lambda: (
+                attention_inputs()[0].requires_grad_(),
+                [s for shape in LEVELS for s in shape],
+                *(
+                    t.transpose(1, 2).contiguous().transpose(1, 2).requires_grad_()
+                    for t in attention_inputs()[1:]
+                ),
+            ),
+        ),
     ],
-    ids=["correlation", "census", "ms_deform_attn"],
+    ids=["correlation", "census", "ms_deform_attn", "ms_deform_attn_strided"],
 )
 def test_the_operators_pass_opcheck(op, args):
     torch.library.opcheck(op, args())
@@ -110,3 +121,15 @@ def test_a_compiled_training_step_has_the_eager_loss_outputs_and_gradients(monke
         torch.testing.assert_close(a, b, **tolerance, msg=name)
     for (name, a), b in zip(model.named_parameters(), eager_model.parameters()):
         torch.testing.assert_close(a.grad, b.grad, **tolerance, msg=name)
+
+
+def test_the_attention_backward_fake_has_the_kernel_strides_for_strided_inputs():
+    """The kernel returns contiguous gradients whatever the strides of locations and weights; so must its fake."""
+    value, locations, weights = attention_inputs()
+    planes = value.transpose(1, 2).contiguous()
+    strided = [t.transpose(1, 2).contiguous().transpose(1, 2) for t in (locations, weights)]
+    grad_out = torch.randn(
+        weights.shape[0], weights.shape[1], value.shape[2], value.shape[3], dtype=value.dtype
+    )
+    levels = [s for shape in LEVELS for s in shape]
+    torch.library.opcheck(attention._compiled_attention_backward, (planes, levels, *strided, grad_out))

@@ -150,7 +150,12 @@ def _compiled_attention_backward(
 
 @_compiled_attention_backward.register_fake
 def _(planes, level_shapes, locations, weights, grad_out):
-    return torch.empty_like(planes), torch.empty_like(locations), torch.empty_like(weights)
+    # contiguous, as the kernel's (whatever the strides of the inputs)
+    return (
+        planes.new_empty(planes.shape),
+        locations.new_empty(locations.shape),
+        weights.new_empty(weights.shape),
+    )
 
 
 def _attention_setup(ctx, inputs, output):
