@@ -131,20 +131,36 @@ def compute_loss(
         total = total + config.distribution_weight * distribution
         parts.update({name: error.detach() for name, error in zip(DISTRIBUTION_PART_NAMES, errors)})
         parts["distribution"] = distribution.detach()
-    if config.census_weight > 0:
-        census = census_loss(
-            outputs["eaa_left"],
-            outputs["eaa_right"],
-            batch["disparity"],
-            mask,
-            config.census_radius,
-            config.census_sign_constant,
-            config.charbonnier_eps,
-        )
-        total = total + config.census_weight * census
-        parts["census"] = census.detach()
+    total = add_census_term(total, parts, outputs, batch["disparity"], mask, config)
     parts["total"] = total.detach()
     return total, parts
+
+
+def add_census_term(
+    total: torch.Tensor,
+    parts: dict,
+    outputs: dict,
+    disparity: torch.Tensor,
+    mask: torch.Tensor,
+    config: LossConfig,
+) -> torch.Tensor:
+    """``total`` plus ``census_weight`` times the left-right census loss of E_EAA (``outputs``'
+    ``eaa_left`` and ``eaa_right``, (B, 1, H, W)) with the right view warped by ``disparity``
+    (B, 1, H, W) where ``mask``; the unweighted loss goes to ``parts["census"]``. ``total`` as it
+    is when the weight is 0."""
+    if config.census_weight <= 0:
+        return total
+    census = census_loss(
+        outputs["eaa_left"],
+        outputs["eaa_right"],
+        disparity,
+        mask,
+        config.census_radius,
+        config.census_sign_constant,
+        config.charbonnier_eps,
+    )
+    parts["census"] = census.detach()
+    return total + config.census_weight * census
 
 
 __all__ = [

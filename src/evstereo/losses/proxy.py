@@ -10,8 +10,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from evstereo.losses import PART_NAMES, LossConfig
-from evstereo.losses.census import census_loss
+from evstereo.losses import PART_NAMES, LossConfig, add_census_term
 from evstereo.losses.pyramid import upsample_disparity
 
 
@@ -44,17 +43,6 @@ def proxy_loss(
     total = sum(w * e for w, e in zip(config.pyramid_weights, errors))
     parts = {name: error.detach() for name, error in zip(PART_NAMES, errors)}
     parts["disparity"] = total.detach()
-    if config.census_weight > 0:
-        census = census_loss(
-            outputs["eaa_left"],
-            outputs["eaa_right"],
-            target,
-            mask,
-            config.census_radius,
-            config.census_sign_constant,
-            config.charbonnier_eps,
-        )
-        total = total + config.census_weight * census
-        parts["census"] = census.detach()
+    total = add_census_term(total, parts, outputs, target, mask, config)
     parts["total"] = total.detach()
     return total, parts
