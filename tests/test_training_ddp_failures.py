@@ -53,7 +53,8 @@ def test_a_refusal_on_the_main_process_ends_every_process_with_its_message(tiny_
             args + [item for value in overrides(tiny_tree) for item in ("--set", value)], timeout=300
         )
     assert done.returncode != 0
-    lines = [line for line in done.stderr.splitlines() if line.startswith("evstereo train:")]
+    # The two processes share one standard error: split at each message, not at line ends.
+    lines = ["evstereo train:" + part.split("\n", 1)[0] for part in done.stderr.split("evstereo train:")[1:]]
     assert len(lines) == 2, done.stderr[-4000:]
     assert any("process 0 of 2 failed: FolderInUseError" in line for line in lines)
     assert all(str(run) in line for line in lines)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -164,6 +166,7 @@ def test_a_trial_is_planned_only_for_long_single_process_cpu_runs(monkeypatch):
 @pytest.mark.slow
 def test_a_training_run_times_both_counts_and_logs_its_choice(tiny_tree, tmp_path, monkeypatch):
     monkeypatch.setattr(threads_module, "TRIAL_MIN_STEPS", 1)
+    monkeypatch.setattr(threads_module, "TRIAL_GIVE_UP", math.inf)  # the whole trial, however slow a count
     monkeypatch.setattr(threads_module, "available_cores", lambda: 2)
     monkeypatch.setattr(threads_module.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     saved = torch.get_num_threads()

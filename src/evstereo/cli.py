@@ -58,8 +58,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (EvstereoError, OSError) as exc:
-        print(f"evstereo {args.command}: error: {error_message(exc)}", file=sys.stderr)
+        _say(f"evstereo {args.command}: error: {error_message(exc)}")
         return 2
     except KeyboardInterrupt:
-        print(f"evstereo {args.command}: interrupted", file=sys.stderr)
+        _say(f"evstereo {args.command}: interrupted")
         return 130
+
+
+def _say(line: str) -> None:
+    """``line`` on standard error in one write, so that the lines of processes sharing it (the ranks
+    of a ``torchrun``) never run into each other."""
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
