@@ -28,6 +28,8 @@ import yaml
 from conftest import REPO_ROOT, folder_state, random_events, swap_neighbours_in_one_millisecond
 from evstereo.cli import main
 from evstereo.config import save_yaml
+from evstereo.data.cache import cache_key
+from evstereo.data.config import load_data_config
 from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
 from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
@@ -222,6 +224,24 @@ def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: P
     (bad / "header_only.raw").write_bytes(b"% evt 2.0\n% geometry 64x48\n% end\n")
     late = np.full(len(events), 2**64 - 1, np.uint64)
     np.savez(bad / "t_max.npz", x=events.x, y=events.y, t=late, p=events.p, height=48, width=64)
+    _write_linked_folders(bad, tree, users_pngs)
+
+
+def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
+    """Run folders and caches with a link where the command writes a folder or a file."""
+    for run, folder in (("ckpt_linked_run", "checkpoints"), ("tb_linked_run", "tensorboard")):
+        (bad / run).mkdir()
+        (bad / run / folder).symlink_to(users_pngs, target_is_directory=True)
+    key = cache_key(load_data_config(bad / "no_cache.yaml").representation)
+    sequence = next((tree / "train").iterdir()).name
+    for cache, linked in (("key_linked_cache", key), ("seq_linked_cache", f"{key}/train/{sequence}")):
+        (bad / cache / linked).parent.mkdir(parents=True, exist_ok=True)
+        (bad / cache / linked).symlink_to(users_pngs, target_is_directory=True)
+    frames = bad / "frame_linked_cache" / key / "train" / sequence
+    frames.mkdir(parents=True)
+    (frames / "000002.npz").symlink_to(bad / "victim.txt")
+    (bad / "demo_linked").mkdir()
+    (bad / "demo_linked" / "figures").symlink_to(users_pngs, target_is_directory=True)
 
 
 def _write_npz_claiming(path: Path, source: Path, array: str, shape: tuple) -> None:
@@ -321,6 +341,10 @@ def evaluate(i: Inputs, out: Path, *extra: str, checkpoint: str | None = None) -
 
 def submit(i: Inputs, out: Path, *extra: str, checkpoint: str | None = None) -> list[str]:
     return ["submit", checkpoint or str(i.checkpoint), "--dsec-root", str(i.tree), *extra]
+
+
+def preprocess(i: Inputs, cache: str) -> list[str]:
+    return ["preprocess", i.no_cache__yaml, "--set", f"cache_dir={i.bad / cache}", "--splits", "train", "--workers", "0", "--no-progress"]  # fmt: skip
 
 
 def synth(i: Inputs, out: Path, *extra: str) -> list[str]:
@@ -444,6 +468,12 @@ CASES = [
     case("submit-onto-a-fifo", lambda i, o: submit(i, o, "--out", i.fifo__zip), lambda i, o: f"{i.fifo__zip}: exists and is a FIFO, not a regular file"),
     case("train-lock-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "linked_lock_run")], lambda i, o: f"{i.bad / 'linked_lock_run' / '.lock'}: lock file is a link or not a regular file"),
     case("train-out-under-a-file", lambda i, o: train(i, o)[:-2] + ["--out", str(Path(i.a_file) / "run")], "it is a file, not a folder"),
+    case("train-checkpoints-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "ckpt_linked_run")], lambda i, o: f"{i.bad / 'ckpt_linked_run' / 'checkpoints'}: exists and is a symbolic link, not a folder"),
+    case("train-tensorboard-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "tb_linked_run")], lambda i, o: f"{i.bad / 'tb_linked_run' / 'tensorboard'}: exists and is a symbolic link, not a folder"),
+    case("preprocess-cache-key-folder-is-a-link", lambda i, o: preprocess(i, "key_linked_cache"), "key_linked_cache/"),
+    case("preprocess-cache-sequence-folder-is-a-link", lambda i, o: preprocess(i, "seq_linked_cache"), "/train/synth_"),
+    case("preprocess-cache-frame-is-a-link", lambda i, o: preprocess(i, "frame_linked_cache"), "000002.npz: exists and is a symbolic link, not a regular file"),
+    case("demo-figures-is-a-link", lambda i, o: ["demo", "--preset", "tiny", "--data", str(i.tree), "--out", str(i.bad / "demo_linked")], lambda i, o: f"{i.bad / 'demo_linked' / 'figures'}: exists and is a symbolic link, not a folder"),
     # synth --force: the user's files anywhere in the tree, and links
     case("synth-force-deep-user-file", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "synth_labels")), "disparity/my_labels.txt, which no generation wrote"),
     case("synth-force-user-folder-in-events", lambda i, o: synth(i, o, "--force", "--out", str(i.bad / "synth_mywork")), "events/left/mywork, which no generation wrote"),

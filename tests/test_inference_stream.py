@@ -228,3 +228,17 @@ def test_a_stalled_camera_meets_the_streams_buffer_bound(untrained_checkpoint):
     assert dropping.buffered_events["left"] == 1_200
     with pytest.raises(ValueError, match="on_overflow must be one of"):
         StereoStream(model, rep, sensor_size=(HEIGHT, WIDTH), buffer_bound=BufferBound(10, "wait"))
+
+
+def test_camera_clocks_hours_apart_are_refused(untrained_checkpoint):
+    """Clocks 2^62 µs apart (each camera counting from its own origin): the packet is refused at
+    once, naming both clocks, instead of both buffers growing until the bound."""
+    model, config, _ = load_trained_model(untrained_checkpoint)
+    stream = StereoStream(model, config.data.representation, sensor_size=(HEIGHT, WIDTH))
+    assert stream.push("left", random_events(500, HEIGHT, WIDTH, 0, 50_000)) == []
+    far = random_events(500, HEIGHT, WIDTH, 1, 50_000).shifted(2**62)
+    with pytest.raises(EventsError, match=r"^right camera, packet 0: refused: .* h from the left camera's newest"):
+        stream.push("right", far)
+    assert stream.buffered_events == {"left": 500, "right": 0}
+    late = random_events(500, HEIGHT, WIDTH, 2, 50_000).shifted(1_800_000_000)  # half an hour late: a stall
+    assert stream.push("right", late) == [] and stream.buffered_events["right"] == 500

@@ -189,6 +189,45 @@ def test_a_failing_checkpoint_write_keeps_the_previous_checkpoint(tiny_tree, tmp
     assert sorted(p.name for p in last.parent.iterdir()) == ["best.pt", "last.pt"]  # no temporary left
 
 
+def test_a_resume_after_a_full_disk_records_each_validation_once(tiny_tree, tmp_path, monkeypatch, capsys):
+    """The disk fills after epoch 0's validation, as last.pt is saved with its metrics: the resumed
+    run validates again from the last.pt saved before it, and metrics.jsonl keeps one record of it."""
+    run = tmp_path / "run"
+    from evstereo.experiment import checkpoint as checkpoint_module
+
+    writes = {"n": 0}
+
+    def second_write_on_a_full_disk(path, mode="r", *args, **kwargs):
+        if "w" in mode:
+            writes["n"] += 1
+            if writes["n"] == 2:
+                return open("/dev/full", mode, *args, **kwargs)  # a real ENOSPC from the real writer
+        return open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(checkpoint_module, "open", second_write_on_a_full_disk, raising=False)
+    assert main(train_args(tiny_tree, run)) == 2
+    assert "no space left on device" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert [r["epoch"] for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "val"] == [0]
+    with open(run / "metrics.jsonl", "a") as torn:
+        torn.write('{"kind": "train", "st')  # a record whose write the full disk cut short
+    assert main(["train", "--resume", str(run)]) == 0
+    records = read_metrics(run / "metrics.jsonl")
+    assert [r["epoch"] for r in records if r["kind"] == "val"] == [0, 1]
+    steps = [r["step"] for r in records if r["kind"] == "train"]
+    assert steps == sorted(set(steps)) == list(range(1, steps[-1] + 1))
+
+
+def test_a_damaged_metrics_line_is_named(tmp_path):
+    metrics = tmp_path / "metrics.jsonl"
+    metrics.write_text('{"kind": "train", "step": 1}\nnot json\n{"kind": "train", "step": 2}\n')
+    with pytest.raises(ValueError, match=rf"^{metrics}:2: not a JSON record"):
+        read_metrics(metrics)
+    metrics.write_text('{"kind": "train", "step": 1}\n[1, 2]\n')
+    with pytest.raises(ValueError, match=rf"^{metrics}:2: not a JSON object"):
+        read_metrics(metrics)
+
+
 def test_unknown_config_key_is_a_clear_error(tiny_tree, tmp_path, capsys):
     assert main(train_args(tiny_tree, tmp_path / "run", "--set", "optim.learning_rate=1")) == 2
     assert "unknown config key 'optim.learning_rate'" in capsys.readouterr().err

@@ -71,6 +71,42 @@ def make_folder(folder: str | os.PathLike) -> Path:
     return folder
 
 
+def refuse_links_below(root: str | os.PathLike, folder: str | os.PathLike) -> None:
+    """Raise when a part of ``folder``'s path below ``root`` exists as a link or as something other
+    than a folder, so that what is written into ``folder`` stays inside ``root``. ``root`` itself is
+    taken as the user gave it; parts that do not exist yet are fine.
+
+    Raises:
+        NotARegularFileError: naming the part of the path that is a link (or a FIFO, device, ...).
+        NotADirectoryError: naming the part of the path that is a file.
+        ValueError: ``folder`` is not ``root`` or below it.
+    """
+    root, folder = Path(root), Path(folder)
+    part = root
+    for name in folder.relative_to(root).parts:
+        part = part / name
+        try:
+            mode = os.lstat(part).st_mode
+        except (FileNotFoundError, NotADirectoryError):
+            return  # a file above root: make_folder and check_output_path name it
+        if stat.S_ISDIR(mode):
+            continue
+        if stat.S_ISREG(mode):
+            raise NotADirectoryError(
+                errno.ENOTDIR, f"cannot write {folder}: it is a file, not a folder", str(part)
+            )
+        kind = "a symbolic link" if stat.S_ISLNK(mode) else _special_kind(mode)
+        raise NotARegularFileError(
+            errno.EEXIST, f"exists and is {kind}, not a folder: refused (it is never followed)", str(part)
+        )
+
+
+def make_folder_inside(root: str | os.PathLike, folder: str | os.PathLike) -> Path:
+    """Create ``folder`` (``root`` or a folder below it) after :func:`refuse_links_below`."""
+    refuse_links_below(root, folder)
+    return make_folder(folder)
+
+
 def make_parents(path: Path) -> None:
     """Create ``path``'s parent folders (:func:`make_folder`)."""
     make_folder(path.parent)

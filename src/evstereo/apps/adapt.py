@@ -211,6 +211,7 @@ def split_overrides(overrides: tuple[str, ...]) -> tuple[list[str], list[str]]:
 
 def _check_out_folder(paths: RunDirectory, resume: bool) -> None:
     adapt_file = paths.root / "adapt.yaml"
+    paths.check_layout()
     if resume:
         if not (adapt_file.is_file() and paths.last.is_file()):
             raise AdaptError(f"{paths.root}: no adaptation to resume (no adapt.yaml and checkpoints/last.pt)")

@@ -43,7 +43,7 @@ from evstereo.events import event_count_images
 from evstereo.experiment.config import ExperimentConfig, load_experiment
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
-from evstereo.io_utils import atomic_output, atomic_write_text, json_text
+from evstereo.io_utils import atomic_output, atomic_write_text, json_text, refuse_links_below
 from evstereo.metrics import MetricsTable, image_errors
 from evstereo.synthetic import generate, read_meta
 from evstereo.system_info import machine_description
@@ -250,6 +250,8 @@ def run_demo(
         preset: the synthetic preset: ``demo``, or ``tiny`` for a smoke run of a minute.
     """
     out = Path(out_dir)
+    for written_below in ("run", "figures", "adapt", *(() if data_dir else ("data",))):
+        refuse_links_below(out, out / written_below)
     timings: dict[str, float] = {}
     started = time.perf_counter()
     torch_device = resolve_device(device)

@@ -18,8 +18,10 @@ of :mod:`evstereo.data.representation`), ``left_motion``, ``right_motion`` (floa
 two float32 stacks of 10 channels and two maps, 3.1 MB per 480x640 frame, and equal to the
 on-the-fly result bit for bit. Crop, flip and padding are applied after reading, so one cache serves training and evaluation.
 
-Every file is written atomically (temporary file + rename), so an interrupted run leaves only
-complete files and a rerun writes just the missing ones. A rerun also reads back every frame
+Nothing is written or deleted through a link: a link (or a file) where a folder of the cache goes,
+or under a file's name, is refused by name before anything is written. Every file is written
+atomically (temporary file + rename), so an interrupted run leaves only complete files and a rerun
+writes just the missing ones. A rerun also reads back every frame
 already cached (its arrays, their CRC-32 checksums, shapes and timestamp) and rewrites the damaged
 ones, so "already cached" means "verified". The data set only reads.
 """
@@ -45,7 +47,13 @@ from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import CacheError
 from evstereo.data.representation import FrameRepresentation
 from evstereo.data.sequence import DsecSequence
-from evstereo.io_utils import atomic_output, atomic_write_text
+from evstereo.io_utils import (
+    atomic_output,
+    atomic_write_text,
+    make_folder_inside,
+    refuse_links_below,
+    refuse_non_regular,
+)
 from evstereo.parent_watch import exit_when_parent_dies
 
 CACHE_FORMAT_VERSION = 1
@@ -72,7 +80,8 @@ class RepresentationCache:
     def __init__(self, cache_dir: str | os.PathLike, config: RepresentationConfig):
         self.config = config
         self.key = cache_key(config)
-        self.directory = Path(cache_dir) / self.key
+        self.root = Path(cache_dir)
+        self.directory = self.root / self.key
 
     def manifest(self) -> dict:
         return {"format": CACHE_FORMAT_VERSION, "key": self.key, "representation": self.config.key_fields()}
@@ -96,10 +105,22 @@ class RepresentationCache:
 
     def create(self) -> None:
         """Write the manifest (once)."""
+        make_folder_inside(self.root, self.directory)
         if not self.exists():
             atomic_write_text(
                 self.directory / MANIFEST_NAME, yaml.safe_dump(self.manifest(), sort_keys=False)
             )
+
+    def check_destinations(self, sequence: DsecSequence) -> None:
+        """Refuse, before anything is written, a link (or a file) where the sequence's cache folders
+        go and a link, FIFO or device under one of its file names."""
+        folder = self.sequence_dir(sequence)
+        refuse_links_below(self.root, folder)
+        for path in (self.directory / MANIFEST_NAME, folder / SOURCE_NAME):
+            refuse_non_regular(path)
+        if folder.is_dir():
+            for index in range(len(sequence)):
+                refuse_non_regular(self.frame_path(sequence, index))
 
     # -- sequences -----------------------------------------------------------------------------
     def sequence_dir(self, sequence: DsecSequence) -> Path:
@@ -125,8 +146,7 @@ class RepresentationCache:
     def prepare_sequence(self, sequence: DsecSequence) -> set[int]:
         """Make the sequence's folder current (for writing): stale frames of other input files and
         leftover temporary files are removed, the fingerprint written. Returns the cached indices."""
-        folder = self.sequence_dir(sequence)
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = make_folder_inside(self.root, self.sequence_dir(sequence))
         for leftover in folder.glob(".*.npz"):
             leftover.unlink(missing_ok=True)
         cached = self.cached_file_indices(sequence)
@@ -248,6 +268,8 @@ def preprocess(
         report.skipped.update(opened.skipped)
         for sequence in opened.sequences:
             sequences.setdefault((sequence.split_dir, sequence.name), sequence)
+    for sequence in sequences.values():
+        cache.check_destinations(sequence)
     cache.create()
     tasks = []
     for key, sequence in sequences.items():

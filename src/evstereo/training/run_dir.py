@@ -19,7 +19,15 @@ import os
 import warnings
 from pathlib import Path
 
-from evstereo.io_utils import append_text, json_text, remove_leftover_temporaries
+from evstereo.errors import EvstereoError
+from evstereo.io_utils import (
+    append_text,
+    json_text,
+    make_folder_inside,
+    refuse_links_below,
+    refuse_non_regular,
+    remove_leftover_temporaries,
+)
 from evstereo.locking import FolderLock
 
 
@@ -33,6 +41,7 @@ class RunDirectory:
         self.checkpoints = self.root / "checkpoints"
         self.last = self.checkpoints / "last.pt"
         self.best = self.checkpoints / "best.pt"
+        self.tensorboard = self.root / "tensorboard"
         self._writer = writer
         self._tensorboard = None
         self.lock = FolderLock(self.root, "another evstereo train")
@@ -44,6 +53,14 @@ class RunDirectory:
         """Whether a run started here (its config, metrics or a checkpoint exist)."""
         return self.config.exists() or self.metrics.exists() or self.last.exists()
 
+    def check_layout(self) -> None:
+        """Refuse, before anything is written, a link (or a file) where the run writes a folder,
+        and a link, FIFO or device where it writes a file: what it writes stays inside the folder."""
+        for folder in (self.checkpoints, self.tensorboard):
+            refuse_links_below(self.root, folder)
+        for path in (self.config, self.metrics, self.last, self.best):
+            refuse_non_regular(path)
+
     def open(self) -> None:
         """Create the folders, remove what a killed run left half-written, start TensorBoard.
 
@@ -51,7 +68,7 @@ class RunDirectory:
         """
         if not self._writer:
             return
-        self.checkpoints.mkdir(parents=True, exist_ok=True)
+        make_folder_inside(self.root, self.checkpoints)  # a link there would take the checkpoints elsewhere
         remove_leftover_temporaries(self.checkpoints, ["*.pt"])
         remove_leftover_temporaries(self.root, (self.config.name, self.metrics.name))
         try:
@@ -61,7 +78,7 @@ class RunDirectory:
                 "tensorboard is not installed: no TensorBoard events (pip install tensorboard)", stacklevel=2
             )
         else:
-            self._tensorboard = SummaryWriter(str(self.root / "tensorboard"))
+            self._tensorboard = SummaryWriter(str(make_folder_inside(self.root, self.tensorboard)))
 
     def log(self, record: dict) -> None:
         """Append one record to metrics.jsonl (flushed at once) and its numbers to TensorBoard."""
@@ -86,9 +103,33 @@ class RunDirectory:
             self._tensorboard = None
 
 
+class MetricsFileError(EvstereoError, ValueError):
+    """A metrics.jsonl line that is not a JSON record."""
+
+
 def read_metrics(path: str | os.PathLike) -> list[dict]:
-    """The records of a metrics.jsonl (empty when the file does not exist)."""
+    """The records of a metrics.jsonl (empty when the file does not exist). A last line without
+    its newline that does not parse, what a write cut short by a full disk or a kill leaves, is left out.
+
+    Raises:
+        MetricsFileError: naming the file and line of any other line that is not a JSON object.
+    """
     path = Path(path)
     if not path.is_file():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = text.split("\n")
+    records = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError as exc:
+            if number == len(lines):  # no newline after it: its write did not finish
+                break
+            raise MetricsFileError(f"{path}:{number}: not a JSON record ({exc})") from None
+        if not isinstance(record, dict):
+            raise MetricsFileError(f"{path}:{number}: not a JSON object")
+        records.append(record)
+    return records

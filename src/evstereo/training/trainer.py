@@ -132,8 +132,10 @@ def _with_data_root(config: ExperimentConfig, data_root: str | os.PathLike | Non
 
 
 def _check_run_folder(paths: RunDirectory, resume: bool) -> None:
-    """Raise :class:`ConfigError` when ``paths`` does not fit a new run (or, for ``resume``, a resumed one)."""
+    """Raise :class:`ConfigError` when ``paths`` does not fit a new run (or, for ``resume``, a resumed
+    one), and an ``OSError`` naming a link or a file where the run writes (:meth:`RunDirectory.check_layout`)."""
     root = paths.root
+    paths.check_layout()
     if resume:
         if not paths.config.is_file():
             raise ConfigError(f"{root}: no run to resume (no config.yaml)")
@@ -341,8 +343,16 @@ class _Trainer:
         self.best_val_mae = state["metrics"].get("best_val_mae", math.inf)
         self.validation_pending = state["metrics"].get("validation_pending")
         if self.info.is_main:
-            kept = [r for r in read_metrics(self.paths.metrics) if r.get("step", 0) <= self.step]
+            kept = [r for r in read_metrics(self.paths.metrics) if self._written_before_last_pt(r)]
             atomic_write_text(self.paths.metrics, "".join(_json_line(r) for r in kept))
+
+    def _written_before_last_pt(self, record: dict) -> bool:
+        """Whether the restored ``last.pt`` covers ``record``: those it does not (later steps, and the
+        validation it left pending, run again now) would appear twice."""
+        step = record.get("step", 0)
+        if step == self.step and self.validation_pending is not None and record.get("kind") == "val":
+            return False
+        return step <= self.step
 
     # -- loop -------------------------------------------------------------------------------------
     def _loader(self) -> DataLoader:

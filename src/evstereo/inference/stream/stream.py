@@ -25,7 +25,7 @@ from evstereo.data.layout import CAMERAS
 from evstereo.data.rectification import RectifyLookup
 from evstereo.data.source import StereoEventSource
 from evstereo.errors import InvalidArgumentError
-from evstereo.events import InMemoryEventSource, identity_rectify_map
+from evstereo.events import Events, EventsError, InMemoryEventSource, identity_rectify_map
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
     Predictor,
@@ -36,6 +36,10 @@ from evstereo.inference.predictor import (
 )
 from evstereo.inference.stream.buffer import DEFAULT_BUFFER_BOUND, BufferBound, CameraBuffer
 from evstereo.inference.stream.packets import packet_events
+
+#: The furthest apart (µs) a packet's newest event and the other camera's newest event may be: one
+#: camera may stall or start late, but not by hours; further apart, the two clocks differ.
+MAX_CLOCK_GAP_US = 3_600_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,7 +203,8 @@ class StereoStream:
 
         Raises:
             EventsError: a refused packet, naming the camera, the packet's number and the first
-                bad index; the stream is then as it was before the call.
+                bad index, or events hours from the other camera's (:data:`MAX_CLOCK_GAP_US`); the
+                stream is then as it was before the call.
             ValueError: an unknown camera, or a model whose disparity is NaN or infinite (the
                 packet is kept and the frame is tried again on the next push).
         """
@@ -209,9 +214,25 @@ class StereoStream:
         source = f"{buffer.name}, packet {buffer.packets}"
         events = packet_events(packet, buffer.height, buffer.width, source)
         buffer.check_continues(events, source)
+        self._check_same_clock(camera, events, source)
         buffer.check_room(events, source)
         buffer.append(events)
         return self._due_frames()
+
+    def _check_same_clock(self, camera: str, events: Events, source: str) -> None:
+        """Raise EventsError when ``events`` lie more than :data:`MAX_CLOCK_GAP_US` from the other
+        camera's newest event: the two clocks do not count from the same origin, and no frame could
+        ever be made (both buffers would only grow)."""
+        other = self._buffers["right" if camera == "left" else "left"]
+        if not len(events) or other.last_us is None:
+            return
+        gap = abs(int(events.t[-1]) - other.last_us)
+        if gap > MAX_CLOCK_GAP_US:
+            raise EventsError(
+                f"{source}: refused: its events at {int(events.t[-1])} us are {gap / 3.6e9:.3g} h from the "
+                f"{other.name}'s newest event at {other.last_us} us (at most {MAX_CLOCK_GAP_US / 3.6e9:g} h): "
+                "the two cameras' clocks do not share an origin; synchronise them, or subtract each one's offset"
+            )
 
     @property
     def buffered_events(self) -> dict[str, int]:
