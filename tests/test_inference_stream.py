@@ -237,7 +237,9 @@ def test_camera_clocks_hours_apart_are_refused(untrained_checkpoint):
     stream = StereoStream(model, config.data.representation, sensor_size=(HEIGHT, WIDTH))
     assert stream.push("left", random_events(500, HEIGHT, WIDTH, 0, 50_000)) == []
     far = random_events(500, HEIGHT, WIDTH, 1, 50_000).shifted(2**62)
-    with pytest.raises(EventsError, match=r"^right camera, packet 0: refused: .* h from the left camera's newest"):
+    with pytest.raises(
+        EventsError, match=r"^right camera, packet 0: refused: .* h from the left camera's newest"
+    ):
         stream.push("right", far)
     assert stream.buffered_events == {"left": 500, "right": 0}
     late = random_events(500, HEIGHT, WIDTH, 2, 50_000).shifted(1_800_000_000)  # half an hour late: a stall
