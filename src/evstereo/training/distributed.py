@@ -109,10 +109,19 @@ def together(info: DistInfo):
 
 def agreed_minimum(value: int, info: DistInfo) -> int:
     """The smallest of every rank's ``value``, on every rank."""
+    return _agreed(value, info, dist.ReduceOp.MIN)
+
+
+def agreed_maximum(value: int, info: DistInfo) -> int:
+    """The largest of every rank's ``value``, on every rank."""
+    return _agreed(value, info, dist.ReduceOp.MAX)
+
+
+def _agreed(value: int, info: DistInfo, op) -> int:
     if not info.enabled:
         return value
     tensor = torch.tensor([value], dtype=torch.int64, device=info.device)
-    dist.all_reduce(tensor, op=dist.ReduceOp.MIN)
+    dist.all_reduce(tensor, op=op)
     return int(tensor.item())
 
 

@@ -45,6 +45,7 @@ from evstereo.models import EVMGDispNet, create_model
 from evstereo.training.distributed import (
     DistInfo,
     PeerFailed,
+    agreed_maximum,
     agreed_minimum,
     any_true,
     gather_objects,
@@ -60,11 +61,13 @@ from evstereo.training.schedule import warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
 from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
 
-#: With a time budget (and no max_steps) the speed is measured over steps 5 to 25 of the run (or
-#: the 20 steps after the thread trial, when there is one), and this share of the remaining time is
-#: planned for (validation and checkpoints take the rest).
+#: With a time budget (and no max_steps) the speed is measured from step 5 of the run (or the end
+#: of the thread trial, when there is one) over at least 20 steps and at least a tenth of the
+#: budget (so that a slow moment early in the run does not shorten the schedule much), and this
+#: share of the remaining time is planned for (validation and checkpoints take the rest).
 BUDGET_WARMUP_STEPS = 5
 BUDGET_CALIBRATION_STEPS = 20
+BUDGET_CALIBRATION_SHARE = 0.1
 BUDGET_SAFETY = 0.95
 
 
@@ -107,6 +110,7 @@ class _RunClock:
     window_start: float = field(default_factory=time.perf_counter)
     window_samples: int = 0
     calibration_start: float = 0.0
+    calibration_steps: int | None = None  # the steps the speed is measured over, once known
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
@@ -482,25 +486,36 @@ class _Trainer:
 
     def _budget_spent(self, clock: _RunClock, bar: tqdm) -> bool:
         """Whether the time budget is spent (on any process); fits the schedule to it once the
-        speed is measured (steps 5 to 25 of this run, or the 20 after its thread trial)."""
+        speed is measured (see :data:`BUDGET_CALIBRATION_SHARE`)."""
         budget = self.config.train.time_budget_s
         if budget is None:
             return False  # no clock to read, no collective to wait for
         elapsed = clock.elapsed()
+        if self.fit_schedule_to_budget:
+            self._calibrate(clock, elapsed, budget, bar)
+        return any_true(elapsed >= budget, self.info)
+
+    def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: tqdm) -> None:
+        """Measure the speed from step ``first`` over :data:`BUDGET_CALIBRATION_STEPS` steps, or more
+        when those take less than :data:`BUDGET_CALIBRATION_SHARE` of the budget, then fit the schedule.
+        Every process decides at the same steps (the window's length is agreed on)."""
         done = self.step - clock.first_step
         first = (
             BUDGET_WARMUP_STEPS
             if self.thread_trial is None
             else max(BUDGET_WARMUP_STEPS, self.thread_trial.end)
         )
-        if self.fit_schedule_to_budget and done == first:
+        if done == first:
             clock.calibration_start = elapsed
-        if self.fit_schedule_to_budget and done == first + BUDGET_CALIBRATION_STEPS:
+        if done == first + BUDGET_CALIBRATION_STEPS:
             step_seconds = (elapsed - clock.calibration_start) / BUDGET_CALIBRATION_STEPS
-            self._fit_schedule(elapsed, step_seconds, budget)
+            wanted = math.ceil(BUDGET_CALIBRATION_SHARE * budget_s / max(step_seconds, 1e-9))
+            clock.calibration_steps = agreed_maximum(max(BUDGET_CALIBRATION_STEPS, wanted), self.info)
+        if clock.calibration_steps is not None and done == first + clock.calibration_steps:
+            step_seconds = (elapsed - clock.calibration_start) / clock.calibration_steps
+            self._fit_schedule(elapsed, step_seconds, budget_s)
             bar.total = self.total_steps
             bar.refresh()
-        return any_true(elapsed >= budget, self.info)
 
     def _fit_schedule(self, elapsed: float, step_seconds: float, budget_s: float) -> None:
         """Set the schedule's length to the steps that fit the rest of the time budget at the measured
