@@ -3,6 +3,7 @@ of recordings; its refusals of bad input, each before anything is written."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -91,10 +92,17 @@ def test_adapt_on_a_root_without_ground_truth_writes_a_run_folder(
     model, config, metrics = load_trained_model(out / "checkpoints" / "last.pt")
     assert config.data.root == str(unlabelled_root)
     assert metrics["agreement_after"] == result.after
-    # --resume continues from the saved step; a new adaptation into the folder is refused.
+    # --resume continues from the saved step, dropping the records of steps past it (what a killed
+    # run logged after its last save) and a line cut short; a new adaptation into the folder is refused.
+    with open(out / "metrics.jsonl", "a") as metrics_file:
+        metrics_file.write(json.dumps({"kind": "train", "step": result.steps + 1, "loss": -1.0}) + "\n")
+        metrics_file.write('{"kind": "train", "st')
     again = adapt(AdaptJob("", AdaptTarget(), str(out), 0.05, resume=True, progress=False))
     assert again.steps >= result.steps
-    assert read_metrics(out / "metrics.jsonl")[-1]["kind"] == "after"
+    records = read_metrics(out / "metrics.jsonl")
+    assert records[-1]["kind"] == "after"
+    steps = [record["step"] for record in records if record["kind"] == "train"]
+    assert steps == sorted(set(steps)) and -1.0 not in [r.get("loss") for r in records]
     with pytest.raises(AdaptError, match="already holds an adaptation"):
         adapt(AdaptJob(str(untrained_checkpoint), AdaptTarget(str(unlabelled_root)), str(out), 0.05, QUICK))
 

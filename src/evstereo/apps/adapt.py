@@ -463,7 +463,9 @@ class _Session:
             load_model_weights(self.model, state, paths.last)
             if state.get("optimizer"):
                 optimizer.load_state_dict(state["optimizer"])
-            return int(state.get("step", 0))
+            step = int(state.get("step", 0))
+            paths.keep_records(lambda record: record.get("step", 0) <= step)  # later steps run again
+            return step
         save_yaml(self.config, paths.config)
         document = {
             "source_checkpoint": str(self.source_checkpoint),

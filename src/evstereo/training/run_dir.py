@@ -17,11 +17,13 @@ import json
 import math
 import os
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 from evstereo.errors import EvstereoError
 from evstereo.io_utils import (
     append_text,
+    atomic_write_text,
     json_text,
     make_folder_inside,
     refuse_links_below,
@@ -96,6 +98,14 @@ class RunDirectory:
                 ):
                     self._tensorboard.add_scalar(f"{kind}/{key}", value, step)
             self._tensorboard.flush()
+
+    def keep_records(self, keep: Callable[[dict], bool]) -> None:
+        """Rewrite metrics.jsonl (atomically) with only the records ``keep`` accepts: on resume, those
+        the restored checkpoint covers, so that the steps run again are not recorded twice."""
+        if not self._writer:
+            return
+        kept = [record for record in read_metrics(self.metrics) if keep(record)]
+        atomic_write_text(self.metrics, "".join(json_text(record) + "\n" for record in kept))
 
     def close(self) -> None:
         if self._tensorboard is not None:

@@ -39,7 +39,7 @@ from evstereo.experiment.checkpoint import (
 )
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
-from evstereo.io_utils import atomic_write_text, json_text
+from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
 from evstereo.training.distributed import (
@@ -56,7 +56,7 @@ from evstereo.training.distributed import (
 )
 from evstereo.training.evaluation import evaluate_model
 from evstereo.training.memory_plan import GIB, memory_warning, plan_memory
-from evstereo.training.run_dir import RunDirectory, read_metrics
+from evstereo.training.run_dir import RunDirectory
 from evstereo.training.schedule import warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
 from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
@@ -346,9 +346,7 @@ class _Trainer:
             group["lr"] = base_lr * factor
         self.best_val_mae = state["metrics"].get("best_val_mae", math.inf)
         self.validation_pending = state["metrics"].get("validation_pending")
-        if self.info.is_main:
-            kept = [r for r in read_metrics(self.paths.metrics) if self._written_before_last_pt(r)]
-            atomic_write_text(self.paths.metrics, "".join(_json_line(r) for r in kept))
+        self.paths.keep_records(self._written_before_last_pt)
 
     def _written_before_last_pt(self, record: dict) -> bool:
         """Whether the restored ``last.pt`` covers ``record``: those it does not (later steps, and the
@@ -625,10 +623,6 @@ class _Trainer:
         record = {"kind": "val", "step": self.step, "epoch": epoch, **pooled}
         self.paths.log(record)
         return pooled
-
-
-def _json_line(record: dict) -> str:
-    return json_text(record) + "\n"
 
 
 def wrap_ddp(model: torch.nn.Module, info: DistInfo, synced_batchnorm: bool) -> torch.nn.Module:
