@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import warnings
 
 import pytest
 
@@ -15,6 +16,7 @@ from evstereo.data import (
     SYNTHETIC_GROUP,
     DatasetError,
     DsecStereo,
+    UnknownFamilyWarning,
     ablation_split,
     city_of,
     family_of,
@@ -177,9 +179,28 @@ def test_the_ablation_split_divides_each_family_apart():
 
 def test_a_family_filter_that_keeps_nothing_names_the_families_found(tiny_tree):
     with pytest.raises(
-        DatasetError, match=r"split 'test:kitchen'.*holds no sequences.*families found: indoor, planes"
+        DatasetError,
+        match=r"split 'test:kitchen': no sequence under .* is of family 'kitchen' \(families found: indoor, planes\)",
     ):
         DsecStereo(tiny_tree, "test:kitchen", representation=REPRESENTATION)
     assert [
         s.name for s in DsecStereo(tiny_tree, "test:indoor", representation=REPRESENTATION).sequences
     ] == ["synth_indoor_test_00"]
+
+
+def test_a_family_filter_naming_a_family_the_data_set_lacks_is_refused_or_warned(tiny_tree):
+    """``test:indoor+kitchen`` is refused (kitchen would be missing from what was asked for);
+    ``test:-indor`` (a typo) warns that nothing is left out, since ``indoor`` stays in."""
+    with pytest.raises(
+        DatasetError,
+        match=r"split 'test:indoor\+kitchen': .* family 'kitchen' \(families found: indoor, planes\)",
+    ):
+        DsecStereo(tiny_tree, "test:indoor+kitchen", representation=REPRESENTATION)
+    with pytest.warns(
+        UnknownFamilyWarning, match=r"split 'test:-indor': .* family 'indor', so nothing is left out"
+    ):
+        dataset = DsecStereo(tiny_tree, "test:-indor", representation=REPRESENTATION)
+    assert "synth_indoor_test_00" in [s.name for s in dataset.sequences]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        DsecStereo(tiny_tree, "test:-indoor", representation=REPRESENTATION)

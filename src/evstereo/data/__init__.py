@@ -41,6 +41,7 @@ _EXPORTS = {
         "DatasetError",
         "SequenceError",
         "SkippedSequenceWarning",
+        "UnknownFamilyWarning",
     ),
     "layout": ("CAMERAS",),
     "loader": ("make_loader",),

@@ -7,9 +7,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from evstereo.data.config import DataConfig
-from evstereo.data.errors import DatasetError, SequenceError, SkippedSequenceWarning
+from evstereo.data.errors import DatasetError, SequenceError, SkippedSequenceWarning, UnknownFamilyWarning
 from evstereo.data.sequence import DsecSequence
-from evstereo.data.splits import FAMILY_SEPARATOR, family_of, parse_split, select_sequences, split_directory
+from evstereo.data.splits import (
+    FAMILY_SEPARATOR,
+    family_of,
+    parse_split,
+    select_sequences,
+    split_directory,
+    split_families,
+)
 
 
 @dataclass
@@ -54,6 +61,7 @@ def split_sequence_names(config: DataConfig, split: str) -> tuple[Path, str, lis
     if not folder.is_dir():
         raise DatasetError(f"{folder}: folder not found (a DSEC-layout root holds train/ and test/)")
     found = sequence_names(root, split_dir)
+    _check_filter_families(split, found, folder)
     names = select_sequences(
         split,
         found if split_dir == "train" else [],
@@ -78,6 +86,28 @@ def split_sequence_names(config: DataConfig, split: str) -> tuple[Path, str, lis
             f"split {split!r} of {root} holds no sequences (found under {folder}: {found}{detail})"
         )
     return root, split_dir, names
+
+
+def _check_filter_families(split: str, found: list[str], folder: Path) -> None:
+    """Refuse a family that ``split`` keeps but no sequence under ``folder`` is of (``test:indoor+kitchen``),
+    and warn of one it excludes in vain (``train:-indor``: a typo would leave the held-out family in)."""
+    kept, excluded = split_families(split)
+    families = sorted({f for f in map(family_of, found) if f})
+    listed = ", ".join(families) or "none: its sequences are not synthetic"
+    missing = [name for name in kept or () if name not in families]
+    if missing:
+        raise DatasetError(
+            f"split {split!r}: no sequence under {folder} is of family {', '.join(map(repr, missing))} "
+            f"(families found: {listed})"
+        )
+    missing = [name for name in excluded if name not in families]
+    if missing and families:
+        warnings.warn(
+            f"split {split!r}: no sequence under {folder} is of family {', '.join(map(repr, missing))}, so "
+            f"nothing is left out for it (families found: {listed})",
+            UnknownFamilyWarning,
+            stacklevel=3,
+        )
 
 
 def open_split(config: DataConfig, split: str) -> OpenedSplit:

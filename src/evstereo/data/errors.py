@@ -45,3 +45,7 @@ class CacheError(DatasetError):
 
 class SkippedSequenceWarning(UserWarning):
     """A bad sequence was skipped because ``skip_bad_sequences`` is set."""
+
+
+class UnknownFamilyWarning(UserWarning):
+    """A split's family filter leaves out a family that no sequence of the data set is of."""
