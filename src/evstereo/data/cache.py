@@ -21,9 +21,9 @@ on-the-fly result bit for bit. Crop, flip and padding are applied after reading,
 Nothing is written or deleted through a link: a link (or a file) where a folder of the cache goes,
 or under a file's name, is refused by name before anything is written. Every file is written
 atomically (temporary file + rename), so an interrupted run leaves only complete files and a rerun
-writes just the missing ones. A rerun also reads back every frame
-already cached (its arrays, their CRC-32 checksums, shapes and timestamp) and rewrites the damaged
-ones, so "already cached" means "verified". The data set only reads.
+writes just the missing ones. A rerun also reads back every frame already cached (its arrays, their
+CRC-32 checksums, shapes and timestamp) and rewrites the damaged ones, so "already cached" means
+"verified". The data set only reads.
 """
 
 from __future__ import annotations
