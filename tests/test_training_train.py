@@ -15,6 +15,7 @@ from evstereo.cli import error_message, main
 from evstereo.experiment.checkpoint import load_checkpoint
 from evstereo.training import trainer as trainer_module
 from evstereo.training.run_dir import read_metrics
+from evstereo.training.schedule import warmup_cosine_factor
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 
@@ -226,6 +227,54 @@ def test_a_damaged_metrics_line_is_named(tmp_path):
     metrics.write_text('{"kind": "train", "step": 1}\n[1, 2]\n')
     with pytest.raises(ValueError, match=rf"^{metrics}:2: not a JSON object"):
         read_metrics(metrics)
+
+
+@pytest.mark.slow
+def test_a_budget_run_saves_its_fitted_schedule_and_a_resume_goes_on_with_it(
+    tiny_tree, tmp_path, monkeypatch
+):
+    """The schedule fitted to a time budget (its end and its anchor) is in last.pt and describes the
+    learning rate saved with Adam; the resumed run's first step follows it."""
+    run = tmp_path / "run"
+    settings = [
+        "--set",
+        "train.epochs=1000",
+        "--set",
+        "train.time_budget_s=120",
+        "--set",
+        "train.checkpoint_every_steps=10",
+    ]
+    original = trainer_module._Trainer._train_step
+
+    def stop_at(step):
+        def train_step(self, batch):
+            if self.step == step:
+                raise Interrupt
+            return original(self, batch)
+
+        return train_step
+
+    monkeypatch.setattr(trainer_module._Trainer, "_train_step", stop_at(82))
+    with pytest.raises(Interrupt):
+        main(train_args(tiny_tree, run, *settings))
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    saved = state["step"]
+    assert saved == 81  # the end of epoch 27; step 82 is lost, as in a crash
+    fitted, optim = state["metrics"]["schedule"], state["config"]["optim"]
+    assert fitted["total_steps"] < 3000  # fitted to the budget, not the 1000 epochs of 3 steps
+    anchor = tuple(fitted["anchor"]) if fitted["anchor"] else None
+    warmup = round(optim["warmup_epochs"] * 3)
+
+    def lr(step: int) -> float:
+        return optim["lr"] * warmup_cosine_factor(
+            step, warmup, fitted["total_steps"], optim["min_lr_ratio"], anchor
+        )
+
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lr(saved), rel=1e-12)
+    with pytest.raises(Interrupt):  # the resumed run makes step 82 again, and stops after it
+        main(["train", "--resume", str(run)])
+    record = next(r for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "train" and r["step"] == 82)
+    assert record["lr"] == pytest.approx(lr(82), rel=1e-12)
 
 
 def test_unknown_config_key_is_a_clear_error(tiny_tree, tmp_path, capsys):

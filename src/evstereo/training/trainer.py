@@ -57,14 +57,17 @@ from evstereo.training.distributed import (
 from evstereo.training.evaluation import evaluate_model
 from evstereo.training.memory_plan import GIB, memory_warning, plan_memory
 from evstereo.training.run_dir import RunDirectory
-from evstereo.training.schedule import warmup_cosine_factor
+from evstereo.training.schedule import Anchor, anchor_for_new_end, warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
 from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
 
 #: With a time budget (and no max_steps) the speed is measured from step 5 of the run (or the end
-#: of the thread trial, when there is one) over at least 20 steps and at least a tenth of the
-#: budget (so that a slow moment early in the run does not shorten the schedule much), and this
-#: share of the remaining time is planned for (validation and checkpoints take the rest).
+#: of the thread trial, when there is one) over a window of at least 20 steps and at least a tenth
+#: of the budget (so that a slow moment early in the run does not shorten the schedule much), and
+#: this share of the remaining time is planned for (validation and checkpoints take the rest). The
+#: schedule's end is fitted again after every further window, from that window's speed, so that a
+#: run whose steps slow down or speed up still ends its cosine with its budget; the learning rate
+#: goes on from where it stands (:func:`~evstereo.training.schedule.anchor_for_new_end`).
 BUDGET_WARMUP_STEPS = 5
 BUDGET_CALIBRATION_STEPS = 20
 BUDGET_CALIBRATION_SHARE = 0.1
@@ -288,9 +291,12 @@ class _Trainer:
             fused=self.device.type in ("cpu", "cuda"),  # one kernel for all parameters: 6x faster on CPU
         )
         self.warmup_steps = round(optim.warmup_epochs * self.steps_per_epoch)
+        self.schedule_anchor: Anchor | None = None  # set where a time budget moved the schedule's end
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer,
-            lambda step: warmup_cosine_factor(step, self.warmup_steps, self.total_steps, optim.min_lr_ratio),
+            lambda step: warmup_cosine_factor(
+                step, self.warmup_steps, self.total_steps, optim.min_lr_ratio, self.schedule_anchor
+            ),
         )
         # CPU autocast only when asked for (train.amp: bf16); it pays on CPUs with native bfloat16.
         dtype = amp_dtype(self.device, train_cfg.amp)
@@ -321,9 +327,16 @@ class _Trainer:
             epoch=self.epoch,
             step=self.step,
             batch_in_epoch=self.batch_in_epoch,
-            metrics={"best_val_mae": self.best_val_mae, **(metrics or {})},
+            metrics={"best_val_mae": self.best_val_mae, **self._fitted_schedule(), **(metrics or {})},
             rng=states,
         )
+
+    def _fitted_schedule(self) -> dict:
+        """What a resume needs of a schedule fitted to a time budget (nothing otherwise)."""
+        if not self.fit_schedule_to_budget:
+            return {}
+        anchor = list(self.schedule_anchor) if self.schedule_anchor else None
+        return {"schedule": {"total_steps": self.total_steps, "anchor": anchor}}
 
     def _restore(self) -> None:
         """Continue from last.pt; only ``data.root`` (and ``train.max_steps`` when extended) may differ
@@ -338,9 +351,19 @@ class _Trainer:
         self.scheduler.load_state_dict(state["scheduler"])
         restore_rng_states(state["rng"], last, self.info.rank, self.info.world_size)
         self.epoch, self.step, self.batch_in_epoch = state["epoch"], state["step"], state["batch_in_epoch"]
+        fitted = state["metrics"].get("schedule")
+        if fitted and self.fit_schedule_to_budget and not self.extended:
+            self.total_steps = int(fitted["total_steps"])
+            self.schedule_anchor = (
+                (int(fitted["anchor"][0]), float(fitted["anchor"][1])) if fitted["anchor"] else None
+            )
         # The next step's learning rate under this run's schedule (the saved one, unless extended).
         factor = warmup_cosine_factor(
-            self.step, self.warmup_steps, self.total_steps, self.config.optim.min_lr_ratio
+            self.step,
+            self.warmup_steps,
+            self.total_steps,
+            self.config.optim.min_lr_ratio,
+            self.schedule_anchor,
         )
         for group, base_lr in zip(self.optimizer.param_groups, self.scheduler.base_lrs):
             group["lr"] = base_lr * factor
@@ -495,8 +518,9 @@ class _Trainer:
 
     def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: tqdm) -> None:
         """Measure the speed from step ``first`` over :data:`BUDGET_CALIBRATION_STEPS` steps, or more
-        when those take less than :data:`BUDGET_CALIBRATION_SHARE` of the budget, then fit the schedule.
-        Every process decides at the same steps (the window's length is agreed on)."""
+        when those take less than :data:`BUDGET_CALIBRATION_SHARE` of the budget, then fit the
+        schedule; fit it again at the end of every further window of as many steps, from that
+        window's speed. Every process decides at the same steps (the window's length is agreed on)."""
         done = self.step - clock.first_step
         first = (
             BUDGET_WARMUP_STEPS
@@ -509,8 +533,10 @@ class _Trainer:
             step_seconds = (elapsed - clock.calibration_start) / BUDGET_CALIBRATION_STEPS
             wanted = math.ceil(BUDGET_CALIBRATION_SHARE * budget_s / max(step_seconds, 1e-9))
             clock.calibration_steps = agreed_maximum(max(BUDGET_CALIBRATION_STEPS, wanted), self.info)
-        if clock.calibration_steps is not None and done == first + clock.calibration_steps:
-            step_seconds = (elapsed - clock.calibration_start) / clock.calibration_steps
+        window = clock.calibration_steps
+        if window is not None and done > first and (done - first) % window == 0:
+            step_seconds = (elapsed - clock.calibration_start) / window
+            clock.calibration_start = elapsed  # the next window's speed, for the next fit
             self._fit_schedule(elapsed, step_seconds, budget_s)
             bar.total = self.total_steps
             bar.refresh()
@@ -519,7 +545,11 @@ class _Trainer:
         """Set the schedule's length to the steps that fit the rest of the time budget at the measured
         speed: the fewest of any process, the same on every process (one learning rate, one last step)."""
         estimate = self.step + int((budget_s - elapsed) / step_seconds * BUDGET_SAFETY)
-        self.total_steps = agreed_minimum(max(self.step + 1, estimate), self.info)
+        total = agreed_minimum(max(self.step + 1, estimate), self.info)
+        self.schedule_anchor = anchor_for_new_end(
+            self.step, self.warmup_steps, self.total_steps, self.schedule_anchor
+        )
+        self.total_steps = total
 
     def _train_step(self, batch: dict) -> tuple[float, dict]:
         """One optimiser step; returns the loss and, on logging steps only, the loss parts (means over ranks).
