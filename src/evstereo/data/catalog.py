@@ -80,7 +80,7 @@ def split_sequence_names(config: DataConfig, split: str) -> tuple[Path, str, lis
                 )
         names = [name for name in names if name in config.sequences]
     if not names:
-        families = sorted({f for f in map(family_of, found) if f})
+        families = _families(found)
         detail = f"; families found: {', '.join(families)}" if families and FAMILY_SEPARATOR in split else ""
         raise DatasetError(
             f"split {split!r} of {root} holds no sequences (found under {folder}: {found}{detail})"
@@ -88,11 +88,16 @@ def split_sequence_names(config: DataConfig, split: str) -> tuple[Path, str, lis
     return root, split_dir, names
 
 
+def _families(names: list[str]) -> list[str]:
+    """The synthetic families of the sequences ``names``, sorted (none for DSEC's)."""
+    return sorted({family for family in map(family_of, names) if family})
+
+
 def _check_filter_families(split: str, found: list[str], folder: Path) -> None:
     """Refuse a family that ``split`` keeps but no sequence under ``folder`` is of (``test:indoor+kitchen``),
     and warn of one it excludes in vain (``train:-indor``: a typo would leave the held-out family in)."""
     kept, excluded = split_families(split)
-    families = sorted({f for f in map(family_of, found) if f})
+    families = _families(found)
     listed = ", ".join(families) or "none: its sequences are not synthetic"
     missing = [name for name in kept or () if name not in families]
     if missing:
