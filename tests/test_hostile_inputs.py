@@ -233,7 +233,7 @@ def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
         (bad / run).mkdir()
         (bad / run / folder).symlink_to(users_pngs, target_is_directory=True)
     key = cache_key(load_data_config(bad / "no_cache.yaml").representation)
-    sequence = next((tree / "train").iterdir()).name
+    sequence = sorted((tree / "train").iterdir())[0].name
     for cache, linked in (("key_linked_cache", key), ("seq_linked_cache", f"{key}/train/{sequence}")):
         (bad / cache / linked).parent.mkdir(parents=True, exist_ok=True)
         (bad / cache / linked).symlink_to(users_pngs, target_is_directory=True)
@@ -341,6 +341,11 @@ def evaluate(i: Inputs, out: Path, *extra: str, checkpoint: str | None = None) -
 
 def submit(i: Inputs, out: Path, *extra: str, checkpoint: str | None = None) -> list[str]:
     return ["submit", checkpoint or str(i.checkpoint), "--dsec-root", str(i.tree), *extra]
+
+
+def default_cache_key(i: Inputs) -> str:
+    """The cache key of ``no_cache.yaml``'s representation (the defaults)."""
+    return cache_key(load_data_config(i.no_cache__yaml).representation)
 
 
 def preprocess(i: Inputs, cache: str) -> list[str]:
@@ -470,8 +475,8 @@ CASES = [
     case("train-out-under-a-file", lambda i, o: train(i, o)[:-2] + ["--out", str(Path(i.a_file) / "run")], "it is a file, not a folder"),
     case("train-checkpoints-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "ckpt_linked_run")], lambda i, o: f"{i.bad / 'ckpt_linked_run' / 'checkpoints'}: exists and is a symbolic link, not a folder"),
     case("train-tensorboard-is-a-link", lambda i, o: train(i, o)[:-2] + ["--out", str(i.bad / "tb_linked_run")], lambda i, o: f"{i.bad / 'tb_linked_run' / 'tensorboard'}: exists and is a symbolic link, not a folder"),
-    case("preprocess-cache-key-folder-is-a-link", lambda i, o: preprocess(i, "key_linked_cache"), "key_linked_cache/"),
-    case("preprocess-cache-sequence-folder-is-a-link", lambda i, o: preprocess(i, "seq_linked_cache"), "/train/synth_"),
+    case("preprocess-cache-key-folder-is-a-link", lambda i, o: preprocess(i, "key_linked_cache"), lambda i, o: f"{i.bad / 'key_linked_cache' / default_cache_key(i)}: exists and is a symbolic link, not a folder"),
+    case("preprocess-cache-sequence-folder-is-a-link", lambda i, o: preprocess(i, "seq_linked_cache"), lambda i, o: f"{i.bad / 'seq_linked_cache' / default_cache_key(i) / 'train' / 'synth_indoor_train_00'}: exists and is a symbolic link, not a folder"),
     case("preprocess-cache-frame-is-a-link", lambda i, o: preprocess(i, "frame_linked_cache"), "000002.npz: exists and is a symbolic link, not a regular file"),
     case("demo-figures-is-a-link", lambda i, o: ["demo", "--preset", "tiny", "--data", str(i.tree), "--out", str(i.bad / "demo_linked")], lambda i, o: f"{i.bad / 'demo_linked' / 'figures'}: exists and is a symbolic link, not a folder"),
     # synth --force: the user's files anywhere in the tree, and links
