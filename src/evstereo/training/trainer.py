@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import gc
 import math
 import os
 import statistics
@@ -232,6 +233,11 @@ def train(
             paths.close()
             paths.lock.release()
     finally:
+        # DDP keeps the process group's C++ object, and its Gloo threads, alive: freed only at
+        # interpreter exit (the trainer is in reference cycles), they can abort the process there.
+        trainer = None
+        if info.enabled:
+            gc.collect()
         shutdown_distributed(info)
 
 
