@@ -21,6 +21,7 @@ LAYERS = {
     "metrics": 4,
     "baselines": 4,
     "proxy": 4,
+    "guidance": 4,
     "experiment": 5,
     "inference": 6,
     "training": 6,
@@ -32,7 +33,7 @@ LAYERS = {
 }
 #: Single-module parts of the package root that are layers of their own; every other root module
 #: (config, io_utils, locking, calibration, ...) is a basic.
-ROOT_PARTS = {"baselines", "proxy", "stream", "cli", "__main__"}
+ROOT_PARTS = {"baselines", "proxy", "guidance", "stream", "cli", "__main__"}
 
 
 def module_name(path: Path) -> str:

@@ -12,6 +12,10 @@
    predictions where the proxies have none;
 5. measure the agreement again (after) and write a normal run folder.
 
+A hint-trained model (``model.uses_hints``) adapts as it will be used, self-guided: at every step
+a random half of each frame's proxies are its hints and the other half its targets; its agreement
+is measured on the half it was not given. ``predict --hints proxy`` then runs it with all of them.
+
 The run folder (what ``evaluate``, ``predict`` and ``adapt --resume`` take)::
 
     RUN/config.yaml             the experiment config of the adapted model (the source's, data.root set)
@@ -40,6 +44,7 @@ from tqdm import tqdm
 from evstereo.calibration import StereoCalibration
 from evstereo.config import ConfigError, apply_overrides, from_dict, save_yaml, to_dict
 from evstereo.data import StereoEventSource
+from evstereo.data.hints import HINT_KEYS
 from evstereo.data.representation import FrameRepresentation, network_tensors
 from evstereo.data.transforms import pad_frame
 from evstereo.data.unlabelled import UnlabelledRecording, unlabelled_pair, unlabelled_split
@@ -278,11 +283,34 @@ def _check_density(frames: list[_Frame], settings: AdaptConfig, target: AdaptTar
     return density
 
 
-def _batch(frames: list[_Frame], num_channels: int, multiple: int, device: torch.device) -> dict:
+def hint_half(frame: _Frame, rng: np.random.Generator | None = None) -> np.ndarray:
+    """bool (H, W): the proxies a hint-trained model is given as hints while it adapts, a random
+    half of them (drawn from ``rng``, or fixed by the frame's time when None); the other half are
+    its targets, so that it learns to propagate hints, not to copy them."""
+    draw = rng if rng is not None else np.random.default_rng(frame.timestamp_us)
+    return frame.labels.valid & (draw.random(frame.labels.valid.shape) < 0.5)
+
+
+def _batch(
+    frames: list[_Frame],
+    num_channels: int,
+    multiple: int,
+    device: torch.device,
+    guided: bool = False,
+    rng: np.random.Generator | None = None,
+) -> dict:
+    """The network input and proxy targets of ``frames``; with ``guided`` also the hints
+    (:func:`hint_half`, drawn from ``rng``), the targets then the other half of the proxies."""
     samples = []
     for frame in frames:
         maps = frame.representation.maps()
         disparity, confidence = frame.labels.disparity, frame.labels.confidence
+        if guided:
+            hinted = hint_half(frame, rng)
+            maps["hint_disparity"] = np.where(hinted, disparity, 0).astype(np.float32)
+            maps["hint_confidence"] = np.where(hinted, confidence, 0).astype(np.float32)
+            disparity = np.where(hinted, np.nan, disparity)
+            confidence = np.where(hinted, 0, confidence)
         if frame.extra is not None:
             use = ~frame.labels.valid & frame.extra.valid
             disparity = np.where(use, frame.extra.disparity, disparity)
@@ -291,18 +319,20 @@ def _batch(frames: list[_Frame], num_channels: int, multiple: int, device: torch
         maps["proxy_confidence"] = confidence.astype(np.float32)
         tensors, padding = pad_frame(maps, multiple)
         sample = network_tensors(tensors, num_channels)
-        sample["proxy_disparity"] = tensors["proxy_disparity"].unsqueeze(0)
-        sample["proxy_confidence"] = tensors["proxy_confidence"].unsqueeze(0)
+        for key in ("proxy_disparity", "proxy_confidence", *(HINT_KEYS if guided else ())):
+            sample[key] = tensors[key].unsqueeze(0)
         samples.append(sample)
     return {key: torch.stack([s[key] for s in samples]).to(device) for key in samples[0]}
 
 
 def _predict(
-    model: torch.nn.Module, frame: _Frame, config: ExperimentConfig, device: torch.device
+    model: torch.nn.Module, frame: _Frame, config: ExperimentConfig, device: torch.device, hinted: bool = True
 ) -> np.ndarray:
-    """The model's disparity (H, W) of one frame (eval mode)."""
+    """The model's disparity (H, W) of one frame (eval mode), a hint-trained model's with the
+    frame's fixed :func:`hint_half` as hints (unless not ``hinted``)."""
     height, width = frame.labels.disparity.shape
-    batch = _batch([frame], config.model.num_channels, config.data.pad_multiple or 1, device)
+    guided = hinted and config.model.uses_hints
+    batch = _batch([frame], config.model.num_channels, config.data.pad_multiple or 1, device, guided)
     with torch.no_grad():
         disparity = model(batch)["disparity"][0, 0, :height, :width]
     return disparity.float().cpu().numpy()
@@ -322,20 +352,23 @@ def _right_view(
         frame.representation.left_events,
     )
     flipped = dataclasses.replace(frame, representation=mirrored, extra=None)
-    return _predict(model, flipped, config, device)[:, ::-1]
+    return _predict(model, flipped, config, device, hinted=False)[:, ::-1]
 
 
 def agreement(
     model: torch.nn.Module, frames: list[_Frame], config: ExperimentConfig, device: torch.device, count: int
 ) -> dict:
     """The model's agreement with the proxies on up to ``count`` frames, evenly spread: the mean
-    absolute difference on the labelled pixels (px) and the share of them within 1 px (%)."""
+    absolute difference on the labelled pixels (px) and the share of them within 1 px (%); for a
+    hint-trained model, on the half of the proxies it is not given as hints."""
     model.eval()
     picked = sorted({int(i) for i in np.linspace(0, len(frames) - 1, min(len(frames), count))})
     differences = []
     for index in picked:
         frame = frames[index]
         valid = frame.labels.valid
+        if config.model.uses_hints:
+            valid = valid & ~hint_half(frame)
         prediction = _predict(model, frame, config, device)
         differences.append(np.abs(prediction[valid] - frame.labels.disparity[valid]))
     difference = np.concatenate(differences) if differences else np.zeros(0)
@@ -491,7 +524,12 @@ class _Session:
         _freeze_batchnorm(model)
         chosen = rng.choice(len(frames), size=min(self.settings.batch_size, len(frames)), replace=False)
         batch = _batch(
-            [frames[i] for i in chosen], config.model.num_channels, config.data.pad_multiple or 1, self.device
+            [frames[i] for i in chosen],
+            config.model.num_channels,
+            config.data.pad_multiple or 1,
+            self.device,
+            guided=config.model.uses_hints,
+            rng=rng,
         )
         loss, parts = proxy_loss(model(batch), batch, loss_config, config.model.max_disparity)
         value = float(loss.detach())

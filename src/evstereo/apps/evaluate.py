@@ -19,6 +19,7 @@ from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DEFAULT_RUN, RunOptions
 from evstereo.experiment.loading import load_trained_model
+from evstereo.guidance import dataset_hint_source
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.output_folder import OutputFolder
 from evstereo.training.evaluation import FramePrediction, evaluate_model
@@ -46,6 +47,7 @@ def evaluate_checkpoint(
     data_overrides: list[str] | tuple[str, ...] = (),
     force: bool = False,
     cache_dir: str | os.PathLike | None = None,
+    hints: str | None = None,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
 
@@ -56,6 +58,9 @@ def evaluate_checkpoint(
     prefix is accepted), such as ``representation.num_events=100000`` to evaluate on a sensor of
     another resolution; the representation must keep the network's number of channels.
     ``cache_dir`` replaces the representation cache of the training config.
+    ``hints`` gives a hint-trained model hints (:func:`~evstereo.guidance.dataset_hint_source`:
+    ``proxy``, ``gt:DENSITY[:NOISE]`` (a simulated LiDAR from the ground truth, labelled so) or
+    a folder of hint files); ``none`` or None: no hints.
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
     PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts) and ``figures/*.png`` (the first
@@ -80,6 +85,13 @@ def evaluate_checkpoint(
     dataset = DsecStereo.from_config(data_config, split, augment=False)
     if not dataset.has_ground_truth:
         raise DatasetError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
+    if hints not in (None, "none") and not config.model.uses_hints:
+        raise InvalidArgumentError(
+            f"--hints {hints}: {checkpoint} was built without hint support (trained without hints); "
+            "evaluate it without --hints, or use a hint-trained model"
+        )
+    dataset.hint_source = dataset_hint_source(hints, dataset, int(config.model.max_disparity))
+    hint_text = "none" if dataset.hint_source is None else dataset.hint_source.describe()
     with output if output is not None else contextlib.nullcontext() as staging:
         drawn = []
 
@@ -97,6 +109,8 @@ def evaluate_checkpoint(
             "checkpoint": str(checkpoint),
             "data": str(data_root),
             "split": split,
+            "hints": hint_text,
+            "hints_use_ground_truth": bool(hints and hints.startswith("gt:")),
             "frames": len(result.table.images),
             "disparity": summary,
             "eaa_consistency": consistency,
@@ -104,6 +118,8 @@ def evaluate_checkpoint(
         if staging is not None:
             atomic_write_text(staging / "metrics.json", json_text(content, indent=2))
             title = f"Evaluation of {Path(checkpoint).name} on {split} ({len(result.table.images)} frames)"
+            if dataset.hint_source is not None:
+                title += f", hints: {hint_text}"
             atomic_write_text(staging / "report.md", evaluation_markdown(result, summary, consistency, title))
     content["markdown"] = evaluation_markdown(result, summary, consistency, f"{split}")
     return content

@@ -44,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--cache-dir", help="representation cache to read (default: the one of the training config)"
     )
+    parser.add_argument(
+        "--hints",
+        metavar="none|proxy|gt:DENSITY[:NOISE]|DIR",
+        help="hints for a hint-trained model: proxy (self-guided, no ground truth), gt:0.05:0.5 (a simulated "
+        "LiDAR on 5 %% of the pixels with 0.5 px noise, drawn from the ground truth) or a folder of "
+        "per-frame disparity PNGs, DIR/SEQUENCE/NNNNNN.png (docs/guided.md)",
+    )
     add_override_option(
         parser,
         "change the checkpoint's data config, e.g. --set data.representation.num_events=1000000 (repeatable)",
@@ -62,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
         args.overrides,
         force=args.force,
         cache_dir=args.cache_dir,
+        hints=args.hints,
     )
     print(content["markdown"])
     if args.out:

@@ -103,6 +103,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the network through torch.compile (needs a C++ compiler on CPU; the first frame takes minutes)",
     )
     parser.add_argument("--threads", type=int, help="CPU threads of the network (default: all cores)")
+    add_hint_options(parser)
+
+
+def add_hint_options(parser: argparse.ArgumentParser) -> None:
+    """``--hints`` and ``--lidar``, for a model trained with hints (docs/guided.md)."""
+    parser.add_argument(
+        "--hints",
+        metavar="proxy|DIR",
+        help="hints for a hint-trained model: 'proxy' (the proxy labels of each frame's own events, "
+        "self-guided) or a folder of per-frame disparity PNGs (DSEC format) or depth .npy (metres, "
+        "with --calibration), named by timestamp (us) or frame index (six digits)",
+    )
+    parser.add_argument(
+        "--lidar",
+        metavar="FILE|DIR",
+        help="LiDAR points (.npy, N x 3 metres in the LiDAR frame; one file or one per frame) projected "
+        "with --calibration and the cam_to_lidar.yaml beside it",
+    )
 
 
 def _whole_number(text: str) -> int:
@@ -185,6 +203,8 @@ def predictor_options(args: argparse.Namespace) -> PredictorOptions:
         compiled=args.compile,
         inference=args.inference,
         onnx_model=args.onnx,
+        hints=args.hints,
+        lidar=args.lidar,
     )
 
 

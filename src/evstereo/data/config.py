@@ -138,6 +138,50 @@ class RepresentationConfig:
 
 
 @dataclass(frozen=True)
+class HintConfig:
+    """Hints for training samples (``data.hints``), so that one model learns to use hints and to do
+    without them. Off unless ``probability`` > 0.
+
+    Attributes:
+        probability: the share of training samples given hints; the others have none.
+        proxy_share: of the hinted samples, the share whose hints are the proxy labels of the
+            sample's own event windows (they carry the matcher's error structure); the rest get a
+            simulated LiDAR from the ground truth.
+        density: (low, high): the simulated LiDAR's share of the valid ground-truth pixels,
+            drawn log-uniformly per sample.
+        noise_px: the simulated LiDAR's Gaussian noise has a standard deviation drawn uniformly
+            from [0, noise_px] per sample.
+        outliers: a share of the simulated hints drawn uniformly from [0, outliers] per sample
+            is replaced by disparities drawn uniformly from the model's range.
+    """
+
+    probability: float = 0.0
+    proxy_share: float = 0.5
+    density: tuple[float, float] = (0.005, 0.1)
+    noise_px: float = 0.5
+    outliers: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("probability", "proxy_share"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"data.hints.{name} must be in [0, 1], got {value}")
+        low, high = self.density if len(self.density) == 2 else (-1.0, -1.0)
+        if not 0.0 < low <= high <= 1.0:
+            raise ConfigError(
+                f"data.hints.density must be two shares 0 < low <= high <= 1, got {list(self.density)}"
+            )
+        if not 0.0 <= self.noise_px <= 100.0:
+            raise ConfigError(f"data.hints.noise_px must be in [0, 100], got {self.noise_px}")
+        if not 0.0 <= self.outliers <= 1.0:
+            raise ConfigError(f"data.hints.outliers must be in [0, 1], got {self.outliers}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.probability > 0
+
+
+@dataclass(frozen=True)
 class DataConfig:
     """A DSEC-layout data set, its splits, augmentation, padding and cache.
 
@@ -155,6 +199,7 @@ class DataConfig:
             ``(1, 1)``: off.
         event_dropout: in training each camera independently drops a share of its window's
             events drawn uniformly from ``[0, event_dropout]`` (a camera that fires less); 0: off.
+        hints: hints drawn for training samples (:class:`HintConfig`; off by default).
         pad_multiple: frames are padded at the bottom and right to multiples of this (1 or
             ``None``: never; an experiment sets it to the model's multiple).
         cache_dir: where ``evstereo preprocess`` writes and the data set reads cached
@@ -176,6 +221,7 @@ class DataConfig:
     vflip_probability: float = 0.5
     density_jitter: tuple[float, float] = (1.0, 1.0)
     event_dropout: float = 0.0
+    hints: HintConfig = field(default_factory=HintConfig)
     pad_multiple: int | None = None
     cache_dir: str = ""
     num_workers: int = 2

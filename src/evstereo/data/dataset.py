@@ -17,6 +17,8 @@ key                type                meaning
 ``file_index``     int                 DSEC file index (name of the ground-truth / submission PNG)
 ``padding``        int64 (4,)          ``[height, width, bottom, right]``: the frame was ``height x width``
                                        before padding; crop back with :func:`evstereo.padding.unpad`
+``hint_disparity`` float32 (1, H, W)   only with a :attr:`DsecStereo.hint_source`: sparse hinted disparity
+``hint_confidence`` float32 (1, H, W)  and its confidence in [0, 1], 0 = no hint (:mod:`evstereo.data.hints`)
 =================  ==================  ================================================================
 
 With ``compact_mes=True`` the stacks travel as their MES codes instead (:mod:`evstereo.data.representation`):
@@ -33,6 +35,10 @@ events, no motion and no valid ground truth.
 With ``data.density_jitter`` or ``data.event_dropout`` set, a training sample's window is scaled
 and its events thinned first (:mod:`evstereo.data.density`), from the events even where a cache
 holds the frame.
+
+With a :attr:`DsecStereo.hint_source` set, every sample carries the hints the source gives its
+frame (drawn with the sample's augmentation generator in training), cropped, flipped and padded
+with the other maps.
 
 Augmentation draws from torch's global generator (seeded per DataLoader worker by PyTorch), or,
 once :attr:`DsecStereo.augmentation_seed` is set, from a generator seeded with (seed, epoch, sample
@@ -62,6 +68,7 @@ from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.density import density_augmented_representation, draw_density
 from evstereo.data.errors import DatasetError
+from evstereo.data.hints import HINT_KEYS, HintRequest
 from evstereo.data.layout import CAMERAS
 from evstereo.data.representation import FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
@@ -93,6 +100,8 @@ class DsecStereo(Dataset):
         augmentation_seed: None (draw from torch's global generator) or a seed that, with the epoch
             and the sample index, fixes each sample's augmentation.
         epoch: the epoch given to :meth:`set_epoch`.
+        hint_source: None (no hint keys) or a hint source (:mod:`evstereo.data.hints`) whose
+            hints every sample carries.
 
     Raises:
         DatasetError / SequenceError: for a missing root, split or file, naming it.
@@ -124,6 +133,7 @@ class DsecStereo(Dataset):
             )
         self.augmentation_seed: int | None = None
         self.epoch = 0
+        self.hint_source = None
         self._ends = np.cumsum([len(s) for s in self.sequences]).tolist()
         self._cache, self._cached = self._open_cache()
         logger.info("%s", "; ".join(self.summary()))
@@ -189,6 +199,9 @@ class DsecStereo(Dataset):
         maps = representation.maps()
         if self.has_ground_truth:
             maps["disparity"] = sequence.disparity(frame)
+        if self.hint_source is not None:
+            draws = generator if generator is not None or not self.augment else torch.default_generator
+            maps |= self.hint_source(self.hint_request(index, maps.get("disparity")), draws).maps()
         if self.augment:
             maps = augment(maps, self.config.crop, self.config.vflip_probability, generator)
         tensors, padding = pad_frame(maps, self.config.pad_multiple or 1)
@@ -205,7 +218,26 @@ class DsecStereo(Dataset):
         sample["timestamp_us"] = int(sequence.timestamps[frame])
         sample["file_index"] = int(sequence.file_indices[frame])
         sample["padding"] = padding.as_tensor()
+        for key in HINT_KEYS:
+            if key in tensors:
+                sample[key] = tensors[key].unsqueeze(0)
         return sample
+
+    def hint_request(self, index: int, ground_truth: np.ndarray | None = None) -> HintRequest:
+        """What a hint source may read of sample ``index`` (its windows are read when asked for)."""
+        number, frame = self.locate(index)
+        sequence = self.sequences[number]
+        timestamp = int(sequence.timestamps[frame])
+        return HintRequest(
+            sequence=sequence.name,
+            frame=frame,
+            timestamp_us=timestamp,
+            file_index=int(sequence.file_indices[frame]),
+            height=self.height,
+            width=self.width,
+            ground_truth=ground_truth,
+            windows=lambda: sequence.source.windows(timestamp, self.config.representation),
+        )
 
     @property
     def cached_frames(self) -> int:

@@ -185,6 +185,14 @@ class ExperimentConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
+    def __post_init__(self) -> None:
+        if self.data.hints.enabled and not self.model.resolved().uses_hints:
+            raise ConfigError(
+                f"data.hints.probability={self.data.hints.probability} gives training samples hints, but the "
+                "model reads none: pick a guided preset (model.preset: small_guided) or set model.hint_cost "
+                "/ hint_refinement / hint_hallucination"
+            )
+
 
 def experiment_from_dict(data: dict | None) -> ExperimentConfig:
     """An :class:`ExperimentConfig` from a plain dict (a YAML file's content).

@@ -85,6 +85,12 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
             f"output folder {target} is not empty: --follow writes frames into it as they come, "
             "so it must be empty or absent"
         )
+    hints = options.predictor.hints
+    if options.predictor.lidar is not None or (hints is not None and os.fspath(hints) != "proxy"):
+        raise ConfigError(
+            "--follow takes --hints proxy only: hint files and LiDAR scans name frames known in advance "
+            "(predict the finished recording with them instead)"
+        )
     predictor = Predictor(options.predictor)
     rectification = predictor.rectification(paths)
     size = rectification.sensor_size or (None, None)

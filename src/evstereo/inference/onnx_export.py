@@ -1,7 +1,7 @@
 """``evstereo export``: a trained model as an ONNX graph, verified against PyTorch before it is kept.
 
-The graph maps the four input tensors of the model's contract to the disparity
-(:mod:`evstereo.inference.onnx_runtime` lists names and shapes). It is exported with
+The graph maps the four input tensors of the model's contract, and the two hint maps for a model
+that reads hints, to the disparity (:mod:`evstereo.inference.onnx_runtime` lists names and shapes). It is exported with
 ``torch.onnx.export(dynamo=True)`` inside :func:`~evstereo.models.ops.export_mode`, so the
 deformable attention takes its gather formulation. The file is written beside ``OUT`` under a
 temporary name, run through onnxruntime on the representation of a random event window and compared
@@ -28,6 +28,7 @@ from evstereo.events import Events
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import (
     CHECKPOINT_SHA256_KEY,
+    GUIDED_INPUT_NAMES,
     INPUT_NAMES,
     OUTPUT_NAMES,
     OnnxDisparityModel,
@@ -62,19 +63,20 @@ class ExportResult:
 
 
 class DisparityGraph(nn.Module):
-    """The eval model as a function of its four input tensors: what is exported.
+    """The eval model as a function of its input tensors: what is exported.
 
-    ``forward(left_mes, right_mes, left_motion, right_motion)``: (B, L, H, W) twice, (B, 1, H, W)
-    twice -> disparity (B, 1, H, W) in pixels.
+    ``forward(left_mes, right_mes, left_motion, right_motion[, hint_disparity, hint_confidence])``:
+    (B, L, H, W) twice, (B, 1, H, W) twice (and twice more for a model that reads hints) ->
+    disparity (B, 1, H, W) in pixels.
     """
 
     def __init__(self, model: nn.Module):
         super().__init__()
         self.model = model
+        self.input_names = GUIDED_INPUT_NAMES if model.config.uses_hints else INPUT_NAMES
 
-    def forward(self, left_mes, right_mes, left_motion, right_motion) -> torch.Tensor:
-        batch = dict(zip(INPUT_NAMES, (left_mes, right_mes, left_motion, right_motion)))
-        return self.model(batch)["disparity"]
+    def forward(self, *tensors: torch.Tensor) -> torch.Tensor:
+        return self.model(dict(zip(self.input_names, tensors)))["disparity"]
 
 
 def check_export_size(height: int, width: int) -> None:
@@ -95,12 +97,13 @@ def check_export_size(height: int, width: int) -> None:
 
 
 def verification_input(
-    height: int, width: int, representation: RepresentationConfig, seed: int = 0
+    height: int, width: int, representation: RepresentationConfig, seed: int = 0, hints: bool = False
 ) -> dict[str, torch.Tensor]:
     """The network input (a batch of one) of a random event window of ``height x width`` per camera.
 
     Each camera gets ``height * width / 4`` events uniform over the sensor and 50 ms, turned into MES
-    and motion map as ``predict`` does; left and right are drawn independently.
+    and motion map as ``predict`` does; left and right are drawn independently. With ``hints``, 5 %
+    of the pixels get a hint of a random disparity in [0, 30) px.
     """
     rng = np.random.default_rng(seed)
     count, duration_us = max(1, height * width // 4), 50_000
@@ -112,16 +115,24 @@ def verification_input(
         maps[f"{side}_code"], maps[f"{side}_motion"] = camera_representation(
             events, height, width, representation
         )
-    return {key: value[None] for key, value in network_tensors(maps, representation.num_channels).items()}
+    batch = {key: value[None] for key, value in network_tensors(maps, representation.num_channels).items()}
+    if not hints:
+        return batch
+    confidence = torch.from_numpy((rng.random((1, 1, height, width)) < 0.05).astype(np.float32))
+    batch["hint_disparity"] = confidence * torch.from_numpy(
+        rng.uniform(0, 30, (1, 1, height, width)).astype(np.float32)
+    )
+    batch["hint_confidence"] = confidence
+    return batch
 
 
 def write_onnx(graph: DisparityGraph, inputs: tuple[torch.Tensor, ...], path: Path) -> None:
-    """Export ``graph`` traced on ``inputs`` (the four tensors in :data:`INPUT_NAMES` order) to ``path``."""
+    """Export ``graph`` traced on ``inputs`` (its tensors in ``graph.input_names`` order) to ``path``."""
     with torch.no_grad(), export_mode():
         program = torch.onnx.export(
             graph,
             inputs,
-            input_names=list(INPUT_NAMES),
+            input_names=list(graph.input_names),
             output_names=list(OUTPUT_NAMES),
             dynamo=True,
             verbose=False,
@@ -168,8 +179,8 @@ def export_model(
         require(module)
     check_export_size(height, width)
     graph = DisparityGraph(model).eval()
-    batch = verification_input(height, width, representation)
-    inputs = tuple(batch[name] for name in INPUT_NAMES)
+    batch = verification_input(height, width, representation, hints=model.config.uses_hints)
+    inputs = tuple(batch[name] for name in graph.input_names)
     with torch.no_grad():
         expected = graph(*inputs)
     out = Path(out)

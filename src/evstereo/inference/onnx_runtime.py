@@ -9,6 +9,8 @@ name               dtype          shape
 ``right_mes``      float32        (1, L, H, W)
 ``left_motion``    float32        (1, 1, H, W): the left motion confidence map in [0, 1]
 ``right_motion``   float32        (1, 1, H, W)
+``hint_disparity`` float32        (1, 1, H, W): only in the graph of a model that reads hints
+``hint_confidence`` float32       (1, 1, H, W): in [0, 1], 0 = no hint (all 0: unguided)
 ``disparity``      float32        (1, 1, H, W): output, left disparity in pixels
 =================  =============  ==========================================================
 
@@ -31,6 +33,8 @@ import torch
 from evstereo.errors import EvstereoError, InvalidArgumentError
 
 INPUT_NAMES = ("left_mes", "right_mes", "left_motion", "right_motion")
+#: The inputs of the graph of a model that reads hints (:data:`evstereo.data.hints.HINT_KEYS` last).
+GUIDED_INPUT_NAMES = (*INPUT_NAMES, "hint_disparity", "hint_confidence")
 OUTPUT_NAMES = ("disparity",)
 INSTALL_HINT = "pip install evstereo[onnx]"
 #: The ONNX metadata key holding the SHA-256 of the checkpoint a graph was exported from.
@@ -64,7 +68,9 @@ class OnnxDisparityModel:
         checkpoint_sha256: the SHA-256 of the checkpoint the graph must come from (None: not checked).
 
     Calling it with a batch dict (``left_mes``, ``right_mes`` (1, L, H, W), ``left_motion``,
-    ``right_motion`` (1, 1, H, W)) returns ``{"disparity": (1, 1, H, W) float32 CPU tensor}``.
+    ``right_motion`` (1, 1, H, W) and, for a graph with hint inputs (:attr:`takes_hints`),
+    optionally ``hint_disparity``, ``hint_confidence`` (1, 1, H, W); zeros when absent) returns
+    ``{"disparity": (1, 1, H, W) float32 CPU tensor}``.
     """
 
     def __init__(
@@ -81,10 +87,13 @@ class OnnxDisparityModel:
             raise InvalidArgumentError(f"{path}: not an ONNX model onnxruntime can run ({exc})") from exc
         self.path = path
         names = tuple(i.name for i in self.session.get_inputs())
-        if names != INPUT_NAMES:
+        if names not in (INPUT_NAMES, GUIDED_INPUT_NAMES):
             raise InvalidArgumentError(
-                f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)}"
+                f"{path}: inputs are {list(names)}, an evstereo export has {list(INPUT_NAMES)} "
+                f"(and with hints {list(GUIDED_INPUT_NAMES[len(INPUT_NAMES) :])})"
             )
+        self.input_names = names
+        self.takes_hints = names == GUIDED_INPUT_NAMES
         self.input_shapes = {i.name: tuple(i.shape) for i in self.session.get_inputs()}
         exported_from = self.session.get_modelmeta().custom_metadata_map.get(CHECKPOINT_SHA256_KEY)
         if checkpoint_sha256 is not None and exported_from != checkpoint_sha256:
@@ -103,9 +112,17 @@ class OnnxDisparityModel:
         return self.input_shapes[name]
 
     def __call__(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        hinted = [name for name in GUIDED_INPUT_NAMES[len(INPUT_NAMES) :] if name in batch]
+        if hinted and not self.takes_hints:
+            raise InvalidArgumentError(
+                f"{self.path}: exported from a model without hint inputs; run it without hints"
+            )
         feeds = {}
-        for name in INPUT_NAMES:
-            array = batch[name].detach().to("cpu", torch.float32).numpy()
+        for name in self.input_names:
+            if name in batch:
+                array = batch[name].detach().to("cpu", torch.float32).numpy()
+            else:
+                array = np.zeros_like(feeds["left_motion"])
             expected = self.expected_shape(name)
             if any(isinstance(e, int) and e != a for e, a in zip(expected, array.shape)):
                 raise InvalidArgumentError(

@@ -21,6 +21,10 @@ rate-spaced frames start once a whole window is recorded. Output::
 (:class:`~evstereo.output_folder.OutputFolder`); nothing is written unless every frame is predicted,
 and a model output that is NaN or infinite is an error, never an all-zero PNG.
 
+With hints (``PredictorOptions.hints``: ``proxy``, a folder of per-frame files, or ``lidar``
+points), a hint-trained model gets each frame's hints; hint files name the frames by timestamp
+(µs) or by index in ``timestamps.csv`` (six digits), and are all checked before the first frame.
+
 :func:`predict_recording` takes a :class:`PredictOptions`: the files, the frames and the
 :class:`~evstereo.inference.predictor.PredictorOptions` of the
 :class:`~evstereo.inference.predictor.Predictor` that computes each frame.
@@ -41,11 +45,13 @@ from tqdm import tqdm
 
 from evstereo.config import ConfigError
 from evstereo.data.config import RepresentationConfig
+from evstereo.data.hint_files import HintFrame
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
+    RECORDING,
     Predictor,
     PredictorOptions,
     rate_frame_time,
@@ -186,6 +192,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             raise InvalidArgumentError(
                 f"no frame to predict in the shared time range {source.common_range} us"
             )
+        predictor.open_hints([HintFrame(RECORDING, t, i) for i, t in enumerate(times)])
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
         # The writer is the innermost context: it finishes before the staging folder is moved in
@@ -198,7 +205,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             writing = None
             for index, timestamp in enumerate(times):
                 frame = f"{options.predictor.checkpoint}: frame {index} ({timestamp} us)"
-                prediction = predictor.predict(source, timestamp, frame)
+                prediction = predictor.predict(source, timestamp, frame, index)
                 if writing is not None:
                     writing.result()
                 writing = writer.submit(

@@ -28,18 +28,23 @@ import torch
 from evstereo.calibration import StereoCalibration
 from evstereo.config import ConfigError, from_dict, to_dict
 from evstereo.data import RepresentationConfig
+from evstereo.data.hint_files import HintFolder, HintFrame, LidarHints
+from evstereo.data.hints import HintRequest, check_hint_maps
 from evstereo.data.source import (
     StereoEventSource,
     choose_rectification,
     rectification_from_calibration,
     sensor_size_of,
 )
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import load_rectify_map
 from evstereo.experiment.checkpoint import CheckpointError
 from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
+from evstereo.guidance import ProxyHints
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
+from evstereo.models.config import ModelConfig
 from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file, sha256_of
 
@@ -48,6 +53,8 @@ from evstereo.models.pretrained import resolve_model_file, sha256_of
 PRECISIONS = ("fp32", "bf16")
 #: Frames per second of ``predict``, ``--follow`` and the stream when no rate is given.
 DEFAULT_RATE_HZ = 10.0
+#: The sequence name of a recording's frames in hint requests (hint folders of one recording are flat).
+RECORDING = "recording"
 #: What :attr:`Rectification.description` says of maps handed over.
 GIVEN_MAPS = "given rectify maps"
 
@@ -148,6 +155,11 @@ class PredictorOptions:
         onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the network
             runs in onnxruntime on the CPU in float32 (the checkpoint still gives the
             representation and the colour scale).
+        hints: where each frame's hints come from, for a model trained with hints: ``"proxy"``
+            (the proxy labels of the frame's own events) or a folder of per-frame hint files
+            (:mod:`evstereo.data.hint_files`); None: no hints.
+        lidar: LiDAR points (a ``.npy`` of N x 3, or a folder of per-frame ones), projected with
+            ``calibration`` and the ``cam_to_lidar.yaml`` beside it; instead of ``hints``.
 
     Raises:
         ConfigError: a sensor size that is not two positive numbers, an unknown precision, or an
@@ -164,6 +176,8 @@ class PredictorOptions:
     compiled: bool = False
     inference: str | None = None
     onnx_model: str | os.PathLike | None = None
+    hints: str | os.PathLike | None = None
+    lidar: str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "representation", types.MappingProxyType(dict(self.representation or {})))
@@ -184,6 +198,10 @@ class PredictorOptions:
                 "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
                 "no --device, --inference, --precision or --compile"
             )
+        if self.hints is not None and self.lidar is not None:
+            raise ConfigError("give one hint source: --hints or --lidar, not both")
+        if self.lidar is not None and self.calibration is None:
+            raise ConfigError(f"--lidar {self.lidar}: LiDAR points need the rig's --calibration")
 
 
 @dataclass(frozen=True, eq=False)
@@ -275,6 +293,11 @@ class Predictor:
             network = OnnxDisparityModel(options.onnx_model, checkpoint_sha256=checkpoint_sha256)
         calibration = StereoCalibration.from_dsec_yaml(options.calibration) if options.calibration else None
         self._hold(options, network, representation, calibration, device, config.model.max_disparity)
+        self.takes_hints = network.takes_hints if options.onnx_model is not None else config.model.uses_hints
+        if options.hints is not None or options.lidar is not None:
+            self._check_takes_hints()
+            if os.fspath(options.hints) == "proxy":
+                self.hint_source = ProxyHints(int(self.max_disparity))
 
     @classmethod
     def from_model(
@@ -290,6 +313,8 @@ class Predictor:
         predictor = cls.__new__(cls)
         options = PredictorOptions(checkpoint="a model in memory", device=str(device))
         predictor._hold(options, model.eval(), representation, calibration, torch.device(device), None)
+        config = getattr(model, "config", None)
+        predictor.takes_hints = bool(config is not None and config.uses_hints)
         return predictor
 
     def _hold(self, options, model, representation, calibration, device, max_disparity) -> None:
@@ -299,6 +324,47 @@ class Predictor:
         self.calibration = calibration
         self.device = device
         self.max_disparity = max_disparity
+        self.hint_source = None
+
+    def _check_takes_hints(self) -> None:
+        if not self.takes_hints:
+            raise InvalidArgumentError(
+                f"{self.options.checkpoint}: the model was built without hint support (trained without "
+                "hints); run it without --hints / --lidar, or use a hint-trained model (preset small_guided)"
+            )
+
+    def use_hints(self, source) -> None:
+        """Give every frame the hints of ``source`` (a hint source, :mod:`evstereo.data.hints`:
+        called with each frame's :class:`~evstereo.data.hints.HintRequest`), or none (None).
+
+        Raises:
+            ValueError: hints for a model without hint support.
+        """
+        if source is not None:
+            self._check_takes_hints()
+        self.hint_source = source
+
+    def open_hints(self, frames: list[HintFrame]) -> None:
+        """Open the hint folder or LiDAR files of the options for ``frames`` (of the sequence
+        ``"recording"``), checking every file before any frame is predicted."""
+        size = self.frame_size()
+        if self.options.lidar is not None:
+            self.use_hints(
+                LidarHints(self.options.lidar, frames, self.options.calibration, self.max_disparity)
+            )
+        elif self.options.hints is not None and os.fspath(self.options.hints) != "proxy":
+            focal_baseline = None if self.calibration is None else self.calibration.focal_baseline
+            folder = HintFolder(self.options.hints, frames, *size, self.max_disparity, focal_baseline)
+            self.use_hints(folder)
+
+    def frame_size(self) -> tuple[int, int]:
+        """(H, W) of the rectified frames: the calibration's rectified size, else the sensor's."""
+        if self.calibration is not None:
+            return self.calibration.left.rect_height, self.calibration.left.rect_width
+        rectification = self.rectification()
+        if rectification.sensor_size is None:
+            raise InvalidArgumentError("hint files need the frame size: give --calibration or --sensor-size")
+        return tuple(int(n) for n in rectification.sensor_size)
 
     def rectification(self, event_paths: tuple[Path, Path] | None = None) -> Rectification:
         """The rectification of the options: their rectify maps, else (for DSEC ``events.h5``
@@ -322,18 +388,45 @@ class Predictor:
             left_path, right_path, self.options.rectify_maps, self.calibration, self.options.sensor_size
         )
 
-    def predict(self, source: StereoEventSource, timestamp_us: int, frame: str) -> Prediction:
+    def predict(self, source: StereoEventSource, timestamp_us: int, frame: str, index: int = 0) -> Prediction:
         """The frame at ``timestamp_us`` of ``source``: its network input
-        (:meth:`StereoEventSource.network_input` of :attr:`representation`), the disparity
-        (:func:`frame_disparity`) and the depth of the calibration.
+        (:meth:`StereoEventSource.network_input` of :attr:`representation`) with the hints of
+        :attr:`hint_source` (frame number ``index``), the disparity (:func:`frame_disparity`) and the
+        depth of the calibration.
 
         Raises:
-            ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``).
+            ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``), or
+                hints that do not fit the frame.
         """
         batch = source.network_input(timestamp_us, self.representation, self.device)
+        if self.hint_source is not None:
+            batch |= self.frame_hints(source, timestamp_us, frame, index)
         disparity = frame_disparity(self.model, batch, frame)
         depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
         return Prediction(timestamp_us, disparity, depth)
+
+    def frame_hints(
+        self, source: StereoEventSource, timestamp_us: int, frame: str, index: int
+    ) -> dict[str, torch.Tensor]:
+        """``hint_disparity`` and ``hint_confidence`` (1, 1, H, W) of a frame, from :attr:`hint_source`."""
+        request = HintRequest(
+            sequence=RECORDING,
+            frame=index,
+            timestamp_us=timestamp_us,
+            file_index=index,
+            height=source.height,
+            width=source.width,
+            ground_truth=None,
+            windows=lambda: source.windows(timestamp_us, self.representation),
+        )
+        limit = float(
+            self.max_disparity or getattr(self.model, "config", ModelConfig()).resolved().max_disparity
+        )
+        hints = check_hint_maps(self.hint_source(request, None), source.height, source.width, limit, frame)
+        return {
+            key: torch.from_numpy(np.ascontiguousarray(value))[None, None].to(self.device)
+            for key, value in hints.maps().items()
+        }
 
 
 def changed_representation(

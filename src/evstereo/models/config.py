@@ -63,6 +63,12 @@ class ModelConfig:
     inference: Literal["soft", "local", "wta"] | None = None
     upsampling: Literal["bilinear", "convex"] = "bilinear"
     checkpoint_mga: bool = False
+    hint_cost: bool | None = None
+    hint_refinement: bool | None = None
+    hint_hallucination: bool | None = None
+    hint_gain: float = 1.0
+    hint_width: float = 1.0
+    hallucination_radius: int = 1
     max_disparity: int | None = None
     eaa_channels: int | None = None
     eaa_spade_hidden: int | None = None
@@ -98,6 +104,7 @@ class ModelConfig:
             raise ConfigError(f"local_radius: must be a positive integer, got {self.local_radius!r}")
         if not isinstance(self.checkpoint_mga, bool):
             raise ConfigError(f"checkpoint_mga: must be true or false, got {self.checkpoint_mga!r}")
+        _check_hints(self)
         _check(self)
 
     def resolved(self) -> ModelConfig:
@@ -106,6 +113,12 @@ class ModelConfig:
         values.update({k: v for k, v in dataclasses.asdict(self).items() if v is not None})
         values.setdefault("inference", values["disparity_head"])
         return ModelConfig(**values)
+
+    @property
+    def uses_hints(self) -> bool:
+        """Whether the network reads hints (``hint_disparity``, ``hint_confidence``) in any way."""
+        config = self.resolved()
+        return bool(config.hint_cost or config.hint_refinement or config.hint_hallucination)
 
 
 #: The preset values of the fields that default to ``None``. ``paper``: the sizes of the paper and of
@@ -131,6 +144,9 @@ PRESETS: dict[str, dict[str, object]] = {
         aggregation_deformable_fusions=3,
         deformable_groups=2,
         refinement_channels=32,
+        hint_cost=False,
+        hint_refinement=False,
+        hint_hallucination=False,
     ),
     "small": dict(
         num_channels=10,
@@ -149,8 +165,15 @@ PRESETS: dict[str, dict[str, object]] = {
         aggregation_deformable_fusions=1,
         deformable_groups=2,
         refinement_channels=8,
+        hint_cost=False,
+        hint_refinement=False,
+        hint_hallucination=False,
     ),
 }
+#: The hint-trained presets: the same networks reading hints the way docs/guided.md measured best.
+GUIDED = dict(hint_cost=True, hint_refinement=True, hint_hallucination=False)
+PRESETS["paper_guided"] = {**PRESETS["paper"], **GUIDED}
+PRESETS["small_guided"] = {**PRESETS["small"], **GUIDED}
 
 _POSITIVE = (
     "num_channels",
@@ -165,6 +188,20 @@ _POSITIVE = (
     "aggregation_fusions",
     "deformable_groups",
 )
+
+
+def _check_hints(config: ModelConfig) -> None:
+    for name in ("hint_cost", "hint_refinement", "hint_hallucination"):
+        value = getattr(config, name)
+        if value is not None and not isinstance(value, bool):
+            raise ConfigError(f"{name}: must be true or false, got {value!r}")
+    for name in ("hint_gain", "hint_width"):
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1000:
+            raise ConfigError(f"{name}: must be a number in (0, 1000], got {value!r}")
+    radius = config.hallucination_radius
+    if isinstance(radius, bool) or not isinstance(radius, int) or not 0 <= radius <= 8:
+        raise ConfigError(f"hallucination_radius: must be an integer in 0..8, got {radius!r}")
 
 
 def _check(config: ModelConfig) -> None:

@@ -12,6 +12,7 @@ from evstereo.models.cost import correlation_pyramid
 from evstereo.models.disparity import estimator
 from evstereo.models.eaa import EdgeAwareAggregation
 from evstereo.models.features import FeatureExtractor
+from evstereo.models.hints import HintCostModulation, batch_hints, hallucinate, pad_hints
 from evstereo.models.mga import MotionGuidedAttention, MultiScaleDeformableAttention
 from evstereo.models.ops import ModulatedDeformConv2d
 from evstereo.models.refinement import ConvexUpsampling, StereoDRNetRefinement
@@ -56,8 +57,11 @@ class EVMGDispNet(nn.Module):
     """The network of the paper, one code path for every ablation of its Table 2.
 
     ``forward(batch)`` reads ``left_mes``, ``right_mes`` (B, L, H, W) and ``left_motion``,
-    ``right_motion`` (B, 1, H, W) in [0, 1] for any H, W (inputs are zero-padded at the bottom and
-    right to :attr:`size_multiple` and outputs cropped back) and returns a dict:
+    ``right_motion`` (B, 1, H, W) in [0, 1] and, for a model that reads hints
+    (``config.uses_hints``), optionally ``hint_disparity`` (B, 1, H, W) pixels and
+    ``hint_confidence`` (B, 1, H, W) in [0, 1] (0: no hint; :mod:`evstereo.models.hints`), for any
+    H, W (inputs are zero-padded at the bottom and right to :attr:`size_multiple` and outputs
+    cropped back) and returns a dict:
 
     - ``disparity`` (B, 1, H, W): full-resolution disparity in pixels (read from the costs by
       ``config.disparity_head``, or in eval mode by ``config.inference`` when it is set);
@@ -107,8 +111,14 @@ class EVMGDispNet(nn.Module):
             config.aggregation_deformable_fusions,
             config.deformable_groups,
         )
+        self.hint_modulation = (
+            HintCostModulation(COST_STRIDES, config.hint_gain, config.hint_width)
+            if config.hint_cost
+            else None
+        )
         self.refinement = nn.ModuleList(
-            StereoDRNetRefinement(1, config.refinement_channels) for _ in range(2)
+            StereoDRNetRefinement(1, config.refinement_channels, hint_inputs=bool(config.hint_refinement))
+            for _ in range(2)
         )
         self.upsampling = (
             ConvexUpsampling(config.refinement_channels, 2) if config.upsampling == "convex" else None
@@ -135,6 +145,13 @@ class EVMGDispNet(nn.Module):
         motion = None
         if self.config.use_eaa or self.config.use_mga:
             motion = stack_padded(batch["left_motion"], batch["right_motion"], padding)
+        hints = batch_hints(batch, self.config.uses_hints)
+        if hints is not None:
+            hints = pad_hints(hints, padding.bottom, padding.right)
+            if self.config.hint_hallucination:
+                mes, motion = hallucinate(mes, motion, hints, self.config.hallucination_radius)
+                mes = mes.contiguous(memory_format=CHANNELS_LAST)
+                motion = None if motion is None else motion.contiguous(memory_format=CHANNELS_LAST)
 
         frames = self.eaa(mes, motion)
         features = self.features(frames)
@@ -144,6 +161,8 @@ class EVMGDispNet(nn.Module):
         costs = correlation_pyramid(
             [f[:b] for f in features], [f[b:] for f in features], self.num_disparities
         )
+        if self.hint_modulation is not None and hints is not None:
+            costs = self.hint_modulation(costs, hints)
         aggregated = self.aggregation(costs)
 
         estimate = estimator(
@@ -154,13 +173,13 @@ class EVMGDispNet(nn.Module):
             F.interpolate(x, scale_factor=0.5, mode="bilinear", align_corners=False) for x in frames.split(b)
         ]
         if self.upsampling is None:
-            pyramid.append(self.refinement[0](pyramid[-1], half[0], half[1]))
+            pyramid.append(self.refinement[0](pyramid[-1], half[0], half[1], hints))
             full = pyramid[-1]
         else:
-            refined, hidden = self.refinement[0](pyramid[-1], half[0], half[1], return_features=True)
+            refined, hidden = self.refinement[0](pyramid[-1], half[0], half[1], hints, return_features=True)
             pyramid.append(refined)
             full = self.upsampling(refined, hidden)
-        pyramid.append(self.refinement[1](full, left_frame, right_frame))
+        pyramid.append(self.refinement[1](full, left_frame, right_frame, hints))
 
         outputs = {
             "disparity": unpad(pyramid[-1], padding),

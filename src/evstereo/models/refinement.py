@@ -6,6 +6,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from evstereo.models.hints import refinement_hint_inputs
 from evstereo.models.layers import activation, conv_bn_act
 from evstereo.models.warp import warp_right_to_left
 
@@ -35,22 +36,33 @@ class StereoDRNetRefinement(nn.Module):
     Inputs: the photometric error (right image warped by the upsampled disparity, minus the left)
     with the left image, and the disparity itself, each through a conv block of half the width;
     six dilated residual blocks (dilations 1, 2, 4, 8, 1, 1); a 3x3 convolution to the residual;
-    ReLU of disparity plus residual.
+    ReLU of disparity plus residual. With ``hint_inputs`` the disparity branch also reads the hints
+    at the images' resolution (:func:`~evstereo.models.hints.refinement_hint_inputs`: how far each
+    hint is from the disparity, and its confidence; zeros without hints).
 
-    Shapes: disparity (B, 1, h, w) in pixels of its own resolution, left and right (B, C, H, W)
-    -> (B, 1, H, W) in pixels of the images; with ``return_features`` also the last hidden features
-    (B, channels, H, W), for :class:`ConvexUpsampling`.
+    Shapes: disparity (B, 1, h, w) in pixels of its own resolution, left and right (B, C, H, W),
+    hints (B, 1, H', W') each with H' a multiple of H -> (B, 1, H, W) in pixels of the images; with
+    ``return_features`` also the last hidden features (B, channels, H, W), for
+    :class:`ConvexUpsampling`.
     """
 
-    def __init__(self, image_channels: int, channels: int):
+    def __init__(self, image_channels: int, channels: int, hint_inputs: bool = False):
         super().__init__()
+        self.hint_inputs = hint_inputs
         self.image_branch = conv_bn_act(2 * image_channels, channels // 2, negative_slope=NEGATIVE_SLOPE)
-        self.disparity_branch = conv_bn_act(1, channels // 2, negative_slope=NEGATIVE_SLOPE)
+        self.disparity_branch = conv_bn_act(
+            3 if hint_inputs else 1, channels // 2, negative_slope=NEGATIVE_SLOPE
+        )
         self.blocks = nn.Sequential(*(DilatedResidualBlock(channels, d) for d in DILATIONS))
         self.to_residual = nn.Conv2d(channels, 1, 3, padding=1)
 
     def forward(
-        self, disparity: torch.Tensor, left: torch.Tensor, right: torch.Tensor, return_features: bool = False
+        self,
+        disparity: torch.Tensor,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        hints: tuple[torch.Tensor, torch.Tensor] | None = None,
+        return_features: bool = False,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         if disparity.shape[-2:] != left.shape[-2:]:
             scale = left.shape[-1] / disparity.shape[-1]
@@ -58,8 +70,19 @@ class StereoDRNetRefinement(nn.Module):
                 F.interpolate(disparity, size=left.shape[-2:], mode="bilinear", align_corners=False) * scale
             )
         warped, _ = warp_right_to_left(right, disparity)
+        disparity_input = disparity
+        if self.hint_inputs:
+            extra = (
+                disparity.new_zeros(disparity.shape[0], 2, *disparity.shape[-2:])
+                if hints is None
+                else refinement_hint_inputs(disparity, hints)
+            )
+            disparity_input = torch.cat((disparity, extra), dim=1)
         features = torch.cat(
-            (self.image_branch(torch.cat((warped - left, left), dim=1)), self.disparity_branch(disparity)),
+            (
+                self.image_branch(torch.cat((warped - left, left), dim=1)),
+                self.disparity_branch(disparity_input),
+            ),
             dim=1,
         )
         hidden = self.blocks(features)

@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import enum
 import gc
+import logging
 import math
 import os
 import statistics
@@ -40,6 +41,7 @@ from evstereo.experiment.checkpoint import (
 )
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
+from evstereo.guidance import TrainingHints, precompute_proxies
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
@@ -61,6 +63,8 @@ from evstereo.training.run_dir import RunDirectory
 from evstereo.training.schedule import Anchor, anchor_for_new_end, warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
 from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
+
+logger = logging.getLogger(__name__)
 
 #: With a time budget (and no max_steps) the speed is measured from step 5 of the run (or the end
 #: of the thread trial, when there is one) over a window of at least 20 steps and at least a tenth
@@ -241,6 +245,22 @@ def train(
         shutdown_distributed(info)
 
 
+def training_hints(
+    dataset: DsecStereo, config: ExperimentConfig, threads: int, progress: bool
+) -> TrainingHints:
+    """The hint source of ``dataset``'s training samples, its frames' proxies computed now when
+    ``data.hints.proxy_share`` asks for them."""
+    hints = config.data.hints
+    max_disparity = int(config.model.resolved().max_disparity)
+    proxies = {}
+    if hints.proxy_share > 0:
+        requests = (dataset.hint_request(i) for i in range(len(dataset)))
+        proxies = precompute_proxies(requests, max_disparity, threads=threads, progress=progress)
+    source = TrainingHints(hints, max_disparity, config.seed, proxies)
+    logger.info("%s", source.describe())
+    return source
+
+
 class _Trainer:
     def __init__(self, config: ExperimentConfig, paths: RunDirectory, info: DistInfo, extended: bool = False):
         self.config, self.paths, self.info = config, paths, info
@@ -265,6 +285,10 @@ class _Trainer:
             config.data, config.data.train_split, augment=True, compact_mes=True
         )
         self.train_set.augmentation_seed = config.seed
+        if config.data.hints.enabled:
+            self.train_set.hint_source = training_hints(
+                self.train_set, config, self.threads, info.is_main and train_cfg.progress
+            )
         self.val_set = None
         if config.data.val_split and train_cfg.val_every_epochs > 0:
             self.val_set = DsecStereo.from_config(config.data, config.data.val_split, augment=False)

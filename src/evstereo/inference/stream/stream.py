@@ -75,6 +75,12 @@ class StereoStream:
         buffer_bound: the most events a camera's buffer holds while the other camera lags, and
             what a packet past it does (:class:`~evstereo.inference.stream.buffer.BufferBound`:
             10,000,000 events, refused, by default).
+        hints: for a hint-trained model, where each frame's hints come from: a hint source
+            (:mod:`evstereo.data.hints`), called with the frame's
+            :class:`~evstereo.data.hints.HintRequest` (its ``timestamp_us``, its number ``frame``,
+            its event ``windows()``) and returning :class:`~evstereo.data.hints.HintMaps` (a LiDAR
+            scan projected for that time, say), e.g. :class:`evstereo.guidance.ProxyHints` for the
+            self-guided mode; None: no hints. ``from_checkpoint(..., hints="proxy")`` does the same.
 
     :meth:`from_checkpoint` loads a checkpoint as ``predict`` does; :meth:`from_predictor` runs a
     :class:`~evstereo.inference.predictor.Predictor` already built.
@@ -105,8 +111,10 @@ class StereoStream:
         calibration: StereoCalibration | None = None,
         device: torch.device | str = "cpu",
         buffer_bound: BufferBound = DEFAULT_BUFFER_BOUND,
+        hints=None,
     ):
         predictor = Predictor.from_model(model, representation, calibration=calibration, device=device)
+        predictor.use_hints(hints)
         rectification = Rectification.given_or_calibrated(rectify_maps, calibration, sensor_size)
         self._start(predictor, rate_hz, rectification, buffer_bound)
 
@@ -142,8 +150,14 @@ class StereoStream:
                 ``cam_to_cam.yaml``), ``sensor_size``, ``representation`` (changes to the
                 checkpoint's representation config, e.g. ``{"window": "time", "window_us": 50000}``),
                 ``device``, ``inference`` (``"soft"``, ``"local"`` or ``"wta"``), ``precision``,
-                ``compiled``, ``onnx_model``.
+                ``compiled``, ``onnx_model``, ``hints`` (``"proxy"`` only: the stream knows no frame
+                in advance).
         """
+        if options.get("lidar") is not None or options.get("hints") not in (None, "proxy"):
+            raise InvalidArgumentError(
+                "a stream from a checkpoint takes hints='proxy' only; give other hints per frame as a "
+                "hint source (StereoStream(model, ..., hints=source))"
+            )
         predictor = Predictor(PredictorOptions(checkpoint, **options))
         return cls.from_predictor(predictor, rate_hz=rate_hz, buffer_bound=buffer_bound)
 
@@ -261,8 +275,8 @@ class StereoStream:
             timestamp = rate_frame_time(first, self.rate_hz, number)
             if not source.window_inside(timestamp, self.representation):
                 continue
-            prediction = self.predictor.predict(source, timestamp, f"stream frame at {timestamp} us")
             index = self._frames_made + len(frames)
+            prediction = self.predictor.predict(source, timestamp, f"stream frame at {timestamp} us", index)
             frames.append(StreamFrame(index, timestamp, prediction.disparity, prediction.depth))
         self._next_number = due + 1
         self._frames_made += len(frames)
