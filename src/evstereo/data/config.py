@@ -142,7 +142,10 @@ class DataConfig:
     """A DSEC-layout data set, its splits, augmentation, padding and cache.
 
     Attributes:
-        root: the DSEC-layout root (holding ``train/`` and ``test/``); real DSEC or synthetic.
+        root: the data set's root: DSEC-layout (holding ``train/`` and ``test/``; real DSEC or
+            synthetic), MVSEC or M3ED as downloaded (``docs/datasets.md``).
+        dataset: which benchmark's layout the root has (``dsec``, ``mvsec``, ``m3ed``:
+            :mod:`evstereo.data.datasets`), or ``auto``: detected from the root's files.
         train_split, val_split, test_split: split names for the engine's three roles (see
             :mod:`evstereo.data.splits`); ``""`` means no such role. The defaults are the ablation
             split, which works on any tree; the paper's main experiment sets ``train_split: train``.
@@ -167,6 +170,7 @@ class DataConfig:
     """
 
     root: str = ""
+    dataset: str = "auto"
     train_split: str = "ablation_train"
     val_split: str = "ablation_val"
     test_split: str = "test"
@@ -185,6 +189,8 @@ class DataConfig:
     ablation_val_fraction: float = 1.0 / 3.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.dataset, str) and self.dataset.isidentifier()):
+            raise ConfigError(f"data.dataset must be a data set's name or 'auto', got {self.dataset!r}")
         if self.crop is not None and (len(self.crop) != 2 or min(self.crop) < 1):
             raise ConfigError(f"data.crop must be two positive integers or null, got {self.crop}")
         if not 0.0 <= self.vflip_probability <= 1.0:

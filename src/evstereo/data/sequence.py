@@ -143,6 +143,13 @@ class DsecSequence:
     def calibration_path(self) -> Path:
         return layout.calibration_path(self.directory)
 
+    @property
+    def focal_baseline(self) -> float | None:
+        """f * b (pixel metres) from ``calibration/cam_to_cam.yaml``, or None without that file."""
+        if not self.calibration_path.is_file():
+            return None
+        return self.load_calibration().focal_baseline
+
     def load_calibration(self) -> StereoCalibration:
         """The sequence's ``calibration/cam_to_cam.yaml`` (event cameras 0 and 3)."""
         try:

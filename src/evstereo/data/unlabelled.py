@@ -1,26 +1,33 @@
-"""Event recordings without ground truth: the stereo sources of a DSEC-layout root's sequences and
-frame times at a rate over the span both cameras recorded.
+"""Event recordings without ground truth: the stereo sources of a root's sequences and frame times
+at a rate over the span both cameras recorded.
 
 ``evstereo adapt`` reads a user's own rig through this module and nothing else, so it never opens a
-ground-truth file: a sequence needs only ``events/{left,right}/events.h5`` and ``rectify_map.h5``
-(the DSEC layout, :mod:`evstereo.data.sequence`); its ``disparity/`` folder, when there is one, is
-never looked at, and frame times come from a rate instead of ``disparity/timestamps.txt``.
+ground-truth file: the root's benchmark (:mod:`evstereo.data.datasets`) opens only a sequence's
+events and rectification (on DSEC ``events/{left,right}/events.h5`` and ``rectify_map.h5``; its
+``disparity/`` folder, when there is one, is never looked at), and frame times come from a rate
+instead of the ground truth's timestamps.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from evstereo.data import layout
-from evstereo.data.catalog import split_sequence_names
 from evstereo.data.config import DataConfig, RepresentationConfig
+from evstereo.data.datasets import resolve_benchmark
+from evstereo.data.dsec import open_unlabelled_sequence
 from evstereo.data.errors import DatasetError
-from evstereo.data.rectification import RectifyLookup
 from evstereo.data.source import StereoEventSource
 from evstereo.errors import InvalidArgumentError
-from evstereo.events import DsecEventReader, EventFileError, load_rectify_map
+
+__all__ = [
+    "MAX_RATE_HZ",
+    "UnlabelledRecording",
+    "open_unlabelled_sequence",
+    "rate_timestamps",
+    "unlabelled_pair",
+    "unlabelled_split",
+]
 
 #: Frame rates above this are refused (a frame every 1 ms already repeats most events).
 MAX_RATE_HZ = 1000.0
@@ -58,39 +65,6 @@ def rate_timestamps(
     return [t for t in times if source.window_inside(t, representation)]
 
 
-def open_unlabelled_sequence(root: Path, split_dir: str, name: str) -> StereoEventSource:
-    """The stereo source of ``root/split_dir/name`` from its event files and rectify maps only.
-
-    Raises:
-        DatasetError: naming the file that is missing or unreadable, or the two cameras not
-            overlapping in time.
-    """
-    sequence = layout.sequence_path(root, split_dir, name)
-    readers, lookups = [], []
-    for camera in layout.CAMERAS:
-        events_path = layout.events_path(sequence, camera)
-        map_path = layout.rectify_map_path(sequence, camera)
-        for path in (events_path, map_path):
-            if not path.is_file():
-                raise DatasetError(f"{path}: file not found (sequence {name!r})")
-        try:
-            rectify_map = load_rectify_map(map_path)
-            reader = DsecEventReader(events_path, *rectify_map.shape[:2])
-            empty = len(reader) == 0
-        except (OSError, KeyError, ValueError, EventFileError) as exc:
-            raise DatasetError(f"{events_path}: not readable as DSEC events ({exc})") from exc
-        if empty:
-            raise DatasetError(f"{events_path}: the file holds no events (sequence {name!r})")
-        readers.append(reader)
-        lookups.append(RectifyLookup(rectify_map))
-    try:
-        return StereoEventSource(
-            *readers, *lookups, rectification=f"{layout.RECTIFY_MAP_FILE} of each camera"
-        )
-    except ValueError as exc:
-        raise DatasetError(f"sequence {name!r} of {root}: {exc}") from exc
-
-
 def unlabelled_split(
     config: DataConfig, split: str, rate_hz: float, representation: RepresentationConfig | None = None
 ) -> list[UnlabelledRecording]:
@@ -98,15 +72,16 @@ def unlabelled_split(
     frame times at ``rate_hz``; the windows are ``representation``'s (default ``config``'s).
 
     Raises:
-        DatasetError: no such root, split or sequence (:func:`~evstereo.data.catalog.split_sequence_names`),
+        DatasetError: no such root, split or sequence (the benchmark's ``split_sequence_names``),
             a sequence's events unreadable, or no frame whose window lies in the time both cameras
             recorded, naming the root.
     """
     representation = representation or config.representation
-    root, split_dir, names = split_sequence_names(config, split)
+    benchmark = resolve_benchmark(config)
+    root, split_dir, names = benchmark.split_sequence_names(config, split)
     recordings = []
     for name in names:
-        source = open_unlabelled_sequence(root, split_dir, name)
+        source = benchmark.open_recording(root, split_dir, name)
         recordings.append(UnlabelledRecording(name, source, rate_timestamps(source, rate_hz, representation)))
     if not any(r.timestamps for r in recordings):
         raise DatasetError(
