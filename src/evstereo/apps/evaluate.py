@@ -14,12 +14,14 @@ from evstereo.apps.report import consistency_summary, disparity_summary, evaluat
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
+from evstereo.data.datasets import resolve_benchmark
 from evstereo.data.errors import DatasetError
 from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DEFAULT_RUN, RunOptions
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text, json_text
+from evstereo.metrics.protocol import mvsec_frame, mvsec_markdown, mvsec_summary
 from evstereo.output_folder import OutputFolder
 from evstereo.training.evaluation import FramePrediction, evaluate_model
 from evstereo.viz import frame_figure
@@ -77,13 +79,26 @@ def evaluate_checkpoint(
         cache_dir=data_config.cache_dir if cache_dir is None else os.fspath(cache_dir),
     )
     check_input_channels(config.model, data_config.representation)
+    benchmark = resolve_benchmark(data_config)
     dataset = DsecStereo.from_config(data_config, split, augment=False)
     if not dataset.has_ground_truth:
         raise DatasetError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
+    focal_baselines = {s.name: s.focal_baseline for s in dataset.sequences} if benchmark.protocol else {}
     with output if output is not None else contextlib.nullcontext() as staging:
-        drawn = []
+        drawn, protocol_frames = [], []
 
         def draw(frame: FramePrediction) -> None:
+            if benchmark.protocol == "mvsec":
+                protocol_frames.append(
+                    mvsec_frame(
+                        frame.disparity,
+                        frame.target,
+                        frame.valid,
+                        focal_baselines[frame.sequence],
+                        frame.sequence,
+                        frame.timestamp_us,
+                    )
+                )
             if staging is not None and len(drawn) < figures:
                 name = f"{frame.sequence}_{frame.file_index:06d}.png"
                 drawn.append(frame_figure(frame, staging / "figures" / name, config.model.max_disparity))
@@ -96,14 +111,20 @@ def evaluate_checkpoint(
         content = {
             "checkpoint": str(checkpoint),
             "data": str(data_root),
+            "dataset": benchmark.name,
             "split": split,
             "frames": len(result.table.images),
             "disparity": summary,
             "eaa_consistency": consistency,
         }
+        protocol_text = ""
+        if benchmark.protocol == "mvsec":
+            content["protocol"] = {"name": "mvsec", **mvsec_summary(protocol_frames)}
+            protocol_text = "\n" + mvsec_markdown(content["protocol"])
         if staging is not None:
             atomic_write_text(staging / "metrics.json", json_text(content, indent=2))
             title = f"Evaluation of {Path(checkpoint).name} on {split} ({len(result.table.images)} frames)"
-            atomic_write_text(staging / "report.md", evaluation_markdown(result, summary, consistency, title))
-    content["markdown"] = evaluation_markdown(result, summary, consistency, f"{split}")
+            report = evaluation_markdown(result, summary, consistency, title) + protocol_text
+            atomic_write_text(staging / "report.md", report)
+    content["markdown"] = evaluation_markdown(result, summary, consistency, f"{split}") + protocol_text
     return content

@@ -1,14 +1,18 @@
-"""``evstereo synth --preset NAME --out DIR``: generate a synthetic stereo event data set (DSEC layout)."""
+"""``evstereo synth --preset NAME --out DIR [--layout dsec|mvsec]``: generate a synthetic stereo
+event data set (DSEC layout, or written again in MVSEC's: :mod:`evstereo.synthetic.layouts`)."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import tempfile
 import time
+from pathlib import Path
 
-from evstereo.commands import add_override_option
+from evstereo.commands import CommandError, add_override_option
 from evstereo.config import apply_overrides
 from evstereo.synthetic import PRESET_NAMES, SENSOR_PRESETS, generate, get_preset, read_meta, sensor_preset
+from evstereo.synthetic.layouts import LAYOUTS, convert_tree
 
 HELP = "generate a synthetic stereo event data set with exact disparity, in the DSEC layout"
 
@@ -35,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser, "override a preset parameter, e.g. --set dataset.num_train_sequences=4 (repeatable)"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default="dsec",
+        help="the benchmark layout to write (default dsec; mvsec: indoor_flying1.. as MVSEC's files)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, events=sensor_preset(args.sensor))
     config = apply_overrides(config, args.overrides)
     start = time.perf_counter()
+    if args.layout != "dsec":
+        return _other_layout(args, config, start)
     root = generate(
         config,
         args.out,
@@ -65,4 +77,19 @@ def run(args: argparse.Namespace) -> int:
             f"per 50 ms), disparity {part['disparity_min_px']:.2f}-{part['disparity_max_px']:.1f} px, "
             f"valid {100 * part['mean_valid_disparity_fraction']:.1f} %"
         )
+    return 0
+
+
+def _other_layout(args: argparse.Namespace, config, start: float) -> int:
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CommandError(f"--out {out}: must be an empty folder or absent for --layout {args.layout}")
+    with tempfile.TemporaryDirectory(prefix="evstereo-synth-") as staging:
+        dsec_root = generate(
+            config, Path(staging) / "dsec", seed=args.seed, workers=args.workers, progress=not args.quiet
+        )
+        convert_tree(dsec_root, out, args.layout)
+    print(
+        f"wrote the {args.layout} layout of preset {config.name!r} to {out} in {time.perf_counter() - start:.1f} s"
+    )
     return 0
