@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--layout",
         choices=LAYOUTS,
         default="dsec",
-        help="the benchmark layout to write (default dsec; mvsec: indoor_flying1.. as MVSEC's files)",
+        help="the benchmark layout to write (default dsec; mvsec: indoor_flying1.. as MVSEC's files; m3ed)",
     )
 
 

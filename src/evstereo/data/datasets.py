@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from evstereo.data import dsec, mvsec
+from evstereo.data import dsec, m3ed, mvsec
 from evstereo.data.benchmark import StereoBenchmark
 from evstereo.data.config import DataConfig
 from evstereo.data.errors import DatasetError
@@ -18,6 +18,7 @@ from evstereo.data.errors import DatasetError
 REGISTRY: dict[str, StereoBenchmark] = {
     dsec.DATASET.name: dsec.DATASET,
     mvsec.DATASET.name: mvsec.DATASET,
+    m3ed.DATASET.name: m3ed.DATASET,
 }
 AUTO = "auto"
 #: The benchmark of a root whose layout is none of the registered ones.

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from evstereo.calibration import StereoCalibration
-from evstereo.data import layout, mvsec
+from evstereo.data import layout, m3ed, mvsec
 from evstereo.data.dsec import sequence_names
 from evstereo.disparity_io import read_disparity_png
 from evstereo.errors import InvalidArgumentError
 from evstereo.events import DsecEventReader, load_rectify_map
 
-LAYOUTS = ("dsec", "mvsec")
+LAYOUTS = ("dsec", "mvsec", "m3ed")
 
 
 def dsec_sequences(root: Path) -> list[tuple[str, str]]:
@@ -69,20 +69,19 @@ def convert_tree(dsec_root: str | os.PathLike, out: str | os.PathLike, target: s
     out.mkdir(parents=True, exist_ok=True)
     for (split, name), new_name in write_names(dsec_root, target).items():
         data = read_dsec_sequence(dsec_root, split, name)
-        mvsec.write_sequence(
-            out,
-            new_name,
-            data["events"],
-            data["timestamps_us"],
-            data["disparity"],
-            data["maps"],
-            data["focal_px"],
-            data["baseline_m"],
-        )
+        events, times, disparity = data["events"], data["timestamps_us"], data["disparity"]
+        if target == "mvsec":
+            mvsec.write_sequence(
+                out, new_name, events, times, disparity, data["maps"], data["focal_px"], data["baseline_m"]
+            )
+        else:
+            m3ed.write_sequence(out, new_name, events, times, disparity, data["focal_px"], data["baseline_m"])
     return out
 
 
 def write_names(dsec_root: Path, target: str) -> dict[tuple[str, str], str]:
     """``{(split folder, DSEC name): name in target}`` for every sequence of the tree."""
     sequences = dsec_sequences(Path(dsec_root))
+    if target == "m3ed":
+        return {key: key[1] for key in sequences}
     return {key: f"{mvsec.PROTOCOL_SCENE}{i}" for i, key in enumerate(sequences, start=1)}
