@@ -34,6 +34,7 @@ import torch
 import evstereo
 from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
 from evstereo.apps.report import consistency_summary, disparity_summary
+from evstereo.apps.self_guided import self_guided_tables
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo, split_families
@@ -302,6 +303,11 @@ def run_demo(
     baselines = tune_baselines(train_set, max_disparity)
     baseline_results = baseline_tables(test_set, baselines, max_disparity, model_maps)
     timings["baselines_s"] = time.perf_counter() - start
+    guided = trained_config.model.uses_hints
+    if guided:
+        start = time.perf_counter()
+        baseline_results |= self_guided_tables(model, test_set, torch_device, int(max_disparity))
+        timings["self_guided_evaluation_s"] = time.perf_counter() - start
 
     held_out = held_adapted = None
     if held_split is not None:
@@ -309,6 +315,8 @@ def run_demo(
         held_set = DsecStereo.from_config(trained_config.data, held_split, augment=False)
         held_evaluation, held_maps = evaluate_with_maps(model, held_set, torch_device)
         held_tables = baseline_tables(held_set, baselines, max_disparity, held_maps)
+        if guided:
+            held_tables |= self_guided_tables(model, held_set, torch_device, int(max_disparity))
         held_out = {
             "families": list(split_families(trained_config.data.train_split)[1]),
             "test_split": held_split,
@@ -400,7 +408,8 @@ def adapt_to_held_out(
     device = resolve_device(job.device)
     model, adapted_config, _ = load_trained_model(result.run_dir / "checkpoints" / "last.pt", device)
     evaluation, maps = evaluate_with_maps(model, held_set, device)
-    tables = baseline_tables(held_set, baselines, int(adapted_config.model.max_disparity), maps)
+    max_disparity = int(adapted_config.model.max_disparity)
+    tables = baseline_tables(held_set, baselines, max_disparity, maps)
     before = held_out["summaries"]
     summaries = {
         "before": before["model"],
@@ -409,6 +418,11 @@ def adapt_to_held_out(
         "sgbm": before["sgbm"],
         "sgbm_filled": before["sgbm_filled"],
     }
+    if adapted_config.model.uses_hints:
+        summaries["before_self_guided"] = before["self_guided"]
+        summaries["after_self_guided"] = self_guided_tables(model, held_set, device, max_disparity)[
+            "self_guided"
+        ].overall()
     pooled = {name: summary["pooled"] for name, summary in summaries.items()}
     checks = {
         "mae_below_sgbm_on_its_pixels": pooled["after"].mae < pooled["sgbm"].mae,
@@ -436,8 +450,8 @@ def _method_name(name: str, model_method: str) -> str:
     """``model`` -> the model's method name; ``model_on_sgbm_pixels`` -> ``<model>_on_sgbm_pixels``."""
     if name == "model":
         return model_method
-    if name == "model_on_sgbm_pixels":
-        return f"{model_method}_on_sgbm_pixels"
+    if name in ("model_on_sgbm_pixels", "self_guided"):
+        return f"{model_method}_{name}"
     return name
 
 
@@ -490,6 +504,17 @@ def _method_rows(summaries: dict, content: dict, config: ExperimentConfig) -> li
         "|---|---|---|---|---|---|",
         _row(f"EV-MGDispNet {config.model.preset} (ours)", summaries[model]),
         _row("EV-MGDispNet on the pixels SGBM answers", summaries[f"{model}_on_sgbm_pixels"]),
+        *(
+            [
+                _row(
+                    "EV-MGDispNet self-guided (proxy hints; no ground truth)",
+                    summaries[f"{model}_self_guided"],
+                ),
+                _row("Proxy labels alone (their own pixels)", summaries["proxies"]),
+            ]
+            if f"{model}_self_guided" in summaries
+            else []
+        ),
         _row("StereoSGBM on event counts (its own pixels)", summaries["sgbm"]),
         _row("StereoSGBM, holes filled", summaries["sgbm_filled"]),
         _row(f"Constant median ({content['baselines']['median_disparity_px']:.2f} px)", summaries["median"]),
@@ -618,6 +643,14 @@ def _adapted_lines(adapted: dict) -> list[str]:
         row("EV-MGDispNet before adaptation", "before"),
         row("EV-MGDispNet after adaptation", "after"),
         row("after adaptation, on the pixels SGBM answers", "after_on_sgbm_pixels"),
+        *(
+            [
+                row("self-guided before adaptation", "before_self_guided"),
+                row("self-guided after adaptation", "after_self_guided"),
+            ]
+            if "after_self_guided" in methods
+            else []
+        ),
         row("StereoSGBM on event counts (its own pixels)", "sgbm"),
         row("StereoSGBM, holes filled", "sgbm_filled"),
         "",
