@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -26,6 +29,7 @@ from evstereo.synthetic.natural import PHOTO_FILES, available_photos, dead_leave
 from evstereo.synthetic.primitives import Cylinder, HeightField, Lattice
 
 DURATION_S = 0.3
+SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 
 @pytest.fixture(scope="module", params=FAMILIES)
@@ -208,3 +212,46 @@ def test_the_configuration_is_built_from_the_family_registry():
         assert family.name == name and isinstance(getattr(config, name), family.config)
         with pytest.raises(FrozenInstanceError):
             setattr(getattr(config, name), fields(family.config)[0].name, None)
+
+
+def test_reading_the_bundled_photographs_prints_nothing_on_standard_error():
+    """libpng writes its iCCP warning straight to file descriptor 2: only a real process sees it."""
+    import subprocess
+    import sys
+
+    from evstereo.synthetic.natural import _data_folder
+
+    with_profile = [
+        name
+        for package, name in PHOTO_FILES
+        if name.endswith(".png")
+        and (_data_folder(package) / name).is_file()
+        and b"iCCP" in (_data_folder(package) / name).read_bytes()
+    ]
+    if not with_profile:
+        pytest.skip("this scikit-image ships no photograph with an ICC profile")
+    code = "from evstereo.synthetic.natural import available_photos; print(len(available_photos()))"
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": SRC}
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == "" and int(done.stdout) >= len(with_profile)
+
+
+def test_a_photograph_without_its_colour_profile_decodes_to_the_same_pixels():
+    from evstereo.synthetic.natural import _data_folder, without_colour_profile
+
+    folder = _data_folder("skimage")
+    png = (folder / "page.png").read_bytes() if folder is not None else b""
+    if b"iCCP" not in png:
+        pytest.skip("scikit-image's page.png is absent or has no ICC profile here")
+    stripped = without_colour_profile(png)
+    assert b"iCCP" not in stripped and len(stripped) < len(png)
+
+    def decode(data: bytes) -> np.ndarray:
+        return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+
+    np.testing.assert_array_equal(decode(stripped), decode(png))
+    # Bytes that are no chunk sequence are left to the decoder: unchanged.
+    assert without_colour_profile(png[:40]) == png[:40]
+    assert without_colour_profile(b"not a png") == b"not a png"

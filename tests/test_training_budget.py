@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import io
 import types
 
 import pytest
 import torch
-from tqdm import tqdm
+import tqdm.std
 
+from evstereo.training import progress
 from evstereo.training.distributed import DistInfo
+from evstereo.training.progress import TrainingProgress
 from evstereo.training.schedule import cosine_progress, warmup_cosine_factor
 from evstereo.training.trainer import (
     BUDGET_CALIBRATION_SHARE,
@@ -41,7 +44,7 @@ def budget_run(step_seconds, budget_s: float, until_first_fit: bool = False):
         return warmup_cosine_factor(trainer.step, WARMUP, trainer.total_steps, 0.0, trainer.schedule_anchor)
 
     clock, elapsed, first_fit, jumps = _RunClock(first_step=0), 0.0, None, []
-    with tqdm(disable=True) as bar:
+    with TrainingProgress(UNFITTED, 0, budget_s, steps_known=False, desc="", disable=True) as bar:
         while elapsed < budget_s and trainer.step < trainer.total_steps:
             trainer.step += 1
             elapsed += step_seconds(trainer.step)
@@ -95,3 +98,40 @@ def test_a_run_whose_speed_drifts_ends_its_cosine_with_its_budget(later):
     assert 0.9 * budget < spent <= budget
     assert len(jumps) > 3
     assert all(after == pytest.approx(before, abs=1e-12) for before, after in jumps)
+
+
+def test_a_budgeted_run_counts_the_budget_until_its_steps_are_known_then_the_fitted_steps(monkeypatch):
+    """The bar's total and ETA are right from the first step: the budget's seconds, then the
+    fitted schedule's steps at the run's mean speed; never the unfitted epochs' steps."""
+    now = [1000.0]
+    monkeypatch.setattr(tqdm.std, "time", lambda: now[0])  # tqdm's clock
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    shown = io.StringIO()
+    with TrainingProgress(UNFITTED, 0, 600.0, steps_known=False, desc="train demo", file=shown) as bar:
+        now[0] += 2.0
+        bar.advance(1, loss="1.000")
+        text = str(bar.bar)
+        assert bar.bar.total == 600 and bar.bar.unit == "s"
+        assert "2/600 s of the budget [00:02<09:58" in text and "step=1" in text and "loss=1.000" in text
+        assert str(UNFITTED) not in text
+        now[0] += 60.0
+        bar.advance(30, loss="0.500")
+        assert "62/600 s of the budget [01:02<08:58" in str(bar.bar)
+        bar.steps_known(1200, 30)  # 30 steps in 62 s: 1,170 steps to go take 2,418 s
+        text = str(bar.bar)
+        assert bar.bar.unit == "step" and "30/1200 [01:02<40:18" in text
+        assert "step=" not in text and "loss=0.500" in text
+        now[0] += 2.0
+        bar.advance(31, loss="0.400")
+        assert "31/1200 [01:04<40:13" in str(bar.bar)
+
+
+def test_a_run_with_known_steps_counts_steps_from_where_it_resumes(monkeypatch):
+    now = [50.0]
+    monkeypatch.setattr(tqdm.std, "time", lambda: now[0])
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    with TrainingProgress(100, 40, 600.0, steps_known=True, desc="train", file=io.StringIO()) as bar:
+        now[0] += 10.0
+        bar.advance(50, loss="1.0")
+        # 10 steps of this run in 10 s: 50 steps to go take 50 s (the 40 before the resume do not count).
+        assert bar.bar.unit == "step" and "50/100 [00:10<00:50" in str(bar.bar)

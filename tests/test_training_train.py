@@ -42,6 +42,25 @@ def test_a_run_writes_config_metrics_tensorboard_and_checkpoints(tiny_tree, tmp_
     assert (run / "checkpoints" / "best.pt").is_file()
 
 
+def test_without_tensorboard_a_run_warns_of_nothing_and_writes_its_metrics(
+    tmp_path, monkeypatch
+):
+    import warnings
+
+    from evstereo.training.run_dir import RunDirectory, tensorboard_installed
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import fails: not installed
+    assert not tensorboard_installed()
+    paths = RunDirectory(tmp_path / "run")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths.open()
+        paths.log({"kind": "train", "step": 1, "loss": 0.5})
+    paths.close()
+    assert read_metrics(paths.metrics) == [{"kind": "train", "step": 1, "loss": 0.5}]
+    assert not paths.tensorboard.exists()
+
+
 def test_a_new_run_refuses_a_directory_that_holds_one(tiny_tree, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(train_args(tiny_tree, run)) == 0

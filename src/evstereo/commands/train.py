@@ -18,6 +18,7 @@ from evstereo.commands import CommandError, add_override_option
 from evstereo.experiment.config import load_experiment
 from evstereo.limits import MAX_STEPS, check_count
 from evstereo.training.distributed import PeerFailed
+from evstereo.training.run_dir import tensorboard_installed
 from evstereo.training.trainer import TrainingDiverged, train
 
 HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP through torchrun"
@@ -69,5 +70,10 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{result.stopped_because}: {result.steps} steps, {result.epochs_completed} epochs in "
         f"{result.train_seconds:.0f} s; best validation MAE {result.best_val_mae:.3f}; run in {result.run_dir}"
+        + (
+            ""
+            if tensorboard_installed()
+            else " (metrics.jsonl only: pip install tensorboard for TensorBoard events)"
+        )
     )
     return 0

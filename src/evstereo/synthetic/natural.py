@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import struct
 from pathlib import Path
 
 import cv2
@@ -50,6 +51,9 @@ PHOTO_GROUPS = {
     "facade": ("brick.png", "page.png", "text.png", "coins.png"),
 }
 _NPZ_ARRAYS = {"jacksboro_fault_dem.npz": "elevation", "topobathy.npz": "topo"}
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: PNG chunks of colour management; dropped before decoding (see :func:`without_colour_profile`).
+COLOUR_PROFILE_CHUNKS = (b"iCCP", b"sRGB", b"gAMA", b"cHRM")
 DEAD_LEAVES_MAX_SHAPES = 8_000
 SUPERSAMPLING = 2
 
@@ -66,12 +70,41 @@ def _data_folder(package: str) -> Path | None:
     return Path(next(iter(spec.submodule_search_locations))) / "data"
 
 
+def without_colour_profile(png: bytes) -> bytes:
+    """The PNG file ``png`` without its colour-management chunks (:data:`COLOUR_PROFILE_CHUNKS`).
+
+    Three photographs scikit-image ships (astronaut, chelsea, page) carry an ICC profile whose
+    rendering intent is out of range, and libpng prints a warning on the terminal for each read
+    of it. The textures use the grey levels as stored (OpenCV applies no profile anyway), so the
+    pixels are the same without it. Bytes that are not a well-formed chunk sequence come back as
+    they are, for the decoder to judge.
+    """
+    if not png.startswith(PNG_SIGNATURE):
+        return png
+    kept = [PNG_SIGNATURE]
+    position = len(PNG_SIGNATURE)
+    while position < len(png):
+        if position + 12 > len(png):
+            return png
+        (length,) = struct.unpack(">I", png[position : position + 4])
+        end = position + 12 + length  # length, type, data, CRC
+        if end > len(png):
+            return png
+        if png[position + 4 : position + 8] not in COLOUR_PROFILE_CHUNKS:
+            kept.append(png[position:end])
+        position = end
+    return b"".join(kept)
+
+
 def _read_grey(path: Path) -> np.ndarray | None:
     if path.suffix == ".npz":
         with np.load(path) as archive:
             image = np.asarray(archive[_NPZ_ARRAYS[path.name]], np.float32)
     else:
-        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        encoded = path.read_bytes()
+        if path.suffix == ".png":
+            encoded = without_colour_profile(encoded)
+        image = cv2.imdecode(np.frombuffer(encoded, np.uint8), cv2.IMREAD_GRAYSCALE)
         if image is None:
             return None
         image = image.astype(np.float32)

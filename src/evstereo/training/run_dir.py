@@ -2,7 +2,9 @@
 
 RUN_DIR/config.yaml            the resolved experiment config
 RUN_DIR/metrics.jsonl          one JSON object per line: {"kind": "train" | "val", "step": ..., ...}
-RUN_DIR/tensorboard/           TensorBoard event files (when the tensorboard package is installed)
+RUN_DIR/tensorboard/           TensorBoard event files (when the tensorboard package is installed;
+                               without it the run is the same, less these files, and says nothing:
+                               ``evstereo train`` names the missing package in its closing line)
 RUN_DIR/checkpoints/last.pt    the newest checkpoint (every epoch, and every N steps if asked)
 RUN_DIR/checkpoints/best.pt    the checkpoint with the lowest validation MAE
 RUN_DIR/checkpoints/epoch_NNN.pt   per-epoch checkpoints, with train.keep_epoch_checkpoints
@@ -16,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -73,13 +74,9 @@ class RunDirectory:
         make_folder_inside(self.root, self.checkpoints)  # a link there would take the checkpoints elsewhere
         remove_leftover_temporaries(self.checkpoints, ["*.pt"])
         remove_leftover_temporaries(self.root, (self.config.name, self.metrics.name))
-        try:
+        if tensorboard_installed():
             from torch.utils.tensorboard import SummaryWriter
-        except ImportError:
-            warnings.warn(
-                "tensorboard is not installed: no TensorBoard events (pip install tensorboard)", stacklevel=2
-            )
-        else:
+
             self._tensorboard = SummaryWriter(str(make_folder_inside(self.root, self.tensorboard)))
 
     def log(self, record: dict) -> None:
@@ -111,6 +108,16 @@ class RunDirectory:
         if self._tensorboard is not None:
             self._tensorboard.close()
             self._tensorboard = None
+
+
+def tensorboard_installed() -> bool:
+    """Whether TensorBoard's writer can be imported (the optional ``tensorboard`` package is
+    installed): runs then also write TensorBoard events."""
+    try:
+        import torch.utils.tensorboard  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 class MetricsFileError(EvstereoError, ValueError):

@@ -24,7 +24,6 @@ from pathlib import Path
 import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
-from tqdm import tqdm
 
 from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch, make_loader
@@ -57,6 +56,7 @@ from evstereo.training.distributed import (
 )
 from evstereo.training.evaluation import evaluate_model
 from evstereo.training.memory_plan import GIB, memory_warning, plan_memory
+from evstereo.training.progress import TrainingProgress
 from evstereo.training.run_dir import RunDirectory
 from evstereo.training.schedule import Anchor, anchor_for_new_end, warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
@@ -298,6 +298,7 @@ class _Trainer:
         )
         self.warmup_steps = round(optim.warmup_epochs * self.steps_per_epoch)
         self.schedule_anchor: Anchor | None = None  # set where a time budget moved the schedule's end
+        self.schedule_fitted = False  # whether total_steps is fitted to the time budget yet
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer,
             lambda step: warmup_cosine_factor(
@@ -360,6 +361,7 @@ class _Trainer:
         fitted = state["metrics"].get("schedule")
         if fitted and self.fit_schedule_to_budget and not self.extended:
             self.total_steps = int(fitted["total_steps"])
+            self.schedule_fitted = True
             self.schedule_anchor = (
                 (int(fitted["anchor"][0]), float(fitted["anchor"][1])) if fitted["anchor"] else None
             )
@@ -444,17 +446,18 @@ class _Trainer:
         if message is not None:
             warnings.warn(message, stacklevel=2)
 
-    def _progress_bar(self) -> tqdm:
-        return tqdm(
-            total=self.total_steps,
-            initial=self.step,
-            disable=not (self.config.train.progress and self.info.is_main),
+    def _progress_bar(self) -> TrainingProgress:
+        """Steps, or the time budget's seconds until the schedule is fitted to it (:mod:`~evstereo.training.progress`)."""
+        return TrainingProgress(
+            self.total_steps,
+            self.step,
+            self.config.train.time_budget_s if self.fit_schedule_to_budget else None,
+            steps_known=self.schedule_fitted,
             desc=f"train {self.config.name}",
-            unit="step",
-            dynamic_ncols=True,
+            disable=not (self.config.train.progress and self.info.is_main),
         )
 
-    def _train_batches(self, bar: tqdm, clock: _RunClock) -> StopReason:
+    def _train_batches(self, bar: TrainingProgress, clock: _RunClock) -> StopReason:
         """The rest of this epoch's batches, up to the end of the schedule or of the time budget."""
         for batch in self._loader():
             done = self.step - clock.first_step
@@ -466,8 +469,7 @@ class _Trainer:
             self.batch_in_epoch += 1
             clock.window_samples += self.config.train.batch_size
             lr = self.optimizer.param_groups[0]["lr"]
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
+            bar.advance(self.step, loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
             self._log_step(loss, parts, lr, clock)
             self._save_if_due()
             if self._budget_spent(clock, bar):
@@ -511,7 +513,7 @@ class _Trainer:
         if every and self.step % every == 0:
             self._checkpoint(self.paths.last)
 
-    def _budget_spent(self, clock: _RunClock, bar: tqdm) -> bool:
+    def _budget_spent(self, clock: _RunClock, bar: TrainingProgress) -> bool:
         """Whether the time budget is spent (on any process); fits the schedule to it once the
         speed is measured (see :data:`BUDGET_CALIBRATION_SHARE`)."""
         budget = self.config.train.time_budget_s
@@ -522,7 +524,7 @@ class _Trainer:
             self._calibrate(clock, elapsed, budget, bar)
         return any_true(elapsed >= budget, self.info)
 
-    def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: tqdm) -> None:
+    def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: TrainingProgress) -> None:
         """Measure the speed from step ``first`` over :data:`BUDGET_CALIBRATION_STEPS` steps, or more
         when those take less than :data:`BUDGET_CALIBRATION_SHARE` of the budget, then fit the
         schedule; fit it again at the end of every further window of as many steps, from that
@@ -544,8 +546,7 @@ class _Trainer:
             step_seconds = (elapsed - clock.calibration_start) / window
             clock.calibration_start = elapsed  # the next window's speed, for the next fit
             self._fit_schedule(elapsed, step_seconds, budget_s)
-            bar.total = self.total_steps
-            bar.refresh()
+            bar.steps_known(self.total_steps, self.step)
 
     def _fit_schedule(self, elapsed: float, step_seconds: float, budget_s: float) -> None:
         """Set the schedule's length to the steps that fit the rest of the time budget at the measured
@@ -556,6 +557,7 @@ class _Trainer:
             self.step, self.warmup_steps, self.total_steps, self.schedule_anchor
         )
         self.total_steps = total
+        self.schedule_fitted = True
 
     def _train_step(self, batch: dict) -> tuple[float, dict]:
         """One optimiser step; returns the loss and, on logging steps only, the loss parts (means over ranks).
