@@ -42,9 +42,7 @@ def test_a_run_writes_config_metrics_tensorboard_and_checkpoints(tiny_tree, tmp_
     assert (run / "checkpoints" / "best.pt").is_file()
 
 
-def test_without_tensorboard_a_run_warns_of_nothing_and_writes_its_metrics(
-    tmp_path, monkeypatch
-):
+def test_without_tensorboard_a_run_warns_of_nothing_and_writes_its_metrics(tmp_path, monkeypatch):
     import warnings
 
     from evstereo.training.run_dir import RunDirectory, tensorboard_installed
