@@ -15,8 +15,10 @@ from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
 from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
+from evstereo.inference.views import POINT_COLOURS, ViewOptions
 from evstereo.limits import check_thread_count
 from evstereo.models.disparity import ESTIMATORS
+from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"
 
@@ -80,6 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="with --follow: stop once neither file has grown for S seconds (default 5)",
     )
+    add_view_arguments(parser)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
         "--onnx",
@@ -103,6 +106,64 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the network through torch.compile (needs a C++ compiler on CPU; the first frame takes minutes)",
     )
     parser.add_argument("--threads", type=int, help="CPU threads of the network (default: all cores)")
+
+
+def add_view_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--video``, ``--pointcloud`` and their settings (:mod:`evstereo.inference.views`)."""
+    views = parser.add_argument_group('video and point clouds (docs/engine.md, "Seeing the depth")')
+    views.add_argument(
+        "--video",
+        metavar="OUT.mp4",
+        help="also write a video: the left events, the disparity and (with --calibration) the depth of each "
+        "frame side by side, its timestamp written on it (outside --out; --force replaces it)",
+    )
+    views.add_argument(
+        "--video-codec",
+        choices=tuple(VIDEO_CODECS),
+        default=DEFAULT_CODEC,
+        help=f"{', '.join(f'{k}: {v}' for k, v in VIDEO_CODECS.items())} (default {DEFAULT_CODEC}; "
+        "avc1 only where OpenCV has an H.264 encoder)",
+    )
+    views.add_argument("--video-fps", type=float, help="the video's frame rate (default: --rate, real time)")
+    views.add_argument(
+        "--pointcloud",
+        action="store_true",
+        help="write OUT/pointcloud/NNNNNN.ply, 3D points in metres in the rectified left camera (needs --calibration)",
+    )
+    views.add_argument(
+        "--pointcloud-every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --pointcloud: every N-th frame only",
+    )
+    views.add_argument(
+        "--pointcloud-colour",
+        choices=POINT_COLOURS,
+        default="disparity",
+        help="colour the points by the disparity's colour picture or by the event picture",
+    )
+    views.add_argument(
+        "--depth-range",
+        type=float,
+        nargs=2,
+        metavar=("NEAR", "FAR"),
+        help="metres: the video's depth scale and the points kept (default: the depth of the largest "
+        "disparity to that of 4 px)",
+    )
+
+
+def view_options(args: argparse.Namespace) -> ViewOptions:
+    """The video and point clouds the arguments ask for."""
+    return ViewOptions(
+        video=args.video,
+        video_codec=args.video_codec,
+        video_fps=args.video_fps,
+        replace_video=args.force,
+        pointcloud_every=args.pointcloud_every if args.pointcloud else None,
+        pointcloud_colour=args.pointcloud_colour,
+        depth_range=None if args.depth_range is None else tuple(args.depth_range),
+    )
 
 
 def _whole_number(text: str) -> int:
@@ -203,7 +264,12 @@ def run(args: argparse.Namespace) -> int:
                     "--follow predicts at --rate into an empty --out: no --timestamps or --force"
                 )
             options = FollowOptions(
-                predictor_options(args), *recording, args.rate, args.max_frames, idle_s=args.follow_idle
+                predictor_options(args),
+                *recording,
+                args.rate,
+                args.max_frames,
+                idle_s=args.follow_idle,
+                views=view_options(args),
             )
             summary = follow_recording(options)
         else:
@@ -215,10 +281,13 @@ def run(args: argparse.Namespace) -> int:
                 args.max_frames,
                 args.force,
                 progress=not args.quiet,
+                views=view_options(args),
             )
             summary = predict_recording(options)
     except MissingOnnxError as exc:
         raise CommandError(str(exc)) from exc
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
+    if args.video:
+        print(f"video: {args.video}")
     return 0

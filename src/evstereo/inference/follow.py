@@ -5,7 +5,8 @@ pushed into a :class:`~evstereo.inference.stream.StereoStream`; each frame is wr
 as soon as the stream makes it, in ``predict``'s layout (``disparity/``, ``color/``, ``depth/``,
 ``timestamps.csv`` rewritten after each frame), every file atomically. Following stops when
 neither file has grown for ``idle_s`` seconds, or after ``max_frames`` frames; the frames are then
-those ``predict`` writes for the finished files.
+those ``predict`` writes for the finished files. The video and point clouds of ``views`` are
+written as in ``predict`` (:mod:`~evstereo.inference.views`); the video appears when following stops.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from evstereo.inference.predict import (
 )
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, Predictor, PredictorOptions, Rectification
 from evstereo.inference.stream import StereoStream
+from evstereo.inference.views import FrameViews, ViewOptions
 from evstereo.io_utils import check_output_path, remove_if_empty
 from evstereo.output_folder import OutputFolderError
 
@@ -44,6 +46,7 @@ class FollowOptions:
         max_frames: stop after this many frames.
         idle_s: stop once neither file has grown for this many seconds.
         poll_s: how long to wait before looking at the files again when they did not grow.
+        views: the video and point clouds to write besides the maps (none by default).
 
     Raises:
         ConfigError: a rate or an idle time that is not positive and finite, or ``max_frames < 1``.
@@ -57,6 +60,7 @@ class FollowOptions:
     max_frames: int | None = None
     idle_s: float = 5.0
     poll_s: float = 0.05
+    views: ViewOptions = ViewOptions()
 
     def __post_init__(self) -> None:
         check_rate_and_frames(self.rate_hz, self.max_frames)
@@ -85,6 +89,7 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
             f"output folder {target} is not empty: --follow writes frames into it as they come, "
             "so it must be empty or absent"
         )
+    options.views.check(options.predictor.calibration, target)
     predictor = Predictor(options.predictor)
     rectification = predictor.rectification(paths)
     size = rectification.sensor_size or (None, None)
@@ -96,6 +101,22 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
     stream = StereoStream.from_predictor(predictor, rate_hz=options.rate_hz, rectification=sensors)
     target.mkdir(parents=True, exist_ok=True)
     timestamps: list[int] = []
+    views = FrameViews(options.views, predictor.calibration, predictor.max_disparity, options.rate_hz)
+    try:
+        with views:
+            _follow(options, followers, stream, predictor, views, target, timestamps)
+    except Exception:
+        if not timestamps:
+            remove_if_empty(target)
+        raise
+    return PredictionSummary(
+        target, len(timestamps), rectification.description, predictor.calibration is not None
+    )
+
+
+def _follow(options, followers, stream, predictor, views, target, timestamps) -> None:
+    """Push the files' new events into ``stream`` and write each frame it makes, until the files stop
+    growing or ``options.max_frames`` are made (appending their times to ``timestamps``)."""
     last_growth = time.monotonic()
     while options.max_frames is None or len(timestamps) < options.max_frames:
         grew = False
@@ -106,6 +127,9 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
                 if len(timestamps) == options.max_frames:
                     break
                 write_frame(target, frame.index, frame.disparity, frame.depth, predictor.max_disparity)
+                views.add(
+                    target, frame.index, frame.timestamp_us, frame.disparity, frame.depth, frame.left_polarity
+                )
                 timestamps.append(frame.timestamp_us)
                 write_timestamps(target, timestamps)
         if grew:
@@ -115,11 +139,7 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
         else:
             time.sleep(options.poll_s)
     if not timestamps:
-        remove_if_empty(target)
         raise EventsError(
             f"{options.left}, {options.right}: no frame was made: the files never held a whole window both "
             f"cameras recorded before they stopped growing for {options.idle_s:g} s"
         )
-    return PredictionSummary(
-        target, len(timestamps), rectification.description, predictor.calibration is not None
-    )

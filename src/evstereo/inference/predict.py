@@ -15,7 +15,10 @@ rate-spaced frames start once a whole window is recorded. Output::
     OUT/disparity/NNNNNN.png    uint16 = round(disparity * 256) (DSEC convention)
     OUT/color/NNNNNN.png        colour picture of the disparity
     OUT/depth/NNNNNN.npy        float32 depth in metres, 0 where no estimate (with a calibration)
+    OUT/pointcloud/NNNNNN.ply   3D points in metres (with a calibration and ``views.pointcloud_every``)
     OUT/timestamps.csv          "# index, timestamp_us"
+
+and, with ``views.video``, a video of the frames beside the folder (:mod:`~evstereo.inference.views`).
 
 ``OUT`` must be empty or absent unless ``force``, which replaces those files only
 (:class:`~evstereo.output_folder.OutputFolder`); nothing is written unless every frame is predicted,
@@ -46,18 +49,26 @@ from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
+    Prediction,
     Predictor,
     PredictorOptions,
     rate_frame_time,
     rate_frames_until,
 )
+from evstereo.inference.views import FrameViews, ViewOptions
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.limits import MAX_RATE_HZ, LimitError
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
 
 #: What ``predict`` writes into its output folder (and ``force`` replaces).
-PREDICT_OUTPUTS = ("disparity/[0-9]*.png", "color/[0-9]*.png", "depth/[0-9]*.npy", "timestamps.csv")
+PREDICT_OUTPUTS = (
+    "disparity/[0-9]*.png",
+    "color/[0-9]*.png",
+    "depth/[0-9]*.npy",
+    "pointcloud/[0-9]*.ply",
+    "timestamps.csv",
+)
 
 
 @dataclass(frozen=True)
@@ -129,6 +140,7 @@ class PredictOptions:
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
         progress: say how many frames are coming, over which time, and show a progress bar
             (on standard error).
+        views: the video and point clouds to write besides the maps (none by default).
 
     Raises:
         ConfigError: a rate that is not positive and finite (without timestamps), or ``max_frames < 1``.
@@ -143,6 +155,7 @@ class PredictOptions:
     max_frames: int | None = None
     force: bool = False
     progress: bool = False
+    views: ViewOptions = ViewOptions()
 
     def __post_init__(self) -> None:
         if self.timestamps is not None:
@@ -168,6 +181,21 @@ def write_frame(
             np.save(tmp, depth)
 
 
+def write_frame_and_views(
+    folder: Path, index: int, prediction: Prediction, max_disparity: int, views: FrameViews
+) -> None:
+    """Frame ``index``'s files (:func:`write_frame`) and its video picture and point cloud."""
+    write_frame(folder, index, prediction.disparity, prediction.depth, max_disparity)
+    views.add(
+        folder,
+        index,
+        prediction.timestamp_us,
+        prediction.disparity,
+        prediction.depth,
+        prediction.left_polarity,
+    )
+
+
 def write_timestamps(folder: Path, timestamps: list[int]) -> None:
     """``folder/timestamps.csv``: ``# index, timestamp_us`` and a row per frame, written atomically."""
     rows = "".join(f"{index}, {timestamp}\n" for index, timestamp in enumerate(timestamps))
@@ -177,6 +205,7 @@ def write_timestamps(folder: Path, timestamps: list[int]) -> None:
 def predict_recording(options: PredictOptions) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``options.out_dir`` (see the module doc)."""
     output = OutputFolder(options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict")
+    options.views.check(options.predictor.calibration, options.out_dir)
     predictor = Predictor(options.predictor)
     source = predictor.open_recording(options.left, options.right)
     try:
@@ -194,7 +223,19 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             span_s = (times[-1] - times[0]) / 1e6
             print(f"predicting {len(times)} frames over {span_s:.3f} s of the recording", file=sys.stderr)
         bar = tqdm(total=len(times), desc="predict", unit="frame", disable=not options.progress)
-        with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer, bar:
+        views = FrameViews(
+            options.views,
+            predictor.calibration,
+            predictor.max_disparity,
+            None if options.timestamps else options.rate_hz,
+        )
+        with (
+            torch.no_grad(),
+            output as staging,
+            views,
+            ThreadPoolExecutor(1, "evstereo-writer") as writer,
+            bar,
+        ):
             writing = None
             for index, timestamp in enumerate(times):
                 frame = f"{options.predictor.checkpoint}: frame {index} ({timestamp} us)"
@@ -202,12 +243,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
                 if writing is not None:
                     writing.result()
                 writing = writer.submit(
-                    write_frame,
-                    staging,
-                    index,
-                    prediction.disparity,
-                    prediction.depth,
-                    predictor.max_disparity,
+                    write_frame_and_views, staging, index, prediction, predictor.max_disparity, views
                 )
                 bar.update()
             writing.result()

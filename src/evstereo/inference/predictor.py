@@ -194,11 +194,14 @@ class Prediction:
         timestamp_us: the frame time; its window holds events before it.
         disparity: float32 (H, W) pixels in the rectified left view, >= 0.
         depth: float32 (H, W) metres, 0 where there is no estimate; None without a calibration.
+        left_polarity: int8 (H, W), the polarity of the newest left event per pixel of the
+            frame's window (+1 ON, -1 OFF, 0 none): MES channel 0 of the network input.
     """
 
     timestamp_us: int
     disparity: np.ndarray
     depth: np.ndarray | None
+    left_polarity: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -333,7 +336,8 @@ class Predictor:
         batch = source.network_input(timestamp_us, self.representation, self.device)
         disparity = frame_disparity(self.model, batch, frame)
         depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
-        return Prediction(timestamp_us, disparity, depth)
+        polarity = np.sign(batch["left_mes"][0, 0].cpu().numpy()).astype(np.int8)
+        return Prediction(timestamp_us, disparity, depth, polarity)
 
 
 def changed_representation(

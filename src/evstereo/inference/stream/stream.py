@@ -51,12 +51,14 @@ class StreamFrame:
         timestamp_us: the frame time; its window holds events before it.
         disparity: float32 (H, W) pixels in the rectified left view, >= 0.
         depth: float32 (H, W) metres, 0 where there is no estimate; None without a calibration.
+        left_polarity: int8 (H, W) newest left event polarity per pixel (+1, -1, 0), or None.
     """
 
     index: int
     timestamp_us: int
     disparity: np.ndarray
     depth: np.ndarray | None
+    left_polarity: np.ndarray | None = None
 
 
 class StereoStream:
@@ -263,7 +265,11 @@ class StereoStream:
                 continue
             prediction = self.predictor.predict(source, timestamp, f"stream frame at {timestamp} us")
             index = self._frames_made + len(frames)
-            frames.append(StreamFrame(index, timestamp, prediction.disparity, prediction.depth))
+            frames.append(
+                StreamFrame(
+                    index, timestamp, prediction.disparity, prediction.depth, prediction.left_polarity
+                )
+            )
         self._next_number = due + 1
         self._frames_made += len(frames)
         self._drop_unneeded(rate_frame_time(first, self.rate_hz, self._next_number))
