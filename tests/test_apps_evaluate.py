@@ -41,3 +41,28 @@ def test_representation_overrides_must_keep_the_networks_channels(untrained_chec
 def test_bad_override_values_name_the_field(untrained_checkpoint, tiny_tree, bad):
     with pytest.raises(ValueError, match="representation.(num_events|window)"):
         evaluate_checkpoint(untrained_checkpoint, tiny_tree, "test", data_overrides=[bad])
+
+
+@pytest.mark.slow
+def test_evaluate_writes_a_video_of_every_frame_and_a_report_page_with_its_figures(
+    untrained_checkpoint, tiny_tree, tmp_path, capsys
+):
+    import cv2
+
+    out, video = tmp_path / "eval", tmp_path / "eval.mp4"
+    args = ["evaluate", str(untrained_checkpoint), "--data", str(tiny_tree), "--split", "test:indoor"]
+    assert main([*args, "--out", str(out), "--figures", "2", "--video", str(video)]) == 0
+    assert f"video: {video}" in capsys.readouterr().out
+    frames = evaluate_checkpoint(untrained_checkpoint, tiny_tree, "test:indoor")["frames"]
+    capture = cv2.VideoCapture(str(video))
+    count = 0
+    while capture.read()[0]:
+        count += 1
+    assert count == frames == int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    page = (out / "report.html").read_text()
+    figures = sorted((out / "figures").glob("*.png"))
+    assert len(figures) == 2 and page.count('src="data:image/png;base64,') == 2
+    assert all(f"](figures/{path.name})" in (out / "report.md").read_text() for path in figures)
+    # The video is written again only with --force.
+    assert main([*args, "--video", str(video)]) == 2
+    assert "the file exists (--force replaces it)" in capsys.readouterr().err

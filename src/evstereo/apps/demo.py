@@ -11,7 +11,8 @@
 5. adapt the model to the held-out family from its events alone (``evstereo adapt`` on the
    family's training sequences, never their ground truth, :data:`ADAPT_SHARE` of the time budget)
    and evaluate it again on the held-out test frames;
-6. write ``report.md`` (the tables, training curve, Fig. 4-style panels, timings),
+6. write ``report.md`` (the tables, training curve, Fig. 4-style panels, timings) and the same as
+   one self-contained web page, ``report.html``,
    ``metrics.json`` (one entry per method, in family, held out and held out after adaptation:
    ``held_out_adapted``) and keep the checkpoints for ``evaluate`` / ``predict``.
 
@@ -33,6 +34,7 @@ import torch
 
 import evstereo
 from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
+from evstereo.apps.html_report import write_html_report
 from evstereo.apps.report import consistency_summary, disparity_summary
 from evstereo.baselines import fill_holes, sgbm_disparity, tune_sgbm
 from evstereo.config import apply_overrides
@@ -380,10 +382,9 @@ def run_demo(
         content["held_out_adapted"] = held_adapted
     content["target"] = _target(summaries, model_method, held_summaries)
     atomic_write_text(out / "metrics.json", json_text(content, indent=2))
-    atomic_write_text(
-        out / "report.md",
-        _report(content, summaries, held_summaries, curve, panels, network_input, trained_config),
-    )
+    report = _report(content, summaries, held_summaries, curve, panels, network_input, trained_config)
+    atomic_write_text(out / "report.md", report)
+    write_html_report(out / "report.html", report, "evstereo demo")
     return content
 
 

@@ -1,6 +1,8 @@
 """``evaluate``: metrics of a checkpoint on a split, as JSON, markdown tables and Fig. 4-style panels.
 
-The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.apps.report`.
+The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.apps.report`;
+``report.html`` is ``report.md`` as one page (:mod:`evstereo.apps.html_report`), and the video of
+``video`` shows every frame's events, prediction, ground truth and error (:func:`evstereo.views.evaluation_view`).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import dataclasses
 import os
 from pathlib import Path
 
+from evstereo.apps.html_report import write_html_report
 from evstereo.apps.report import consistency_summary, disparity_summary, evaluation_markdown
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
@@ -22,10 +25,14 @@ from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.output_folder import OutputFolder
 from evstereo.training.evaluation import FramePrediction, evaluate_model
-from evstereo.viz import frame_figure
+from evstereo.video import DEFAULT_CODEC, VideoFile, check_codec, check_fps, check_video_target
+from evstereo.views import evaluation_view, frame_header
+from evstereo.viz import frame_figure, newest_polarity_image
 
 #: What ``evaluate --out`` writes into its folder (and ``force`` replaces).
-EVALUATE_OUTPUTS = ("metrics.json", "report.md", "figures/*.png")
+EVALUATE_OUTPUTS = ("metrics.json", "report.md", "report.html", "figures/*.png")
+#: The frame rate of ``evaluate --video`` unless given: DSEC's ground truth comes at 10 Hz.
+EVALUATION_VIDEO_FPS = 10.0
 
 
 def check_counts(**values: tuple[int, int]) -> None:
@@ -46,6 +53,9 @@ def evaluate_checkpoint(
     data_overrides: list[str] | tuple[str, ...] = (),
     force: bool = False,
     cache_dir: str | os.PathLike | None = None,
+    video: str | os.PathLike | None = None,
+    video_codec: str = DEFAULT_CODEC,
+    video_fps: float = EVALUATION_VIDEO_FPS,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
 
@@ -58,13 +68,22 @@ def evaluate_checkpoint(
     ``cache_dir`` replaces the representation cache of the training config.
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
-    PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts) and ``figures/*.png`` (the first
-    ``figures`` frames). Returns the JSON content. Arguments and the output folder are checked
+    PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts, the figures), the same as one web page
+    ``report.html`` and ``figures/*.png`` (the first ``figures`` frames); with ``video``, an
+    ``.mp4`` of every frame (outside ``out_dir``; replaced only with ``force``). Returns the JSON content. Arguments and the output folder are checked
     before any work starts, and ``out_dir`` must be empty or absent unless ``force`` (which replaces
     those files only; see :class:`~evstereo.output_folder.OutputFolder`). NaN or infinite predictions
     count as errors (``non_finite``).
     """
     check_counts(figures=(figures, 0))
+    if video is not None:
+        check_fps(video_fps)
+        video = check_video_target(video, force)
+        if out_dir is not None and video.resolve().parent.is_relative_to(Path(out_dir).resolve()):
+            raise InvalidArgumentError(
+                f"--video {video}: put the video outside --out {out_dir} (the output folder is replaced whole)"
+            )
+        check_codec(video_codec, video.parent)
     if cache_dir is not None and not Path(cache_dir).is_dir():
         raise DatasetError(f"--cache-dir {cache_dir}: no such folder (make it with evstereo preprocess)")
     device, amp, num_workers = run.resolve()
@@ -80,13 +99,30 @@ def evaluate_checkpoint(
     dataset = DsecStereo.from_config(data_config, split, augment=False)
     if not dataset.has_ground_truth:
         raise DatasetError(f"split {split!r} of {data_root} has no ground truth to evaluate against")
-    with output if output is not None else contextlib.nullcontext() as staging:
+    max_disparity = config.model.max_disparity
+    with (
+        output if output is not None else contextlib.nullcontext() as staging,
+        VideoFile(video, video_fps, video_codec) if video is not None else contextlib.nullcontext() as movie,
+    ):
         drawn = []
 
         def draw(frame: FramePrediction) -> None:
             if staging is not None and len(drawn) < figures:
                 name = f"{frame.sequence}_{frame.file_index:06d}.png"
-                drawn.append(frame_figure(frame, staging / "figures" / name, config.model.max_disparity))
+                drawn.append(frame_figure(frame, staging / "figures" / name, max_disparity))
+            if movie is not None:
+                header = f"{frame.sequence}   " + frame_header(frame.file_index, frame.timestamp_us)
+                polarity = newest_polarity_image(frame.left_mes)
+                movie.write(
+                    evaluation_view(
+                        polarity[1] - polarity[0],
+                        frame.disparity,
+                        frame.target,
+                        frame.valid,
+                        max_disparity,
+                        header=header,
+                    )
+                )
 
         result = evaluate_model(
             model, dataset, device, batch_size=run.batch_size, num_workers=num_workers, amp=amp, on_frame=draw
@@ -104,6 +140,19 @@ def evaluate_checkpoint(
         if staging is not None:
             atomic_write_text(staging / "metrics.json", json_text(content, indent=2))
             title = f"Evaluation of {Path(checkpoint).name} on {split} ({len(result.table.images)} frames)"
-            atomic_write_text(staging / "report.md", evaluation_markdown(result, summary, consistency, title))
+            report = evaluation_markdown(result, summary, consistency, title) + figures_markdown(
+                drawn, staging
+            )
+            atomic_write_text(staging / "report.md", report)
+            write_html_report(staging / "report.html", report, title)
     content["markdown"] = evaluation_markdown(result, summary, consistency, f"{split}")
     return content
+
+
+def figures_markdown(figures: list[Path], folder: Path) -> str:
+    """The report's section of the frames' figures (paths relative to ``folder``), or nothing."""
+    if not figures:
+        return ""
+    lines = ["## Frames (paper Fig. 4 layout)", ""]
+    lines += [f"![{path.stem}]({path.relative_to(folder).as_posix()})" for path in figures]
+    return "\n".join(lines) + "\n"

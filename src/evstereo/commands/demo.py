@@ -61,5 +61,5 @@ def run(args: argparse.Namespace) -> int:
         f"target {'met' if target['met'] else 'NOT met'}: model/SGBM {target['ratio_to_sgbm']:.2f}, "
         f"model/SGBM filled {target['ratio_to_sgbm_filled']:.2f}, model/median {target['ratio_to_median']:.2f}"
     )
-    print(f"report: {args.out}/report.md")
+    print(f"report: {args.out}/report.md, {args.out}/report.html (opens in a browser)")
     return 0

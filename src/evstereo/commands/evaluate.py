@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import argparse
 
-from evstereo.apps.evaluate import evaluate_checkpoint
+from evstereo.apps.evaluate import EVALUATION_VIDEO_FPS, evaluate_checkpoint
 from evstereo.commands import add_override_option, add_run_options, run_options
 from evstereo.models.disparity import ESTIMATORS
+from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"
 
@@ -25,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="ablation_val", help="split name (default: ablation_val)")
     parser.add_argument(
         "--out",
-        help="write metrics.json, report.md and figures/ here (an empty or new folder, unless --force)",
+        help="write metrics.json, report.md, report.html and figures/ here (an empty or new folder, unless --force)",
     )
     parser.add_argument(
         "--force",
@@ -34,6 +35,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--figures", type=int, default=0, help="write Fig. 4-style panels of the first N frames"
+    )
+    parser.add_argument(
+        "--video",
+        metavar="OUT.mp4",
+        help="also write a video of every frame: events, prediction, ground truth and error side by side "
+        "(outside --out; --force replaces it)",
+    )
+    parser.add_argument(
+        "--video-codec",
+        choices=tuple(VIDEO_CODECS),
+        default=DEFAULT_CODEC,
+        help=f"{', '.join(f'{k}: {v}' for k, v in VIDEO_CODECS.items())} (default {DEFAULT_CODEC})",
+    )
+    parser.add_argument(
+        "--video-fps", type=float, default=EVALUATION_VIDEO_FPS, help="the video's frame rate (default 10)"
     )
     add_run_options(parser)
     parser.add_argument(
@@ -62,8 +78,13 @@ def run(args: argparse.Namespace) -> int:
         args.overrides,
         force=args.force,
         cache_dir=args.cache_dir,
+        video=args.video,
+        video_codec=args.video_codec,
+        video_fps=args.video_fps,
     )
     print(content["markdown"])
     if args.out:
-        print(f"written: {args.out}/metrics.json, {args.out}/report.md")
+        print(f"written: {args.out}/metrics.json, {args.out}/report.md, {args.out}/report.html")
+    if args.video:
+        print(f"video: {args.video}")
     return 0
