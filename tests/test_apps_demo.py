@@ -95,3 +95,28 @@ def test_demo_refuses_a_data_set_of_an_older_format(tiny_tree, tmp_path, capsys)
     args = ["demo", "--preset", "tiny", "--data", str(old), "--out", str(tmp_path / "d"), "--minutes", "0.1"]
     assert main(args) == 2
     assert "format version 1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_demo_prints_no_warning_and_no_traceback_from_data_generation_to_report(tmp_path):
+    """Every stage in a real process (generation of the tiny set, training, evaluation, baselines,
+    adaptation, report): standard error holds progress bars only, and report.html is written."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    source = str(Path(__file__).resolve().parents[1] / "src")
+    out = tmp_path / "demo"
+    done = subprocess.run(
+        [sys.executable, "-m", "evstereo", "demo", "--preset", "tiny", "--minutes", "0.3", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": source, "PYTHONWARNINGS": "default"},
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    for bad in ("Warning", "warning", "Traceback", "Error"):
+        assert bad not in done.stderr, done.stderr[-3000:]
+    assert "report:" in done.stdout and (out / "report.html").is_file()
