@@ -2,7 +2,7 @@
 
 The pictures are drawn by :mod:`evstereo.viz` and the tables written by :mod:`evstereo.apps.report`;
 ``report.html`` is ``report.md`` as one page (:mod:`evstereo.apps.html_report`), and the video of
-``video`` shows every frame's events, prediction, ground truth and error (:func:`evstereo.views.evaluation_view`).
+:class:`EvaluationPictures` shows every frame's events, prediction, ground truth and error (:func:`evstereo.views.evaluation_view`).
 """
 
 from __future__ import annotations
@@ -35,6 +35,30 @@ EVALUATE_OUTPUTS = ("metrics.json", "report.md", "report.html", "figures/*.png")
 EVALUATION_VIDEO_FPS = 10.0
 
 
+@dataclasses.dataclass(frozen=True)
+class EvaluationPictures:
+    """The pictures ``evaluate`` draws: Fig. 4-style panels of the first ``figures`` frames (in
+    ``out_dir/figures``), and a ``video`` (``.mp4``, outside the output folder) of every frame."""
+
+    figures: int = 0
+    video: str | os.PathLike | None = None
+    video_codec: str = DEFAULT_CODEC
+    video_fps: float = EVALUATION_VIDEO_FPS
+
+    def check(self, out_dir: str | os.PathLike | None, replace: bool) -> None:
+        """Refuse, before any work, what cannot be drawn or written (:mod:`evstereo.video`)."""
+        check_counts(figures=(self.figures, 0))
+        if self.video is None:
+            return
+        check_fps(self.video_fps)
+        path = check_video_target(self.video, replace)
+        if out_dir is not None and path.resolve().parent.is_relative_to(Path(out_dir).resolve()):
+            raise InvalidArgumentError(
+                f"--video {path}: put the video outside --out {out_dir} (the output folder is replaced whole)"
+            )
+        check_codec(self.video_codec, path.parent)
+
+
 def check_counts(**values: tuple[int, int]) -> None:
     """Raise InvalidArgumentError naming the first ``name=(value, minimum)`` whose value is below its minimum."""
     for name, (value, minimum) in values.items():
@@ -47,15 +71,12 @@ def evaluate_checkpoint(
     data_root: str | os.PathLike,
     split: str,
     out_dir: str | os.PathLike | None = None,
-    figures: int = 0,
+    pictures: EvaluationPictures = EvaluationPictures(),
     run: RunOptions = DEFAULT_RUN,
     inference: str | None = None,
     data_overrides: list[str] | tuple[str, ...] = (),
     force: bool = False,
     cache_dir: str | os.PathLike | None = None,
-    video: str | os.PathLike | None = None,
-    video_codec: str = DEFAULT_CODEC,
-    video_fps: float = EVALUATION_VIDEO_FPS,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
 
@@ -69,21 +90,14 @@ def evaluate_checkpoint(
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
     PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts, the figures), the same as one web page
-    ``report.html`` and ``figures/*.png`` (the first ``figures`` frames); with ``video``, an
-    ``.mp4`` of every frame (outside ``out_dir``; replaced only with ``force``). Returns the JSON content. Arguments and the output folder are checked
+    ``report.html`` and ``figures/*.png`` (the first ``pictures.figures`` frames); with
+    ``pictures.video``, an ``.mp4`` of every frame (outside ``out_dir``; replaced only with ``force``). Returns the JSON content. Arguments and the output folder are checked
     before any work starts, and ``out_dir`` must be empty or absent unless ``force`` (which replaces
     those files only; see :class:`~evstereo.output_folder.OutputFolder`). NaN or infinite predictions
     count as errors (``non_finite``).
     """
-    check_counts(figures=(figures, 0))
-    if video is not None:
-        check_fps(video_fps)
-        video = check_video_target(video, force)
-        if out_dir is not None and video.resolve().parent.is_relative_to(Path(out_dir).resolve()):
-            raise InvalidArgumentError(
-                f"--video {video}: put the video outside --out {out_dir} (the output folder is replaced whole)"
-            )
-        check_codec(video_codec, video.parent)
+    pictures.check(out_dir, force)
+    figures, video = pictures.figures, pictures.video
     if cache_dir is not None and not Path(cache_dir).is_dir():
         raise DatasetError(f"--cache-dir {cache_dir}: no such folder (make it with evstereo preprocess)")
     device, amp, num_workers = run.resolve()
@@ -102,7 +116,9 @@ def evaluate_checkpoint(
     max_disparity = config.model.max_disparity
     with (
         output if output is not None else contextlib.nullcontext() as staging,
-        VideoFile(video, video_fps, video_codec) if video is not None else contextlib.nullcontext() as movie,
+        VideoFile(video.path, video.fps, video.codec)
+        if video is not None
+        else contextlib.nullcontext() as movie,
     ):
         drawn = []
 

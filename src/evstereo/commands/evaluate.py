@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from evstereo.apps.evaluate import EVALUATION_VIDEO_FPS, evaluate_checkpoint
+from evstereo.apps.evaluate import EVALUATION_VIDEO_FPS, EvaluationPictures, evaluate_checkpoint
 from evstereo.commands import add_override_option, add_run_options, run_options
 from evstereo.models.disparity import ESTIMATORS
 from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
@@ -72,15 +72,12 @@ def run(args: argparse.Namespace) -> int:
         args.data,
         args.split,
         args.out,
-        args.figures,
+        EvaluationPictures(args.figures, args.video, args.video_codec, args.video_fps),
         run_options(args),
         args.inference,
         args.overrides,
         force=args.force,
         cache_dir=args.cache_dir,
-        video=args.video,
-        video_codec=args.video_codec,
-        video_fps=args.video_fps,
     )
     print(content["markdown"])
     if args.out:
