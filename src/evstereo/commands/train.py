@@ -30,6 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<config name>)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
     parser.add_argument(
+        "--init",
+        metavar="CHECKPOINT|NAME",
+        help="a new run starts from these weights (a checkpoint or shipped model of the same shape; "
+        "weights only: a fresh optimiser and schedule)",
+    )
+    parser.add_argument(
         "--data-root",
         type=Path,
         metavar="ROOT",
@@ -48,7 +54,10 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("give a CONFIG for a new run or --resume RUN_DIR")
     if args.extend_to is not None:
         check_count(args.extend_to, "--extend-to", MAX_STEPS)
-    config = load_experiment(args.config, args.overrides) if args.config else None
+    if args.init is not None and args.resume is not None:
+        raise CommandError("--init starts a new run from weights; --resume continues one: not both")
+    overrides = [*args.overrides, *([f"train.init_from={args.init}"] if args.init else [])]
+    config = load_experiment(args.config, overrides) if args.config else None
     if args.resume is not None:
         if args.out is not None and args.out != args.resume:
             raise CommandError("--out and --resume name different run directories")

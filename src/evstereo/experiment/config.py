@@ -66,6 +66,7 @@ ADDED_SETTINGS = {
     ("train", "sync_batchnorm"): False,
     ("train", "accumulate_steps"): 1,
     ("model", "checkpoint_mga"): False,
+    ("train", "init_from"): "",
 }
 
 
@@ -137,6 +138,9 @@ class TrainConfig:
         sync_batchnorm: with several processes, batch normalisation over the whole batch of
             every process (SyncBatchNorm, as the Concentration Net code trains on 4 GPUs) instead
             of each process's share; no effect in one process.
+        init_from: a checkpoint or shipped model's name whose weights a new run starts from
+            (``train --init``; weights only: a fresh optimiser and schedule); it must be a model of
+            this config's shape. ``""``: fresh weights.
     """
 
     epochs: int = 100
@@ -153,6 +157,7 @@ class TrainConfig:
     val_batch_size: int = 1
     progress: bool = True
     sync_batchnorm: bool = True
+    init_from: str = ""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "accumulate_steps", "log_every_steps", "val_batch_size"):

@@ -30,6 +30,7 @@ from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch, make_loader
 from evstereo.errors import EvstereoError
 from evstereo.experiment.checkpoint import (
+    CheckpointError,
     check_config,
     load_checkpoint,
     load_model_weights,
@@ -44,6 +45,7 @@ from evstereo.guidance import TrainingHints, precompute_proxies
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
+from evstereo.models.pretrained import resolve_model_file
 from evstereo.training.distributed import (
     DistInfo,
     PeerFailed,
@@ -226,7 +228,7 @@ def train(
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
-        trainer = _Trainer(config, paths, info, extended=extend_to is not None)
+        trainer = _Trainer(config, paths, info, extended=extend_to is not None, initialise=not resume)
         try:
             with together(info):  # a refusal on the main process ends every process, with its message
                 if info.is_main:
@@ -243,6 +245,23 @@ def train(
         if info.enabled:
             gc.collect()
         shutdown_distributed(info)
+
+
+def initial_weights(model: torch.nn.Module, name: str) -> None:
+    """Load the weights of the checkpoint or shipped model ``name`` into ``model`` (``train --init``).
+
+    Raises:
+        CheckpointError / UnknownModelError: ``name`` is no model, or one of another shape (named).
+    """
+    path = resolve_model_file(name)
+    state = load_checkpoint(path)
+    try:
+        load_model_weights(model, state, path)
+    except CheckpointError as error:
+        raise CheckpointError(
+            f"--init {name}: a model of another shape than this config's: {error}"
+        ) from None
+    logger.info("weights from %s (%s)", name, path)
 
 
 def training_hints(
@@ -262,7 +281,14 @@ def training_hints(
 
 
 class _Trainer:
-    def __init__(self, config: ExperimentConfig, paths: RunDirectory, info: DistInfo, extended: bool = False):
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        paths: RunDirectory,
+        info: DistInfo,
+        extended: bool = False,
+        initialise: bool = True,
+    ):
         self.config, self.paths, self.info = config, paths, info
         self.extended = extended  # train.max_steps was moved later on this resume
         self.device = info.device
@@ -305,6 +331,8 @@ class _Trainer:
         # With a time budget and no max_steps the schedule's length is estimated from the measured speed.
         self.fit_schedule_to_budget = train_cfg.time_budget_s is not None and train_cfg.max_steps is None
         model = create_model(config.model).to(self.device)
+        if initialise and train_cfg.init_from:
+            initial_weights(model, train_cfg.init_from)
         if info.enabled and train_cfg.sync_batchnorm:
             model = convert_sync_batchnorm(model)
         self.model = model
