@@ -61,6 +61,22 @@ def tiny_tree(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def mvsec_tree(tiny_tree, tmp_path_factory) -> Path:
+    """The ``tiny`` data set written in MVSEC's layout (``synth --layout mvsec``)."""
+    from evstereo.synthetic.layouts import convert_tree
+
+    return convert_tree(tiny_tree, tmp_path_factory.mktemp("layouts") / "mvsec", "mvsec")
+
+
+@pytest.fixture(scope="session")
+def m3ed_tree(tiny_tree, tmp_path_factory) -> Path:
+    """The ``tiny`` data set written in M3ED's layout (``synth --layout m3ed``)."""
+    from evstereo.synthetic.layouts import convert_tree
+
+    return convert_tree(tiny_tree, tmp_path_factory.mktemp("layouts") / "m3ed", "m3ed")
+
+
+@pytest.fixture(scope="session")
 def shared_data() -> Path:
     root = shared_data_dir()
     if not root.is_dir():

@@ -8,14 +8,9 @@ import torch
 
 from evstereo.apps.evaluate import evaluate_checkpoint
 from evstereo.data import DsecStereo
-from evstereo.synthetic.layouts import convert_tree, write_names
+from evstereo.synthetic.layouts import write_names
 
 REPRESENTATION = {"num_events": 2000}
-
-
-@pytest.fixture(scope="module")
-def mvsec_tree(tiny_tree, tmp_path_factory):
-    return convert_tree(tiny_tree, tmp_path_factory.mktemp("layouts") / "mvsec", "mvsec")
 
 
 def test_mvsec_frames_equal_the_dsec_frames(tiny_tree, mvsec_tree):
@@ -45,11 +40,6 @@ def test_evaluate_prints_the_protocol_beside_ours(untrained_checkpoint, mvsec_tr
         content["disparity"]["All"]["per_image_mean"]["mae"], rel=1e-6
     )
     assert "MVSEC protocol" in content["markdown"] and "1PA [%]" in content["markdown"]
-
-
-@pytest.fixture(scope="module")
-def m3ed_tree(tiny_tree, tmp_path_factory):
-    return convert_tree(tiny_tree, tmp_path_factory.mktemp("layouts") / "m3ed", "m3ed")
 
 
 def test_m3ed_frames_equal_the_dsec_frames(tiny_tree, m3ed_tree):

@@ -44,6 +44,7 @@ from tqdm import tqdm
 from evstereo.calibration import StereoCalibration
 from evstereo.config import ConfigError, apply_overrides, from_dict, save_yaml, to_dict
 from evstereo.data import StereoEventSource
+from evstereo.data.datasets import AUTO, get_benchmark
 from evstereo.data.hints import HINT_KEYS
 from evstereo.data.representation import FrameRepresentation, network_tensors
 from evstereo.data.transforms import pad_frame
@@ -126,11 +127,13 @@ class AdaptConfig:
 
 @dataclass(frozen=True)
 class AdaptTarget:
-    """What to adapt to: a DSEC-layout ``root`` and ``split``, or a ``left`` / ``right`` pair of
-    event files with an optional DSEC ``cam_to_cam.yaml`` ``calibration``."""
+    """What to adapt to: a data set's ``root`` and ``split`` (``dataset``: its layout, ``auto``:
+    detected from the files), or a ``left`` / ``right`` pair of event files with an optional DSEC
+    ``cam_to_cam.yaml`` ``calibration``."""
 
     root: str = ""
     split: str = "train"
+    dataset: str = AUTO
     left: str = ""
     right: str = ""
     calibration: str = ""
@@ -236,7 +239,8 @@ def _check_out_folder(paths: RunDirectory, resume: bool) -> None:
 def _recordings(target: AdaptTarget, config: ExperimentConfig, rate_hz: float) -> list[UnlabelledRecording]:
     rep = config.data.representation
     if target.root:
-        data = dataclasses.replace(config.data, root=target.root, sequences=())
+        dataset = config.data.dataset if target.dataset == AUTO else target.dataset
+        data = dataclasses.replace(config.data, root=target.root, sequences=(), dataset=dataset)
         return unlabelled_split(data, target.split, rate_hz)
     if not (target.left and target.right):
         raise AdaptError("give --data ROOT or the two event files LEFT RIGHT")
@@ -447,7 +451,11 @@ def adapt(job: AdaptJob) -> AdaptResult:
     else:
         source_checkpoint, target = job.checkpoint, job.target
         settings = apply_overrides(AdaptConfig(), adapt_items)
+        if target.dataset != AUTO:
+            get_benchmark(target.dataset)
         model, config, _ = load_trained_model(job.checkpoint, device)
+        # The checkpoint's data.dataset described its training root, not the one adapted to.
+        config = dataclasses.replace(config, data=dataclasses.replace(config.data, dataset=AUTO))
         config = apply_overrides(config, data_items)
         config = dataclasses.replace(config, data=dataclasses.replace(config.data, root=target.root))
     recordings = _recordings(target, config, settings.rate_hz)

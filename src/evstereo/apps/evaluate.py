@@ -14,7 +14,7 @@ from evstereo.apps.report import consistency_summary, disparity_summary, evaluat
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
-from evstereo.data.datasets import resolve_benchmark
+from evstereo.data.datasets import AUTO, resolve_benchmark
 from evstereo.data.errors import DatasetError
 from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.config import check_input_channels
@@ -63,6 +63,8 @@ def evaluate_checkpoint(
     ``hints`` gives a hint-trained model hints (:func:`~evstereo.guidance.dataset_hint_source`:
     ``proxy``, ``gt:DENSITY[:NOISE]`` (a simulated LiDAR from the ground truth, labelled so) or
     a folder of hint files); ``none`` or None: no hints.
+    The layout of ``data_root`` is detected from its files unless ``data_overrides`` name it
+    (``dataset=mvsec``): the checkpoint's ``data.dataset`` described its training root, not this one.
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
     PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts) and ``figures/*.png`` (the first
@@ -77,7 +79,8 @@ def evaluate_checkpoint(
     device, amp, num_workers = run.resolve()
     output = None if out_dir is None else OutputFolder(out_dir, EVALUATE_OUTPUTS, force, "evstereo evaluate")
     model, config, _ = load_trained_model(checkpoint, device, inference)
-    data_config = apply_overrides(config.data, data_relative(data_overrides))
+    data_config = dataclasses.replace(config.data, dataset=AUTO)
+    data_config = apply_overrides(data_config, data_relative(data_overrides))
     data_config = dataclasses.replace(
         data_config,
         root=os.fspath(data_root),

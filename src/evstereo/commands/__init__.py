@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from evstereo.data.datasets import DATASET_CHOICES
 from evstereo.errors import EvstereoError
 from evstereo.experiment.device import INFERENCE_PRECISIONS, RunOptions
 
@@ -16,6 +17,16 @@ def add_override_option(parser: argparse.ArgumentParser, description: str) -> No
     """``--set KEY=VALUE`` (repeatable), collected into ``args.overrides``."""
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=description
+    )
+
+
+def add_dataset_option(parser: argparse.ArgumentParser) -> None:
+    """``--dataset auto|dsec|mvsec|m3ed``: the benchmark whose layout the data root has (``args.dataset``,
+    None when not given)."""
+    parser.add_argument(
+        "--dataset",
+        choices=DATASET_CHOICES,
+        help="the layout of the data root (default: auto, detected from its files; docs/datasets.md)",
     )
 
 

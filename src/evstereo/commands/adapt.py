@@ -1,4 +1,4 @@
-"""``evstereo adapt CHECKPOINT|NAME --data ROOT [--split SPLIT] --out RUN [--minutes M] [--set ...]``,
+"""``evstereo adapt CHECKPOINT|NAME --data ROOT [--dataset NAME] [--split SPLIT] --out RUN [--minutes M] [--set ...]``,
 ``evstereo adapt CHECKPOINT LEFT RIGHT [--calibration CAM_TO_CAM] --out RUN`` and
 ``evstereo adapt --resume RUN``: fine-tune a model to your own rig from its events, without ground
 truth (:mod:`evstereo.apps.adapt`, ``docs/adapt.md``).
@@ -11,7 +11,7 @@ import dataclasses
 from pathlib import Path
 
 from evstereo.apps.adapt import AdaptError, AdaptJob, AdaptTarget, adapt
-from evstereo.commands import CommandError, add_override_option
+from evstereo.commands import CommandError, add_dataset_option, add_override_option
 
 HELP = "adapt a trained model to your own recordings without ground truth (proxy labels, census loss)"
 
@@ -21,7 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "recordings", nargs="*", metavar="LEFT RIGHT", help="two event files (.h5, .raw, .npz)"
     )
-    parser.add_argument("--data", type=Path, metavar="ROOT", help="a DSEC-layout root (no disparity/ needed)")
+    parser.add_argument(
+        "--data", type=Path, metavar="ROOT", help="a DSEC, MVSEC or M3ED root (no ground truth needed)"
+    )
+    add_dataset_option(parser)
     parser.add_argument("--split", default="train", help="the split of --data to adapt to (default: train)")
     parser.add_argument("--calibration", type=Path, help="DSEC cam_to_cam.yaml of LEFT RIGHT (rectification)")
     parser.add_argument("--out", type=Path, help="the run folder to write")
@@ -38,9 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.resume is not None:
-        if args.checkpoint or args.recordings or args.data or args.calibration:
+        if args.checkpoint or args.recordings or args.data or args.calibration or args.dataset:
             raise CommandError(
-                "--resume RUN continues an adaptation as it was set up: no CHECKPOINT, files or --data"
+                "--resume RUN continues an adaptation as it was set up: no CHECKPOINT, files, --data or --dataset"
             )
         if args.out is not None and args.out != args.resume:
             raise CommandError("--out and --resume name different run folders")
@@ -56,8 +59,10 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError("give either --data ROOT or the two event files LEFT RIGHT")
         if args.recordings and len(args.recordings) != 2:
             raise CommandError(f"give two event files, LEFT and RIGHT; got {len(args.recordings)}")
+        if args.dataset is not None and args.data is None:
+            raise CommandError("--dataset names the layout of --data ROOT; give --data")
         if args.data is not None:
-            target = AdaptTarget(root=str(args.data), split=args.split)
+            target = AdaptTarget(root=str(args.data), split=args.split, dataset=args.dataset or "auto")
         else:
             calibration = str(args.calibration) if args.calibration else ""
             target = AdaptTarget(left=args.recordings[0], right=args.recordings[1], calibration=calibration)

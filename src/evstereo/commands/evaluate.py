@@ -1,4 +1,4 @@
-"""``evstereo evaluate CHECKPOINT --data ROOT --split NAME [--out DIR] [--figures N] [--set KEY=VALUE]``.
+"""``evstereo evaluate CHECKPOINT --data ROOT [--dataset NAME] --split NAME [--out DIR] [--figures N] [--set KEY=VALUE]``.
 
 ``--set`` changes the checkpoint's data config for this evaluation, for example
 ``--set data.representation.num_events=1000000`` for a sensor of another resolution than the one
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from evstereo.apps.evaluate import evaluate_checkpoint
-from evstereo.commands import add_override_option, add_run_options, run_options
+from evstereo.commands import add_dataset_option, add_override_option, add_run_options, run_options
 from evstereo.models.disparity import ESTIMATORS
 
 HELP = "evaluate a checkpoint on a split: tables like the paper's 1, 3 and 4, JSON, Fig. 4-style panels"
@@ -21,7 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "checkpoint",
         help="checkpoint written by evstereo train (best.pt, last.pt), or a shipped model's name (small-synthetic)",
     )
-    parser.add_argument("--data", required=True, help="DSEC-layout root (real DSEC or synthetic)")
+    parser.add_argument(
+        "--data", required=True, help="the data set's root: DSEC, MVSEC or M3ED as downloaded, or synthetic"
+    )
+    add_dataset_option(parser)
     parser.add_argument("--split", default="ablation_val", help="split name (default: ablation_val)")
     parser.add_argument(
         "--out",
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         args.figures,
         run_options(args),
         args.inference,
-        args.overrides,
+        [*args.overrides, *([f"dataset={args.dataset}"] if args.dataset else [])],
         force=args.force,
         cache_dir=args.cache_dir,
         hints=args.hints,

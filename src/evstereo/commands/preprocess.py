@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 
-from evstereo.commands import add_override_option
+from evstereo.commands import add_dataset_option, add_override_option
 from evstereo.data.cache import preprocess
 from evstereo.data.config import load_data_config
-from evstereo.data.splits import SPLIT_NAMES, parse_split
+from evstereo.data.datasets import resolve_benchmark
 
 HELP = "cache the event representations (MES, motion maps) of a data config's splits"
 
@@ -26,9 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--splits",
         nargs="+",
         metavar="SPLIT",
-        help=f"splits to cache, each one of {', '.join(SPLIT_NAMES)} with an optional family filter "
-        "(test:-indoor); default: the config's train_split, val_split and test_split",
+        help="splits to cache, each a split name of the root's data set (DSEC: ablation_train, test:-indoor, "
+        "...; MVSEC: split1_test, ...; M3ED: train:car, ...; docs/datasets.md); default: the config's "
+        "train_split, val_split and test_split",
     )
+    add_dataset_option(parser)
     parser.add_argument(
         "--workers", type=int, metavar="N", help="processes (default: the config's num_workers; 0: this one)"
     )
@@ -36,9 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    overrides = list(args.overrides) + ([f"dataset={args.dataset}"] if args.dataset else [])
+    config = load_data_config(args.config, overrides)
+    benchmark = resolve_benchmark(config)
     for split in args.splits or ():
-        parse_split(split)  # an unknown name is refused before the config is read
-    config = load_data_config(args.config, args.overrides)
+        benchmark.check_split(split)  # every name is checked before any sequence is opened
     report = preprocess(config, args.splits, args.workers, progress=not args.no_progress)
     print("\n".join(report.lines()))
     return 0

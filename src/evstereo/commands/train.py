@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from evstereo.commands import CommandError, add_override_option
+from evstereo.commands import CommandError, add_dataset_option, add_override_option
 from evstereo.experiment.config import load_experiment
 from evstereo.limits import MAX_STEPS, check_count
 from evstereo.training.distributed import PeerFailed
@@ -34,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ROOT",
         help="the data set's root (data.root); with --resume: continue a run whose data moved",
     )
+    add_dataset_option(parser)
     parser.add_argument(
         "--extend-to",
         type=int,
@@ -47,7 +48,10 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("give a CONFIG for a new run or --resume RUN_DIR")
     if args.extend_to is not None:
         check_count(args.extend_to, "--extend-to", MAX_STEPS)
-    config = load_experiment(args.config, args.overrides) if args.config else None
+    if args.dataset is not None and args.config is None:
+        raise CommandError("--dataset changes data.dataset of the CONFIG; a resumed run keeps its own")
+    overrides = list(args.overrides) + ([f"data.dataset={args.dataset}"] if args.dataset else [])
+    config = load_experiment(args.config, overrides) if args.config else None
     if args.resume is not None:
         if args.out is not None and args.out != args.resume:
             raise CommandError("--out and --resume name different run directories")

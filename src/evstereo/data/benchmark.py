@@ -6,6 +6,7 @@ cache, ``evaluate``, ``train``, ``adapt``, ``info``) asks the registry for the b
 and then only uses this interface, never a layout:
 
 * :attr:`~StereoBenchmark.detect`: whether a root is laid out as this benchmark (cheap: names only).
+* :attr:`~StereoBenchmark.check_split`: refuses a split name it does not know (names only, no file).
 * :attr:`~StereoBenchmark.split_sequence_names`: ``(root, split_dir, names)`` of a split.
 * :attr:`~StereoBenchmark.open_sequence`: one validated sequence, an object with the attributes of
   :class:`LabelledSequence`.
@@ -84,7 +85,8 @@ class StereoBenchmark:
         title: what reports call it.
         sensor_size: (H, W) of its event cameras.
         split_names: the split names it understands, for error messages and docs.
-        detect, split_sequence_names, open_sequence, open_recording: see the module docstring.
+        detect, check_split, split_sequence_names, open_sequence, open_recording: see the module
+            docstring.
         protocol: the name of the benchmark's own evaluation protocol printed beside ours
             (``"mvsec"``: Tulyakov et al.'s depth and disparity errors), or None.
     """
@@ -94,6 +96,7 @@ class StereoBenchmark:
     sensor_size: tuple[int, int]
     split_names: tuple[str, ...]
     detect: Callable[[Path], bool]
+    check_split: Callable[[str], object]
     split_sequence_names: Callable[[DataConfig, str], tuple[Path, str, list[str]]]
     open_sequence: Callable[[Path, str, str], LabelledSequence]
     open_recording: Callable[[Path, str, str], StereoEventSource]

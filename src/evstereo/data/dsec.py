@@ -154,6 +154,7 @@ DATASET = StereoBenchmark(
     sensor_size=layout.SENSOR_SIZE,
     split_names=SPLIT_NAMES,
     detect=detect,
+    check_split=parse_split,
     split_sequence_names=split_sequence_names,
     open_sequence=DsecSequence,
     open_recording=open_unlabelled_sequence,
