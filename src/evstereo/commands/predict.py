@@ -1,4 +1,6 @@
-"""``evstereo predict CHECKPOINT LEFT RIGHT --out DIR``: disparity and depth maps for your own recordings."""
+"""``evstereo predict CHECKPOINT LEFT RIGHT --out DIR``: disparity and depth maps for your own recordings;
+``evstereo predict CHECKPOINT DATA_FILE --out DIR`` for an MVSEC ``*_data.hdf5`` or M3ED ``*_data.h5``,
+which holds both cameras (rectified and given depth by its data set's calibration)."""
 
 from __future__ import annotations
 
@@ -26,8 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "checkpoint",
         help="checkpoint written by evstereo train (or the demo), or a shipped model's name (small-synthetic)",
     )
-    parser.add_argument("left", help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz")
-    parser.add_argument("right", help="right events, same kind as LEFT")
+    parser.add_argument(
+        "left",
+        help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz; or an MVSEC *_data.hdf5 / "
+        "M3ED *_data.h5 holding both cameras (then no RIGHT)",
+    )
+    parser.add_argument("right", nargs="?", help="right events, same kind as LEFT")
     parser.add_argument(
         "--out", required=True, help="output folder (must be empty or absent, unless --force)"
     )
@@ -49,7 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rectify-maps", nargs=2, metavar=("LEFT_MAP", "RIGHT_MAP"), help="DSEC rectify_map.h5 files"
     )
     parser.add_argument(
-        "--calibration", help="DSEC cam_to_cam.yaml: depth in metres (and rectification maps)"
+        "--calibration",
+        help="DSEC cam_to_cam.yaml: depth in metres (and rectification maps); for an MVSEC file the "
+        "scene's <scene>_calib.zip (default: the one beside it)",
     )
     add_override_option(
         parser,
@@ -218,6 +226,8 @@ def run(args: argparse.Namespace) -> int:
     recording = (args.left, args.right, args.out)
     try:
         if args.follow:
+            if args.right is None:
+                raise CommandError("--follow reads two growing .raw files: give LEFT and RIGHT")
             if timestamps is not None or args.force:
                 raise CommandError(
                     "--follow predicts at --rate into an empty --out: no --timestamps or --force"

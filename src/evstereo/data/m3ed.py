@@ -156,7 +156,7 @@ class M3edRectification:
     """
 
     def __init__(self, path: Path):
-        cams = {camera: _read_calib(path, camera) for camera in CAMERAS}
+        cams = {camera: read_calib(path, camera) for camera in CAMERAS}
         left, right = cams["left"], cams["right"]
         self.width, self.height = (int(v) for v in left["resolution"])
         if tuple(int(v) for v in right["resolution"]) != (self.width, self.height):
@@ -253,7 +253,7 @@ class M3edRectification:
         return out
 
 
-def _read_calib(path: Path, camera: str) -> dict:
+def read_calib(path: Path, camera: str) -> dict:
     group = CALIB_GROUP.format(camera=camera)
     fields = ("intrinsics", "distortion_coeffs", "resolution", "T_to_prophesee_left")
     with h5py.File(path, "r") as f:
@@ -344,6 +344,10 @@ class M3edEventReader:
             t = self._g()["t"][()]  # an index that does not fit its times: search them all
             return int(np.searchsorted(t, t_us, side="left"))
         return start + int(np.searchsorted(self._g()["t"][start:stop], t_us, side="left"))
+
+    def read_times(self, start: int, stop: int) -> np.ndarray:
+        """int64 (stop - start,) times of rows ``start:stop``, µs."""
+        return np.asarray(self._g()["t"][start:stop], np.int64)
 
     def read_rows(self, start: int, stop: int) -> Events:
         g = self._g()
@@ -527,6 +531,7 @@ DATASET = StereoBenchmark(
     sensor_size=SENSOR_SIZE,
     split_names=SPLIT_NAMES,
     detect=detect,
+    check_split=parse_split,
     split_sequence_names=split_sequence_names,
     open_sequence=M3edSequence,
     open_recording=open_recording,

@@ -328,6 +328,10 @@ class MvsecEventReader:
     def _times(self, start: int, stop: int, step: int = 1) -> np.ndarray:
         return np.round(self._events()[start:stop:step, 2] * 1e6).astype(np.int64)
 
+    def read_times(self, start: int, stop: int) -> np.ndarray:
+        """int64 (stop - start,) times of rows ``start:stop``, µs."""
+        return self._times(start, stop)
+
     def _index(self) -> np.ndarray:
         if self._coarse is None:
             coarse = self._times(0, self._length, INDEX_STRIDE)
@@ -636,6 +640,7 @@ DATASET = StereoBenchmark(
     sensor_size=SENSOR_SIZE,
     split_names=SPLIT_NAMES,
     detect=detect,
+    check_split=parse_split,
     split_sequence_names=split_sequence_names,
     open_sequence=MvsecSequence,
     open_recording=open_recording,

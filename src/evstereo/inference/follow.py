@@ -126,6 +126,4 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
             f"{options.left}, {options.right}: no frame was made: the files never held a whole window both "
             f"cameras recorded before they stopped growing for {options.idle_s:g} s"
         )
-    return PredictionSummary(
-        target, len(timestamps), rectification.description, predictor.calibration is not None
-    )
+    return PredictionSummary(target, len(timestamps), rectification.description, predictor.gives_depth)

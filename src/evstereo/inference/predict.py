@@ -221,6 +221,4 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             write_timestamps(staging, times)
     finally:
         source.close()
-    return PredictionSummary(
-        output.target, len(times), source.rectification, predictor.calibration is not None
-    )
+    return PredictionSummary(output.target, len(times), source.rectification, predictor.gives_depth)

@@ -28,8 +28,10 @@ import torch
 from evstereo.calibration import StereoCalibration
 from evstereo.config import ConfigError, from_dict, to_dict
 from evstereo.data import RepresentationConfig
+from evstereo.data.depth_gt import depth_from_disparity
 from evstereo.data.hint_files import HintFolder, HintFrame, LidarHints
 from evstereo.data.hints import HintRequest, check_hint_maps
+from evstereo.data.recording_files import benchmark_of_file, open_benchmark_recording
 from evstereo.data.source import (
     StereoEventSource,
     choose_rectification,
@@ -145,7 +147,9 @@ class PredictorOptions:
         rectify_maps: the left and right camera's ``rectify_map.h5``; default: a
             ``rectify_map.h5`` beside each DSEC ``events.h5``, else maps computed from the
             calibration, else none (the events are taken as rectified).
-        calibration: a DSEC ``cam_to_cam.yaml``: depth in metres (and the rectification).
+        calibration: a DSEC ``cam_to_cam.yaml``: depth in metres (and the rectification); for an
+            MVSEC data file, the scene's ``<scene>_calib.zip`` or its folder (default: the one
+            beside the file; :mod:`evstereo.data.recording_files`).
         sensor_size: (height, width) of the raw sensors when the files do not say it; default:
             the rectify maps' size.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
@@ -256,6 +260,11 @@ class Rectification:
         return cls.of(*rectification_from_calibration(calibration), sensor_size)
 
 
+def is_benchmark_calibration(path: str | os.PathLike) -> bool:
+    """Whether a ``--calibration`` is an MVSEC scene's (a ``.zip`` or a folder), not a DSEC YAML."""
+    return Path(path).suffix.lower() == ".zip" or Path(path).is_dir()
+
+
 class Predictor:
     """A trained model ready for frames: loaded once, then called per frame (see the module doc).
 
@@ -291,7 +300,9 @@ class Predictor:
         else:
             checkpoint_sha256 = sha256_of(resolve_model_file(options.checkpoint))
             network = OnnxDisparityModel(options.onnx_model, checkpoint_sha256=checkpoint_sha256)
-        calibration = StereoCalibration.from_dsec_yaml(options.calibration) if options.calibration else None
+        calibration = None
+        if options.calibration and not is_benchmark_calibration(options.calibration):
+            calibration = StereoCalibration.from_dsec_yaml(options.calibration)
         self._hold(options, network, representation, calibration, device, config.model.max_disparity)
         self.takes_hints = network.takes_hints if options.onnx_model is not None else config.model.uses_hints
         if options.hints is not None or options.lidar is not None:
@@ -325,6 +336,13 @@ class Predictor:
         self.device = device
         self.max_disparity = max_disparity
         self.hint_source = None
+        self.recording_focal_baseline: float | None = None
+        self.recording_size: tuple[int, int] | None = None
+
+    @property
+    def gives_depth(self) -> bool:
+        """Whether predictions come with depth: a calibration, or a benchmark file's ``f * b``."""
+        return self.calibration is not None or self.recording_focal_baseline is not None
 
     def _check_takes_hints(self) -> None:
         if not self.takes_hints:
@@ -347,13 +365,15 @@ class Predictor:
     def open_hints(self, frames: list[HintFrame]) -> None:
         """Open the hint folder or LiDAR files of the options for ``frames`` (of the sequence
         ``"recording"``), checking every file before any frame is predicted."""
-        size = self.frame_size()
         if self.options.lidar is not None:
             self.use_hints(
                 LidarHints(self.options.lidar, frames, self.options.calibration, self.max_disparity)
             )
         elif self.options.hints is not None and os.fspath(self.options.hints) != "proxy":
-            focal_baseline = None if self.calibration is None else self.calibration.focal_baseline
+            focal_baseline = (
+                self.recording_focal_baseline if self.calibration is None else self.calibration.focal_baseline
+            )
+            size = self.frame_size()  # only hint files need it: a recording without them may not say it
             folder = HintFolder(self.options.hints, frames, *size, self.max_disparity, focal_baseline)
             self.use_hints(folder)
 
@@ -361,6 +381,8 @@ class Predictor:
         """(H, W) of the rectified frames: the calibration's rectified size, else the sensor's."""
         if self.calibration is not None:
             return self.calibration.left.rect_height, self.calibration.left.rect_width
+        if self.recording_size is not None:
+            return self.recording_size
         rectification = self.rectification()
         if rectification.sensor_size is None:
             raise InvalidArgumentError("hint files need the frame size: give --calibration or --sensor-size")
@@ -380,13 +402,56 @@ class Predictor:
         return Rectification.given_or_calibrated(maps, self.calibration, self.options.sensor_size)
 
     def open_recording(
-        self, left_path: str | os.PathLike, right_path: str | os.PathLike
+        self, left_path: str | os.PathLike, right_path: str | os.PathLike | None = None
     ) -> StereoEventSource:
         """The stereo source of two event files of one kind, rectified as :meth:`rectification` says
-        (:meth:`StereoEventSource.from_files`)."""
+        (:meth:`StereoEventSource.from_files`), or of one MVSEC or M3ED data file holding both
+        cameras (``right_path`` None or the same file), rectified by its data set's calibration
+        (:func:`~evstereo.data.recording_files.open_benchmark_recording`), whose ``f * b`` then
+        gives the depth.
+
+        Raises:
+            InvalidArgumentError: no ``right_path`` for a file of one camera, or options that a
+                benchmark file does not take (rectify maps, a sensor size, LiDAR points).
+        """
+        dataset = benchmark_of_file(left_path)
+        if dataset is not None:
+            self._check_benchmark_options(left_path, right_path, dataset)
+            recording = open_benchmark_recording(left_path, self.options.calibration)
+            self.recording_focal_baseline = recording.focal_baseline
+            self.recording_size = (recording.source.height, recording.source.width)
+            return recording.source
+        if right_path is None:
+            raise InvalidArgumentError(
+                f"{left_path}: not an MVSEC or M3ED file holding both cameras; give the RIGHT camera's file too"
+            )
+        if self.options.calibration and is_benchmark_calibration(self.options.calibration):
+            raise InvalidArgumentError(
+                f"--calibration {self.options.calibration}: an MVSEC calibration rectifies an MVSEC "
+                f"*_data.hdf5, not {left_path}; give a DSEC cam_to_cam.yaml"
+            )
         return StereoEventSource.from_files(
             left_path, right_path, self.options.rectify_maps, self.calibration, self.options.sensor_size
         )
+
+    def _check_benchmark_options(
+        self, left_path: str | os.PathLike, right_path: str | os.PathLike | None, dataset: str
+    ) -> None:
+        if right_path is not None and Path(right_path).resolve() != Path(left_path).resolve():
+            raise InvalidArgumentError(
+                f"{left_path}: a {dataset.upper()} file holds both cameras; give it once, without {right_path}"
+            )
+        given = {
+            "--rectify-maps": self.options.rectify_maps,
+            "--sensor-size": self.options.sensor_size,
+            "--lidar": self.options.lidar,
+        }
+        for flag, value in given.items():
+            if value is not None:
+                raise InvalidArgumentError(
+                    f"{flag}: {left_path} is a {dataset.upper()} file, rectified by its own calibration; "
+                    f"give no {flag}"
+                )
 
     def predict(self, source: StereoEventSource, timestamp_us: int, frame: str, index: int = 0) -> Prediction:
         """The frame at ``timestamp_us`` of ``source``: its network input
@@ -402,7 +467,12 @@ class Predictor:
         if self.hint_source is not None:
             batch |= self.frame_hints(source, timestamp_us, frame, index)
         disparity = frame_disparity(self.model, batch, frame)
-        depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
+        if self.calibration is not None:
+            depth = self.calibration.depth_from_disparity(disparity)
+        elif self.recording_focal_baseline is not None:
+            depth = depth_from_disparity(disparity, self.recording_focal_baseline, 0.0)
+        else:
+            depth = None
         return Prediction(timestamp_us, disparity, depth)
 
     def frame_hints(
