@@ -197,8 +197,8 @@ class M3edRectification:
                 k["right"],
                 d["right"],
                 size,
-                rotation,
-                translation,
+                np.ascontiguousarray(rotation),
+                translation.reshape(3, 1),  # a column: OpenCV refuses a flat (3,) translation
                 flags=cv2.CALIB_ZERO_DISPARITY,
                 alpha=0,
             )
