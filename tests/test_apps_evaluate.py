@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from evstereo.apps.evaluate import evaluate_checkpoint
+from evstereo.apps.evaluate import EvaluationInputs, evaluate_checkpoint
 from evstereo.cli import main
 from evstereo.data import DsecStereo
 from evstereo.experiment.loading import load_trained_model
@@ -22,7 +22,10 @@ def test_representation_overrides_change_what_the_model_sees(untrained_checkpoin
     trained = load_trained_model(untrained_checkpoint)[1].data.representation
     as_trained = evaluate_checkpoint(untrained_checkpoint, tiny_tree, "test")
     other = evaluate_checkpoint(
-        untrained_checkpoint, tiny_tree, "test", data_overrides=["data.representation.num_events=500"]
+        untrained_checkpoint,
+        tiny_tree,
+        "test",
+        inputs=EvaluationInputs(["data.representation.num_events=500"]),
     )
     assert seen[0].representation == trained and seen[1].representation.num_events == 500
     assert seen[1].representation.num_channels == trained.num_channels
@@ -40,7 +43,7 @@ def test_representation_overrides_must_keep_the_networks_channels(untrained_chec
 @pytest.mark.parametrize("bad", ["data.representation.num_events=0", "representation.window=sliding"])
 def test_bad_override_values_name_the_field(untrained_checkpoint, tiny_tree, bad):
     with pytest.raises(ValueError, match="representation.(num_events|window)"):
-        evaluate_checkpoint(untrained_checkpoint, tiny_tree, "test", data_overrides=[bad])
+        evaluate_checkpoint(untrained_checkpoint, tiny_tree, "test", inputs=EvaluationInputs([bad]))
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from evstereo.apps.report import consistency_summary, disparity_summary, evaluat
 from evstereo.config import apply_overrides
 from evstereo.data import DsecStereo
 from evstereo.data.config import data_relative
-from evstereo.data.datasets import resolve_benchmark
+from evstereo.data.datasets import AUTO, resolve_benchmark
 from evstereo.data.errors import DatasetError
 from evstereo.errors import InvalidArgumentError
 from evstereo.experiment.config import check_input_channels
@@ -69,6 +69,20 @@ def check_counts(**values: tuple[int, int]) -> None:
             raise InvalidArgumentError(f"{name.replace('_', '-')} must be >= {minimum}, got {value}")
 
 
+@dataclasses.dataclass(frozen=True)
+class EvaluationInputs:
+    """What ``evaluate`` changes about the data: ``data_overrides`` (``key=value`` changes to the
+    checkpoint's data config), ``cache_dir`` (another representation cache) and ``hints`` (a
+    hint spec or folder for a hint-trained model)."""
+
+    data_overrides: tuple[str, ...] = ()
+    cache_dir: str | os.PathLike | None = None
+    hints: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data_overrides", tuple(self.data_overrides))
+
+
 def evaluate_checkpoint(
     checkpoint: str | os.PathLike,
     data_root: str | os.PathLike,
@@ -77,23 +91,23 @@ def evaluate_checkpoint(
     pictures: EvaluationPictures = EvaluationPictures(),
     run: RunOptions = DEFAULT_RUN,
     inference: str | None = None,
-    data_overrides: list[str] | tuple[str, ...] = (),
+    inputs: EvaluationInputs = EvaluationInputs(),
     force: bool = False,
-    cache_dir: str | os.PathLike | None = None,
-    hints: str | None = None,
 ) -> dict:
     """Evaluate ``checkpoint`` on ``split`` of ``data_root``; write results to ``out_dir`` if given.
 
     ``run``: device (``auto``: CUDA where available), precision (autocast), DataLoader workers and
     batch size (:class:`~evstereo.experiment.device.RunOptions`).
 
-    ``data_overrides`` are ``key=value`` changes to the checkpoint's data config (a ``data.``
+    ``inputs`` (:class:`EvaluationInputs`): ``data_overrides`` are ``key=value`` changes to the checkpoint's data config (a ``data.``
     prefix is accepted), such as ``representation.num_events=100000`` to evaluate on a sensor of
     another resolution; the representation must keep the network's number of channels.
     ``cache_dir`` replaces the representation cache of the training config.
     ``hints`` gives a hint-trained model hints (:func:`~evstereo.guidance.dataset_hint_source`:
     ``proxy``, ``gt:DENSITY[:NOISE]`` (a simulated LiDAR from the ground truth, labelled so) or
     a folder of hint files); ``none`` or None: no hints.
+    The layout of ``data_root`` is detected from its files unless ``data_overrides`` name it
+    (``dataset=mvsec``): the checkpoint's ``data.dataset`` described its training root, not this one.
 
     Writes ``metrics.json`` (per sequence, per city, All, night; pooled and per-image means; E_EAA
     PSNR/SSIM), ``report.md`` (Tables 1, 3 and 4 layouts, the figures), the same as one web page
@@ -105,12 +119,14 @@ def evaluate_checkpoint(
     """
     pictures.check(out_dir, force)
     figures, video = pictures.figures, pictures.video
+    data_overrides, cache_dir, hints = inputs.data_overrides, inputs.cache_dir, inputs.hints
     if cache_dir is not None and not Path(cache_dir).is_dir():
         raise DatasetError(f"--cache-dir {cache_dir}: no such folder (make it with evstereo preprocess)")
     device, amp, num_workers = run.resolve()
     output = None if out_dir is None else OutputFolder(out_dir, EVALUATE_OUTPUTS, force, "evstereo evaluate")
     model, config, _ = load_trained_model(checkpoint, device, inference)
-    data_config = apply_overrides(config.data, data_relative(data_overrides))
+    data_config = dataclasses.replace(config.data, dataset=AUTO)
+    data_config = apply_overrides(data_config, data_relative(data_overrides))
     data_config = dataclasses.replace(
         data_config,
         root=os.fspath(data_root),

@@ -68,10 +68,11 @@ from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.density import density_augmented_representation, draw_density
 from evstereo.data.errors import DatasetError
-from evstereo.data.hints import HINT_KEYS, HintRequest
+from evstereo.data.hints import HintRequest
 from evstereo.data.layout import CAMERAS
 from evstereo.data.representation import FrameRepresentation, expand_mes_codes, network_tensors
 from evstereo.data.transforms import augment, pad_frame
+from evstereo.hint_keys import HINT_KEYS
 
 logger = logging.getLogger(__name__)
 

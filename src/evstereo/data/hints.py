@@ -29,9 +29,6 @@ from evstereo.data.config import HintConfig
 from evstereo.errors import EvstereoError
 from evstereo.events import Events
 
-#: The sample keys of the hints.
-HINT_KEYS = ("hint_disparity", "hint_confidence")
-
 
 class HintError(EvstereoError, ValueError):
     """Hints that cannot be right (size, values, frames), named in one line."""

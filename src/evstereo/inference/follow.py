@@ -115,9 +115,7 @@ def follow_recording(options: FollowOptions) -> PredictionSummary:
         if not timestamps:
             remove_if_empty(target)
         raise
-    return PredictionSummary(
-        target, len(timestamps), rectification.description, predictor.calibration is not None
-    )
+    return PredictionSummary(target, len(timestamps), rectification.description, predictor.gives_depth)
 
 
 def _follow(options, followers, stream, predictor, views, target, timestamps) -> None:

@@ -31,8 +31,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from evstereo.data.hints import HINT_KEYS
 from evstereo.errors import InvalidArgumentError
+from evstereo.hint_keys import HINT_KEYS
 
 
 def batch_hints(batch: dict, uses_hints: bool) -> tuple[torch.Tensor, torch.Tensor] | None:
