@@ -150,18 +150,33 @@ def precompute_proxies(
     threads: int = 1,
     progress: bool = False,
 ) -> dict[tuple[str, int], SparseHints]:
-    """The proxy hints of every frame of ``requests``, computed on ``threads`` threads (the
-    matcher's numpy and OpenCV work releases the GIL), keyed by :func:`frame_key`."""
+    """The proxy hints of every frame of ``requests``, keyed by :func:`frame_key`: the windows are
+    read in this thread, the matcher runs on ``threads`` threads (its numpy and OpenCV work
+    releases the GIL)."""
     requests = list(requests)
+    params = params or ProxyParams()
 
-    def one(request: HintRequest) -> tuple[tuple[str, int], SparseHints]:
-        return frame_key(request), SparseHints.of(proxy_hints(request, max_disparity, params))
+    def match(request: HintRequest, counts: list[np.ndarray]) -> SparseHints:
+        labels = proxy_labels(*counts, max_disparity, params)
+        return SparseHints.of(HintMaps.from_sparse(labels.disparity, labels.confidence))
 
-    with ThreadPoolExecutor(max(1, int(threads))) as pool:
-        results = pool.map(one, requests)
-        stored = dict(
-            tqdm(results, total=len(requests), desc="proxy hints", unit="frame", disable=not progress)
-        )
+    stored = {}
+    with (
+        ThreadPoolExecutor(max(1, int(threads))) as pool,
+        tqdm(total=len(requests), desc="proxy hints", unit="frame", disable=not progress) as bar,
+    ):
+        pending = []
+        for request in requests:
+            left, right = request.windows()
+            counts = [event_count_images(e, request.height, request.width) for e in (left, right)]
+            pending.append((frame_key(request), pool.submit(match, request, counts)))
+            if len(pending) > 4 * max(1, int(threads)):
+                key, future = pending.pop(0)
+                stored[key] = future.result()
+                bar.update(1)
+        for key, future in pending:
+            stored[key] = future.result()
+            bar.update(1)
     if stored:
         density = float(np.mean([s.index.size / (s.height * s.width) for s in stored.values()]))
         logger.info("proxy hints of %d frames: %.1f %% of the pixels", len(stored), 100 * density)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +62,7 @@ from evstereo.losses import LossConfig
 from evstereo.losses.proxy import proxy_loss
 from evstereo.proxy import ProxyLabels, ProxyParams, proxy_labels
 from evstereo.training.run_dir import RunDirectory
-from evstereo.training.threads import apply_thread_policy
+from evstereo.training.threads import TRIAL_MIN_STEPS, apply_thread_policy, available_cores, plan_thread_trial
 
 #: ``--minutes`` above this is refused (a week).
 MAX_MINUTES = 7 * 24 * 60.0
@@ -255,24 +256,38 @@ def _recordings(target: AdaptTarget, config: ExperimentConfig, rate_hz: float) -
 def _frames(
     recordings: list[UnlabelledRecording], config: ExperimentConfig, settings: AdaptConfig, progress: bool
 ) -> list[_Frame]:
+    """Every frame's representation and proxy labels: the windows are read in this thread, the
+    matcher runs on every core (its numpy and OpenCV work releases the GIL), a bounded number of
+    frames ahead."""
     rep = config.data.representation
     max_disparity = int(config.model.max_disparity)
     total = sum(len(r.timestamps) for r in recordings)
-    frames = []
-    with tqdm(
-        total=total, desc="proxy labels", unit="frame", disable=not progress, dynamic_ncols=True
-    ) as bar:
+    ahead = 4 * available_cores()
+    frames, pending = [], []
+    with (
+        tqdm(total=total, desc="proxy labels", unit="frame", disable=not progress, dynamic_ncols=True) as bar,
+        ThreadPoolExecutor(available_cores()) as pool,
+    ):
         for recording in recordings:
             source = recording.source
             for timestamp in recording.timestamps:
                 left, right = source.windows(timestamp, rep)
-                representation = source.representation(timestamp, rep)
-                counts = (event_count_images(e, source.height, source.width) for e in (left, right))
-                labels = proxy_labels(*counts, max_disparity, settings.proxy)
-                frames.append(_Frame(recording.name, timestamp, representation, labels))
-                bar.update(1)
+                counts = [event_count_images(e, source.height, source.width) for e in (left, right)]
+                labels = pool.submit(proxy_labels, *counts, max_disparity, settings.proxy)
+                pending.append((recording.name, timestamp, source.representation(timestamp, rep), labels))
+                while len(pending) > ahead:
+                    frames.append(_finished_frame(pending.pop(0)))
+                    bar.update(1)
             source.close()
+        for item in pending:
+            frames.append(_finished_frame(item))
+            bar.update(1)
     return frames
+
+
+def _finished_frame(item: tuple) -> _Frame:
+    name, timestamp, representation, labels = item
+    return _Frame(name, timestamp, representation, labels.result())
 
 
 def _check_density(frames: list[_Frame], settings: AdaptConfig, target: AdaptTarget) -> float:
@@ -564,6 +579,10 @@ class _Session:
         rounds = settings.self_training_rounds
         train_end = started + budget_s - eval_seconds
         round_starts = [started + (train_end - started) * (k + 1) / (rounds + 1) for k in range(rounds)]
+        # A budget of a minute or more makes at least the trial's steps: time them at the count the
+        # machine's load suggests and at every core, and keep the faster (as train does).
+        trial = plan_thread_trial(self.device, 0, 1, TRIAL_MIN_STEPS if budget_s >= 60 else 0)
+        first_step = step
         with tqdm(
             desc="adapt", unit="step", disable=not self.job.progress, dynamic_ncols=True, initial=step
         ) as bar:
@@ -573,7 +592,11 @@ class _Session:
                 if round_starts and time.perf_counter() >= round_starts[0]:
                     round_starts.pop(0)
                     self._relabel(step)
+                if trial is not None:
+                    trial.before_step(step - first_step)
                 value, parts = self._step(optimizer, rng, loss_config, step)
+                if trial is not None and trial.after_step(step - first_step) is not None:
+                    paths.log({"kind": "threads", "step": step + 1, "threads": trial.choice})
                 step += 1
                 bar.update(1)
                 bar.set_postfix(loss=f"{value:.3f}")
@@ -586,12 +609,16 @@ class _Session:
         after = agreement(self.model, self.frames, self.config, self.device, settings.agreement_frames)
         seconds = time.perf_counter() - started
         metrics = {
+            "threads": torch.get_num_threads(),
+            "steps_this_session": step - first_step,
             "proxy_density": self.density,
             "agreement_before": before,
             "agreement_after": after,
             "seconds": seconds,
         }
         self._save(optimizer, step, metrics)
-        paths.log({"kind": "after", "step": step, **after, "seconds": seconds})
+        paths.log(
+            {"kind": "after", "step": step, **after, "seconds": seconds, "threads": torch.get_num_threads()}
+        )
         paths.close()
         return AdaptResult(paths.root, step, len(self.frames), self.density, before, after, seconds)
