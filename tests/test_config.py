@@ -70,3 +70,31 @@ def test_missing_and_invalid_files(tmp_path):
     (tmp_path / "bad.yaml").write_text("name: [unclosed")
     with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
         load_yaml(Outer, tmp_path / "bad.yaml")
+
+
+def _alias_bomb(levels: int, fan_out: int = 9) -> str:
+    """A YAML value whose ``levels`` nested aliases repeat ``fan_out`` items ``fan_out ** levels`` times."""
+    lines = [f"- &a0 [{', '.join(['lol'] * fan_out)}]"]
+    for level in range(1, levels + 1):
+        lines.append(f"- &a{level} [{', '.join([f'*a{level - 1}'] * fan_out)}]")
+    return "[" + ", ".join(line[2:] for line in lines) + "]"
+
+
+def test_an_alias_bomb_is_refused_in_a_file_and_in_an_override_in_a_short_line(tmp_path):
+    # Five levels: 9**5 = 59,049 values from 300 bytes; the issue's eight made a 351 MB error line.
+    bomb = _alias_bomb(5)
+    path = tmp_path / "bomb.yaml"
+    path.write_text(f"name: {bomb}\n")
+    with pytest.raises(ConfigError, match="aliases are not accepted at line 1") as raised:
+        load_yaml(Outer, path)
+    assert str(raised.value).startswith(f"{path}: not valid YAML (found the alias *a0")
+    with pytest.raises(ConfigError, match="aliases are not accepted") as raised:
+        apply_overrides(Outer(), [f"name={bomb}"])
+    assert len(str(raised.value)) < 400 and "\n" not in str(raised.value)
+
+
+def test_an_error_quotes_at_most_a_bounded_part_of_a_long_value():
+    long_list = list(range(100_000))
+    with pytest.raises(ConfigError, match=r"expected a string, got \[0, 1, 2") as raised:
+        from_dict(Outer, {"name": long_list})
+    assert len(str(raised.value)) < 300 and "characters)" in str(raised.value)

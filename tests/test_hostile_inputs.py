@@ -122,6 +122,7 @@ def _write_bad_files(bad: Path, tree: Path, checkpoint: Path) -> None:
     (old_run / "checkpoints").mkdir(parents=True)
     (old_run / "checkpoints" / "last.pt").write_bytes(checkpoint.read_bytes())
     _write_second_round_files(bad, tree, checkpoint, source)
+    _write_third_round_files(bad, tree, checkpoint, source)
 
 
 def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: Path) -> None:
@@ -225,6 +226,19 @@ def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: P
     late = np.full(len(events), 2**64 - 1, np.uint64)
     np.savez(bad / "t_max.npz", x=events.x, y=events.y, t=late, p=events.p, height=48, width=64)
     _write_linked_folders(bad, tree, users_pngs)
+
+
+def _alias_bomb(levels: int, fan_out: int = 9) -> str:
+    """A YAML flow list whose ``levels`` nested aliases repeat ``fan_out`` items ``fan_out ** levels`` times."""
+    nodes = [f"&a0 [{', '.join(['lol'] * fan_out)}]"]
+    nodes += [f"&a{level} [{', '.join([f'*a{level - 1}'] * fan_out)}]" for level in range(1, levels + 1)]
+    return "[" + ", ".join(nodes) + "]"
+
+
+def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Path) -> None:
+    """The bad inputs of the third hostile-input round (issue 33): YAML aliases, declared sizes
+    beyond the bounds, non-regular files as every path argument, calibrations of another size."""
+    (bad / "alias_bomb.yaml").write_text(f"name: {_alias_bomb(5)}\n")
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -536,6 +550,10 @@ CASES = [
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),
     case("demo-nan-minutes", lambda i, o: ["demo", "--minutes", "nan", "--out", str(o / "demo")], "got nan"),
     case("demo-unknown-device", lambda i, o: ["demo", "--device", "banana", "--out", str(o / "demo")], "unknown device 'banana'"),
+    # -- third round (issue 33): YAML aliases
+    case("train-alias-bomb-config", lambda i, o: ["train", i.alias_bomb__yaml, "--out", str(o / "run")], lambda i, o: f"{i.alias_bomb__yaml}: not valid YAML (found the alias *a0; aliases are not accepted at line 1"),
+    case("train-alias-bomb-in-set", lambda i, o: train(i, o, "--set", f"name={_alias_bomb(5)}"), "aliases are not accepted"),
+    case("predict-alias-in-set", lambda i, o: predict(i, o, "--set", "data.representation.num_events=[&n 1, *n]"), "found the alias *n; aliases are not accepted"),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),
 ]  # fmt: skip
 

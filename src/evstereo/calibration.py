@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from evstereo.config import parse_yaml
 from evstereo.errors import EvstereoError, InvalidArgumentError
 from evstereo.limits import MAX_IMAGE_SIDE
 
@@ -105,7 +106,7 @@ class StereoCalibration:
         if not path.is_file():
             raise CalibrationError(f"calibration file not found: {path}")
         try:
-            data = yaml.safe_load(path.read_text())
+            data = parse_yaml(path.read_text())
         except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:
             raise CalibrationError(f"{path}: not valid YAML ({type(exc).__name__})") from None
         if not isinstance(data, dict):

@@ -42,6 +42,52 @@ class ConfigError(EvstereoError, ValueError):
     """A configuration value or key that does not fit the typed configuration."""
 
 
+#: The most characters of a value an error message quotes (the rest is elided).
+MAX_QUOTED_CHARS = 120
+
+
+class _PlainDataLoader(yaml.SafeLoader):
+    """PyYAML's safe loader without aliases: ``*name`` is refused where it appears.
+
+    An alias repeats a node without repeating its text, so eight nested levels of them turn 1 KB
+    into a document of hundreds of millions of values (an "alias bomb"). No config needs them.
+    """
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"found the alias *{event.anchor}; aliases are not accepted", event.start_mark
+            )
+        return super().compose_node(parent, index)
+
+
+def parse_yaml(text: str):
+    """The plain data of a YAML document: what ``yaml.safe_load`` gives, aliases refused.
+
+    Raises:
+        yaml.YAMLError: not YAML, or an alias (``*name``); :func:`yaml_problem` says it in one line.
+        RecursionError: nested too deeply.
+    """
+    return yaml.load(text, Loader=_PlainDataLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """What is wrong with a YAML document, in one line (``"found the alias *a ... at line 3, column 5"``)."""
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or type(exc).__name__
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
+def quoted(value: Any) -> str:
+    """``repr(value)``, cut to :data:`MAX_QUOTED_CHARS` characters for an error message."""
+    text = repr(value)
+    if len(text) <= MAX_QUOTED_CHARS:
+        return text
+    return f"{text[:MAX_QUOTED_CHARS]}... ({len(text):,} characters)"
+
+
 def to_dict(config: Any) -> dict:
     """A dataclass (nested) as a plain dict of YAML-friendly values (tuples become lists)."""
     if not dataclasses.is_dataclass(config):
@@ -97,18 +143,18 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
                 return _convert(option, value, where)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{where}: cannot be {value!r}")
+        raise ConfigError(errors[0] if errors else f"{where}: cannot be {quoted(value)}")
     if dataclasses.is_dataclass(hint):
         if dataclasses.is_dataclass(value):
             return value
         return from_dict(hint, value, where)
     if origin is typing.Literal:
         if value not in args:
-            raise ConfigError(f"{where}: must be one of {list(args)}, got {value!r}")
+            raise ConfigError(f"{where}: must be one of {list(args)}, got {quoted(value)}")
         return value
     if origin in (tuple, list):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
+            raise ConfigError(f"{where}: expected a list, got {quoted(value)}")
         if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
             items = [_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
         elif origin is tuple and args:
@@ -121,17 +167,17 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+            raise ConfigError(f"{where}: expected a mapping, got {quoted(value)}")
         return dict(value)
     if hint is bool:
         if isinstance(value, bool):
             return value
-        raise ConfigError(f"{where}: expected true/false, got {value!r}")
+        raise ConfigError(f"{where}: expected true/false, got {quoted(value)}")
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 return int(value)
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+            raise ConfigError(f"{where}: expected an integer, got {quoted(value)}")
         return value
     if hint is float:
         if isinstance(value, str):
@@ -143,16 +189,16 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
             if math.isfinite(number):
                 return number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
+            raise ConfigError(f"{where}: expected a number, got {quoted(value)}")
         if not math.isfinite(value):
-            raise ConfigError(f"{where}: must be a finite number, got {value!r}")
+            raise ConfigError(f"{where}: must be a finite number, got {quoted(value)}")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
+            raise ConfigError(f"{where}: expected a string, got {quoted(value)}")
         return value
     if isinstance(hint, type) and not isinstance(value, hint):
-        raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}")
+        raise ConfigError(f"{where}: expected {hint.__name__}, got {quoted(value)}")
     return value
 
 
@@ -164,24 +210,29 @@ def apply_overrides(config: T, overrides: list[str] | tuple[str, ...]) -> T:
     data = to_dict(config)
     for item in overrides:
         if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like key=value")
+            raise ConfigError(f"override {quoted(item)} must look like key=value")
         key, raw = item.split("=", 1)
         key = key.strip()
         node = data
         parts = key.split(".")
         for i, part in enumerate(parts[:-1]):
             if not isinstance(node.get(part), dict):
-                raise ConfigError(f"unknown config key {'.'.join(parts[: i + 1])!r} in override {item!r}")
+                raise ConfigError(
+                    f"unknown config key {'.'.join(parts[: i + 1])!r} in override {quoted(item)}"
+                )
             node = node[part]
         if parts[-1] not in node:
             raise ConfigError(
-                f"unknown config key {key!r} in override {item!r}; known keys here: {', '.join(sorted(node))}"
+                f"unknown config key {key!r} in override {quoted(item)}; known keys here: {', '.join(sorted(node))}"
             )
         try:
-            node[parts[-1]] = yaml.safe_load(raw) if raw.strip() else ""
-        except (yaml.YAMLError, RecursionError) as exc:
-            reason = getattr(exc, "problem", None) or type(exc).__name__
-            raise ConfigError(f"override {item!r}: its value is not plain YAML data ({reason})") from None
+            node[parts[-1]] = parse_yaml(raw) if raw.strip() else ""
+        except yaml.YAMLError as exc:
+            raise ConfigError(
+                f"override {quoted(item)}: its value is not plain YAML data ({yaml_problem(exc)})"
+            ) from None
+        except RecursionError:
+            raise ConfigError(f"override {quoted(item)}: its value is nested too deeply") from None
     return from_dict(type(config), data)
 
 
@@ -195,9 +246,9 @@ def read_yaml(path: str | os.PathLike) -> dict:
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        document = yaml.safe_load(path.read_text()) or {}
+        document = parse_yaml(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+        raise ConfigError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a YAML config: not UTF-8 text (a binary file?)") from None
     except RecursionError:

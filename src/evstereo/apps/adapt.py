@@ -38,7 +38,7 @@ import yaml
 from tqdm import tqdm
 
 from evstereo.calibration import StereoCalibration
-from evstereo.config import ConfigError, apply_overrides, from_dict, save_yaml, to_dict
+from evstereo.config import ConfigError, apply_overrides, from_dict, parse_yaml, save_yaml, to_dict
 from evstereo.data import StereoEventSource
 from evstereo.data.representation import FrameRepresentation, network_tensors
 from evstereo.data.transforms import pad_frame
@@ -378,7 +378,7 @@ def _freeze_batchnorm(model: torch.nn.Module) -> None:
 
 
 def _read_adapt_file(path: Path) -> tuple[str, AdaptTarget, AdaptConfig]:
-    document = yaml.safe_load(path.read_text()) or {}
+    document = parse_yaml(path.read_text()) or {}
     try:
         return (
             str(document["source_checkpoint"]),

@@ -9,7 +9,7 @@ import torch
 import yaml
 
 from evstereo.commands import CommandError, add_override_option
-from evstereo.config import ConfigError
+from evstereo.config import ConfigError, parse_yaml, quoted, yaml_problem
 from evstereo.inference.allocator import keep_freed_memory
 from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
@@ -164,10 +164,11 @@ def representation_changes(args: argparse.Namespace) -> dict:
                 f"keys {REPRESENTATION_KEYS}* (e.g. {REPRESENTATION_KEYS}num_events=100000)"
             )
         try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
+            value = parse_yaml(raw) if raw.strip() else ""
         except yaml.YAMLError as exc:
-            problem = " ".join(str(exc).split())  # one line
-            raise ConfigError(f"--set {item!r}: the value is not YAML ({problem})") from exc
+            raise ConfigError(f"--set {quoted(item)}: the value is not YAML ({yaml_problem(exc)})") from None
+        except RecursionError:
+            raise ConfigError(f"--set {quoted(item)}: the value is nested too deeply") from None
         change(key[len(REPRESENTATION_KEYS) :], value, f"--set {item}")
     return changes
 

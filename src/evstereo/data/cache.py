@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from evstereo.config import parse_yaml
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import CacheError
@@ -96,7 +97,7 @@ class RepresentationCache:
         if not path.is_file():
             return False
         try:
-            found = yaml.safe_load(path.read_text())
+            found = parse_yaml(path.read_text())
         except (OSError, yaml.YAMLError) as exc:
             raise CacheError(f"{path}: unreadable cache manifest ({exc})") from exc
         if found != self.manifest():
