@@ -239,6 +239,8 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     """The bad inputs of the third hostile-input round (issue 33): YAML aliases, declared sizes
     beyond the bounds, non-regular files as every path argument, calibrations of another size."""
     (bad / "alias_bomb.yaml").write_text(f"name: {_alias_bomb(5)}\n")
+    (bad / "shared_inductor_cache").mkdir()
+    (bad / "shared_inductor_cache").chmod(0o777)
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -554,6 +556,8 @@ CASES = [
     case("train-alias-bomb-config", lambda i, o: ["train", i.alias_bomb__yaml, "--out", str(o / "run")], lambda i, o: f"{i.alias_bomb__yaml}: not valid YAML (found the alias *a0; aliases are not accepted at line 1"),
     case("train-alias-bomb-in-set", lambda i, o: train(i, o, "--set", f"name={_alias_bomb(5)}"), "aliases are not accepted"),
     case("predict-alias-in-set", lambda i, o: predict(i, o, "--set", "data.representation.num_events=[&n 1, *n]"), "found the alias *n; aliases are not accepted"),
+    # compiler caches another user could write
+    case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),
 ]  # fmt: skip
 
@@ -570,7 +574,7 @@ def test_bad_input_fails_with_one_clear_line_and_changes_nothing(
     bad: Case, inputs: Inputs, tmp_path, capsys, monkeypatch
 ):
     for name, value in bad.env.items():
-        monkeypatch.setenv(name, value)
+        monkeypatch.setenv(name, value.format(bad=inputs.bad))
     watched = (tmp_path, inputs.bad, inputs.tree)
     before = [folder_state(folder) for folder in watched]
     code = run_main(bad.argv(inputs, tmp_path))

@@ -75,19 +75,19 @@ def fallback_cache_dirs() -> list[Path]:
     return [user_cache / "evstereo" / "numba"]
 
 
-def private_temporary_cache() -> Path:
-    """A folder in the temporary directory that only this user can use: ``evstereo-numba-cache-<uid>``
+def private_temporary_cache(library: str = "numba") -> Path:
+    """A folder in the temporary directory that only this user can use: ``evstereo-<library>-cache-<uid>``
     when this user owns it privately (made here with mode 0700 if absent), else a new ``mkdtemp``."""
-    named = Path(tempfile.gettempdir()) / f"evstereo-numba-cache-{_uid()}"
+    named = Path(tempfile.gettempdir()) / f"evstereo-{library}-cache-{_uid()}"
     try:
         os.mkdir(named, 0o700)
     except FileExistsError:
         pass
     except OSError:
-        return Path(tempfile.mkdtemp(prefix="evstereo-numba-"))
+        return Path(tempfile.mkdtemp(prefix=f"evstereo-{library}-"))
     if unsafe_reason(named) is None and _writable(named):
         return named
-    return Path(tempfile.mkdtemp(prefix="evstereo-numba-"))
+    return Path(tempfile.mkdtemp(prefix=f"evstereo-{library}-"))
 
 
 def ensure_numba_cache_dir() -> Path | None:

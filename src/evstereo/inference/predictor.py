@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from evstereo.calibration import StereoCalibration
+from evstereo.compiler_cache import use_private_compiler_caches
 from evstereo.config import ConfigError, from_dict, to_dict
 from evstereo.data import RepresentationConfig
 from evstereo.data.source import (
@@ -64,6 +65,8 @@ class InferenceModel(torch.nn.Module):
     ):
         super().__init__()
         check_precision(precision)
+        if compiled:
+            use_private_compiler_caches()  # never a cache folder another user could have planted
         self.network = torch.compile(model, dynamic=False) if compiled else model
         self.device = device
         self.precision = precision
@@ -264,6 +267,8 @@ class Predictor:
 
     def __init__(self, options: PredictorOptions):
         device = resolve_device(options.device)
+        if options.compiled:
+            use_private_compiler_caches()  # refused before the model is loaded
         model, config, _ = load_trained_model(options.checkpoint, device, options.inference)
         representation = changed_representation(config.data.representation, options.representation)
         check_input_channels(config.model, representation)
