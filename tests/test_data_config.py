@@ -37,7 +37,7 @@ def test_yaml_round_trip_and_overrides(tmp_path):
         ({"representation": {"tau_us": 0}}, "tau_us must be > 0"),
         ({"crop": [0, 10]}, "crop must be two positive integers"),
         ({"vflip_probability": 2}, "vflip_probability must be in"),
-        ({"pad_multiple": 0}, "pad_multiple must be >= 1"),
+        ({"pad_multiple": 0}, "data.pad_multiple must be a whole number from 1 to 1,024, got 0"),
         ({"ablation_val_fraction": 1.0}, "ablation_val_fraction"),
     ],
 )

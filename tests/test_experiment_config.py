@@ -12,16 +12,18 @@ import yaml
 
 from conftest import REPO_ROOT
 from evstereo.config import ConfigError, to_dict
-from evstereo.experiment.checkpoint import save_checkpoint
+from evstereo.experiment.checkpoint import CheckpointError, save_checkpoint
 from evstereo.experiment.config import (
+    MODEL_WIDTHS,
     ExperimentConfig,
     experiment_from_dict,
     load_experiment,
     resolve,
     saved_experiment,
 )
-from evstereo.experiment.loading import load_trained_model
-from evstereo.models import EVMGDispNet, create_model
+from evstereo.experiment.loading import check_model_memory, load_trained_model
+from evstereo.limits import LimitError
+from evstereo.models import EVMGDispNet, ModelConfig, create_model
 from evstereo.models.mga import MultiScaleDeformableAttention
 from evstereo.models.ops import ModulatedDeformConv2d
 from evstereo.training.trainer import parameter_groups
@@ -132,3 +134,51 @@ def test_the_dsec_config_is_the_paper_recipe_that_fits_four_24_gb_cards():
     assert (config.train.batch_size, config.data.crop, config.model.max_disparity) == (16, (432, 576), 192)
     small = resolve(load_experiment(REPO_ROOT / "configs" / "demo.yaml")).model
     assert (small.mga_layers, small.mga_ffn_channels) == (1, 64)
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"seed": -1}, "seed must be a whole number from 0 to 4,294,967,295, got -1"),
+        ({"seed": 1e23}, "seed must be a whole number from 0 to 4,294,967,295, got 99999999999999991611392"),
+        ({"model": {"fpn_channels": 1_000_000}}, "model.fpn_channels must be a whole number from 1 to 4,096"),
+        ({"model": {"mga_layers": 10_000}}, "model.mga_layers must be a whole number from 0 to 64"),
+        (
+            {"model": {"feature_blocks": [3, 4, 600]}},
+            "model.feature_blocks[2] must be a whole number from 1 to 64",
+        ),
+        (
+            {"model": {"max_disparity": 12 * 10**6}},
+            "model.max_disparity must be a whole number from 1 to 8,192",
+        ),
+        ({"data": {"pad_multiple": 10_000_000}}, "data.pad_multiple must be a whole number from 1 to 1,024"),
+        ({"data": {"num_workers": 100_000}}, "data.num_workers must be a whole number from 0 to 64"),
+    ],
+)
+def test_sizes_counts_and_seeds_are_bounded_where_the_config_is_read(data, message):
+    with pytest.raises(LimitError) as raised:
+        experiment_from_dict(data)
+    assert message in str(raised.value)
+
+
+def test_a_received_checkpoint_whose_config_asks_for_a_huge_model_is_refused_before_building_it(tmp_path):
+    config = to_dict(resolve(ExperimentConfig(model=ModelConfig(preset="small"))))
+    path = save_checkpoint(
+        tmp_path / "received.pt", config=config, model=create_model(ModelConfig(preset="small"))
+    )
+    state = torch.load(path, weights_only=True)
+    state["config"]["model"]["fpn_channels"] = 1_000_000
+    torch.save(state, path)
+    with pytest.raises(CheckpointError, match=f"{path}: its config is refused: model.fpn_channels must be"):
+        load_trained_model(path)
+
+
+def test_a_model_within_the_bounds_but_beyond_the_memory_is_refused_before_allocating():
+    wide = ModelConfig(preset="small", **dict.fromkeys(MODEL_WIDTHS, 4096))
+    with pytest.raises(
+        LimitError, match=r"training of a model of [\d,]+ parameters needs at least [\d,.]+ GiB"
+    ):
+        check_model_memory(wide, "the config's model", "training")
+    assert check_model_memory(ModelConfig(preset="small"), "small") == sum(
+        p.numel() for p in create_model(ModelConfig(preset="small")).parameters()
+    )

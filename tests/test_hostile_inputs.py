@@ -239,6 +239,9 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     """The bad inputs of the third hostile-input round (issue 33): YAML aliases, declared sizes
     beyond the bounds, non-regular files as every path argument, calibrations of another size."""
     (bad / "alias_bomb.yaml").write_text(f"name: {_alias_bomb(5)}\n")
+    state = torch.load(checkpoint, weights_only=True)
+    state["config"]["model"]["fpn_channels"] = 1_000_000
+    torch.save(state, bad / "huge_width.pt")
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -556,6 +559,18 @@ CASES = [
     case("train-alias-bomb-config", lambda i, o: ["train", i.alias_bomb__yaml, "--out", str(o / "run")], lambda i, o: f"{i.alias_bomb__yaml}: not valid YAML (found the alias *a0; aliases are not accepted at line 1"),
     case("train-alias-bomb-in-set", lambda i, o: train(i, o, "--set", f"name={_alias_bomb(5)}"), "aliases are not accepted"),
     case("predict-alias-in-set", lambda i, o: predict(i, o, "--set", "data.representation.num_events=[&n 1, *n]"), "found the alias *n; aliases are not accepted"),
+    # counts, sizes and seeds bounded where the config is read, before anything is forked or allocated
+    case("train-huge-num-workers", lambda i, o: train(i, o, "--set", "data.num_workers=100000"), "data.num_workers must be a whole number from 0 to 64, got 100000"),
+    case("preprocess-huge-workers", lambda i, o: ["preprocess", i.no_cache__yaml, "--set", f"cache_dir={o / 'c'}", "--workers", "100000"], "--workers must be a whole number from 0 to 64, got 100000"),
+    case("synth-huge-workers", lambda i, o: ["synth", "--preset", "tiny", "--workers", "100000", "--out", str(o / "d")], "--workers must be a whole number from 1 to 64, got 100000"),
+    case("synth-huge-seed", lambda i, o: synth(i, o, "--seed", str(10**23), "--out", str(o / "d")), "--seed must be a whole number from 0 to 4,294,967,295"),
+    case("train-huge-model-width", lambda i, o: train(i, o, "--set", "model.fpn_channels=1000000"), "model.fpn_channels must be a whole number from 1 to 4,096, got 1000000"),
+    case("train-model-beyond-memory", lambda i, o: train(i, o, *[item for name in ("eaa_channels", "eaa_spade_hidden", "feature_channels", "fpn_channels", "mga_ffn_channels", "refinement_channels") for item in ("--set", f"model.{name}=4096")]), "the config's model: training of a model of"),
+    case("train-huge-pad-multiple", lambda i, o: train(i, o, "--set", "data.pad_multiple=10000000"), "data.pad_multiple must be a whole number from 1 to 1,024, got 10000000"),
+    case("train-negative-seed", lambda i, o: train(i, o, "--set", "seed=-1"), "seed must be a whole number from 0 to 4,294,967,295, got -1"),
+    case("train-seed-1e23", lambda i, o: train(i, o, "--set", "seed=1.0e+23"), "seed must be a whole number from 0 to 4,294,967,295"),
+    case("predict-checkpoint-huge-width", lambda i, o: ["predict", i.huge_width__pt, i.left, i.right, "--out", str(o / "pred")], lambda i, o: f"{i.huge_width__pt}: its config is refused: model.fpn_channels must be a whole number from 1 to 4,096"),
+    case("evaluate-checkpoint-huge-width", lambda i, o: evaluate(i, o, checkpoint=i.huge_width__pt), "its config is refused: model.fpn_channels"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),

@@ -21,6 +21,17 @@ MAX_FRAMES_PER_SEQUENCE = 1_000_000
 MAX_RATE_HZ = 1e6
 #: The most training steps a schedule may have (``train.max_steps``, ``--extend-to``).
 MAX_STEPS = 10**9
+#: The most worker processes (``data.num_workers``, ``preprocess --workers``, ``synth --workers``).
+MAX_WORKERS = 64
+#: The largest seed (``seed``, ``synth --seed``): NumPy's legacy seeding takes 32 bits.
+MAX_SEED = 2**32 - 1
+#: The largest multiple frames are padded to (``data.pad_multiple``; the model's own is 24).
+MAX_PAD_MULTIPLE = 1024
+#: The most channels of any layer of a model (``model.fpn_channels`` and the other widths; the
+#: paper's widest is 256).
+MAX_MODEL_WIDTH = 4096
+#: The most of a model's repeated parts: layers, blocks, heads, sampling points, fusion stages.
+MAX_MODEL_REPEATS = 64
 
 
 class LimitError(ConfigError):

@@ -55,6 +55,7 @@ from evstereo.io_utils import (
     refuse_links_below,
     refuse_non_regular,
 )
+from evstereo.limits import MAX_WORKERS, check_count
 from evstereo.parent_watch import exit_when_parent_dies
 
 CACHE_FORMAT_VERSION = 1
@@ -260,6 +261,8 @@ def preprocess(
         raise CacheError("data.cache_dir is not set: say where the cache goes")
     if workers is not None and (isinstance(workers, bool) or workers < 0):
         raise CacheError(f"workers must be >= 0 (0: in this process), got {workers}")
+    if workers is not None:
+        check_count(workers, "--workers", MAX_WORKERS, minimum=0)
     started = time.perf_counter()
     cache = RepresentationCache(config.cache_dir, config.representation)
     report = PreprocessReport(cache.directory)

@@ -36,6 +36,7 @@ from typing import Literal
 
 from evstereo.config import ConfigError, from_dict, load_yaml
 from evstereo.data.splits import DEFAULT_NIGHT_SEQUENCES
+from evstereo.limits import MAX_PAD_MULTIPLE, MAX_WORKERS, check_count
 
 MAX_CHANNELS = 127  # the cache stores "how many channels" in one int8 per pixel
 #: N_e of a count window whose config sets neither ``num_events`` nor ``events_per_pixel``.
@@ -197,10 +198,9 @@ class DataConfig:
             )
         if not 0.0 <= self.event_dropout < 1.0:
             raise ConfigError(f"data.event_dropout must be in [0, 1), got {self.event_dropout}")
-        if self.pad_multiple is not None and self.pad_multiple < 1:
-            raise ConfigError(f"data.pad_multiple must be >= 1, got {self.pad_multiple}")
-        if self.num_workers < 0:
-            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+        if self.pad_multiple is not None:
+            check_count(self.pad_multiple, "data.pad_multiple", MAX_PAD_MULTIPLE)
+        check_count(self.num_workers, "data.num_workers", MAX_WORKERS, minimum=0)
         if not 0.0 < self.ablation_val_fraction < 1.0:
             raise ConfigError(
                 f"data.ablation_val_fraction must be in (0, 1), got {self.ablation_val_fraction}"

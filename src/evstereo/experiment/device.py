@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 
 from evstereo.errors import EvstereoError
+from evstereo.limits import MAX_WORKERS
 
 
 class DeviceError(EvstereoError, ValueError):
@@ -124,8 +125,6 @@ def cpu_bf16_support() -> bool | None:
 
 #: ``--precision`` of the commands that run a model over a data set, and the autocast each means.
 INFERENCE_PRECISIONS = {"fp32": "off", "bf16": "bf16", "fp16": "fp16"}
-#: DataLoader workers at most (a bound on a user's number).
-MAX_WORKERS = 64
 
 
 def default_workers(device: torch.device) -> int:

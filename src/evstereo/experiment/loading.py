@@ -17,8 +17,34 @@ from evstereo.experiment.checkpoint import (
 )
 from evstereo.experiment.config import ExperimentConfig, saved_experiment
 from evstereo.io_utils import atomic_output, check_output_path
-from evstereo.models import create_model
+from evstereo.limits import LimitError, check_memory
+from evstereo.models import ModelConfig, create_model
 from evstereo.models.pretrained import resolve_model_file
+
+#: Bytes per parameter: float32 weights to run a model; training adds the gradient and Adam's two moments.
+BYTES_PER_PARAMETER = {"inference": 4, "training": 16}
+
+
+def check_model_memory(model: ModelConfig, what: str, use: str = "inference") -> int:
+    """Refuse a model whose parameters need more memory than the machine has available now.
+
+    The model is built on PyTorch's ``meta`` device (shapes only, nothing allocated) to count its
+    parameters; widths within the bounds of ``check_model_bounds`` can still ask for tens of GB.
+
+    Args:
+        what: the config or checkpoint, for the message.
+        use: ``"inference"`` or ``"training"`` (:data:`BYTES_PER_PARAMETER`).
+
+    Returns:
+        the number of parameters.
+
+    Raises:
+        LimitError: naming ``what``, the parameter count and the memory.
+    """
+    with torch.device("meta"):
+        count = sum(parameter.numel() for parameter in create_model(model).parameters())
+    check_memory(count * BYTES_PER_PARAMETER[use], f"{what}: {use} of a model of {count:,} parameters")
+    return count
 
 
 def load_trained_model(
@@ -51,6 +77,8 @@ def model_of_checkpoint(
     from ``path`` (named in errors); raises :class:`CheckpointError` as :func:`load_trained_model`."""
     try:
         config = saved_experiment(state["config"])
+    except LimitError as exc:
+        raise CheckpointError(f"{path}: its config is refused: {exc}") from exc
     except ConfigError as exc:
         raise CheckpointError(
             f"{path}: its config does not fit this evstereo version "
@@ -59,6 +87,7 @@ def model_of_checkpoint(
     model_config = (
         config.model if inference is None else dataclasses.replace(config.model, inference=inference)
     )
+    check_model_memory(model_config, str(path))
     model = create_model(model_config)
     load_model_weights(model, state, path)
     return model, config

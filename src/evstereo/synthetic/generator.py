@@ -36,6 +36,7 @@ from evstereo.data import layout
 from evstereo.data.layout import CAMERAS
 from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_write_text
+from evstereo.limits import MAX_SEED, MAX_WORKERS, check_count
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
 from evstereo.synthetic.config import FAMILIES, SynthConfig, SynthConfigError
@@ -309,6 +310,9 @@ def generate(
         raise SynthConfigError(f"seed must be a non-negative integer, got {seed!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SynthConfigError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        check_count(workers, "--workers", MAX_WORKERS)
+    check_count(int(seed), "--seed", MAX_SEED, minimum=0)
     out_dir = Path(out_dir).absolute()
     _check_output_dir(out_dir, force)
     out_dir.parent.mkdir(parents=True, exist_ok=True)

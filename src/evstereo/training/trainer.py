@@ -40,6 +40,7 @@ from evstereo.experiment.checkpoint import (
 )
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
+from evstereo.experiment.loading import check_model_memory
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
@@ -257,6 +258,7 @@ class _Trainer:
                 )
             )
         self.batch_per_rank = train_cfg.batch_size // info.world_size
+        check_model_memory(config.model, "the config's model", "training")
         self.threads = apply_thread_policy(self.device, config.data.num_workers, info.world_size)
         torch.manual_seed(config.seed)
         # Training samples travel as int8 MES codes (10x less to copy between processes) and are
