@@ -2,6 +2,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import pytest
+import yaml
 
 from evstereo.config import ConfigError, apply_overrides, diff, from_dict, load_yaml, save_yaml, to_dict
 
@@ -98,3 +99,16 @@ def test_an_error_quotes_at_most_a_bounded_part_of_a_long_value():
     with pytest.raises(ConfigError, match=r"expected a string, got \[0, 1, 2") as raised:
         from_dict(Outer, {"name": long_list})
     assert len(str(raised.value)) < 300 and "characters)" in str(raised.value)
+
+
+def test_files_the_package_wrote_may_hold_aliases_but_not_a_bomb_or_a_cycle():
+    from evstereo.config import MAX_YAML_VALUES, dump_yaml, parse_yaml
+
+    shared = [1.0, 2.0]
+    assert parse_yaml("a: &m [1.0, 2.0]\nb: *m\n", aliases=True) == {"a": shared, "b": shared}
+    assert "*" not in dump_yaml({"a": shared, "b": shared})  # the package writes none
+    assert 9**7 > MAX_YAML_VALUES
+    with pytest.raises(yaml.YAMLError, match="its aliases expand to more than 1,000,000 values"):
+        parse_yaml(f"name: {_alias_bomb(7)}\n", aliases=True)
+    with pytest.raises(yaml.YAMLError, match="a node contains itself"):
+        parse_yaml("a: &loop [1, *loop]\n", aliases=True)

@@ -106,7 +106,7 @@ class StereoCalibration:
         if not path.is_file():
             raise CalibrationError(f"calibration file not found: {path}")
         try:
-            data = parse_yaml(path.read_text())
+            data = parse_yaml(path.read_text(), aliases=True)
         except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:
             raise CalibrationError(f"{path}: not valid YAML ({type(exc).__name__})") from None
         if not isinstance(data, dict):

@@ -44,6 +44,8 @@ class ConfigError(EvstereoError, ValueError):
 
 #: The most characters of a value an error message quotes (the rest is elided).
 MAX_QUOTED_CHARS = 120
+#: The most values a YAML file the package wrote may expand to through its aliases.
+MAX_YAML_VALUES = 1_000_000
 
 
 class _PlainDataLoader(yaml.SafeLoader):
@@ -62,14 +64,63 @@ class _PlainDataLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
-def parse_yaml(text: str):
-    """The plain data of a YAML document: what ``yaml.safe_load`` gives, aliases refused.
+class _BoundedAliasLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a document whose aliases expand to more than
+    :data:`MAX_YAML_VALUES` values, or that contains itself."""
+
+    def compose_document(self):
+        node = super().compose_document()
+        if node is not None and _expanded_values(node, {}) > MAX_YAML_VALUES:
+            raise yaml.composer.ComposerError(
+                None, None, f"its aliases expand to more than {MAX_YAML_VALUES:,} values", node.start_mark
+            )
+        return node
+
+
+def _expanded_values(node: yaml.Node, sizes: dict[int, int | None]) -> int:
+    """How many values ``node`` stands for once every alias is written out (shared nodes counted once each)."""
+    key = id(node)
+    if key in sizes:
+        if sizes[key] is None:
+            raise yaml.composer.ComposerError(None, None, "a node contains itself", node.start_mark)
+        return sizes[key]
+    sizes[key] = None
+    if isinstance(node, yaml.SequenceNode):
+        size = 1 + sum(_expanded_values(child, sizes) for child in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        size = 1 + sum(_expanded_values(k, sizes) + _expanded_values(v, sizes) for k, v in node.value)
+    else:
+        size = 1
+    sizes[key] = size
+    return size
+
+
+class _NoAliasDumper(yaml.SafeDumper):
+    """PyYAML's safe dumper writing every value out, never as an alias of an earlier one."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
+def parse_yaml(text: str, aliases: bool = False):
+    """The plain data of a YAML document: what ``yaml.safe_load`` gives, without alias bombs.
+
+    Args:
+        aliases: False (configs and overrides): any alias (``*name``) is refused. True (files the
+            package writes, calibrations): aliases are accepted while the document they make holds
+            at most :data:`MAX_YAML_VALUES` values.
 
     Raises:
-        yaml.YAMLError: not YAML, or an alias (``*name``); :func:`yaml_problem` says it in one line.
+        yaml.YAMLError: not YAML, or refused aliases; :func:`yaml_problem` says it in one line.
         RecursionError: nested too deeply.
     """
-    return yaml.load(text, Loader=_PlainDataLoader)  # noqa: S506 - a SafeLoader subclass
+    loader = _BoundedAliasLoader if aliases else _PlainDataLoader
+    return yaml.load(text, Loader=loader)  # noqa: S506 - both are SafeLoader subclasses
+
+
+def dump_yaml(document) -> str:
+    """``document`` as YAML text, with no aliases (what :func:`parse_yaml` reads back)."""
+    return yaml.dump(document, Dumper=_NoAliasDumper, sort_keys=False)
 
 
 def yaml_problem(exc: yaml.YAMLError) -> str:
@@ -283,7 +334,7 @@ def load_yaml(
 
 def save_yaml(config: Any, path: str | os.PathLike) -> Path:
     """Write a dataclass config as YAML, atomically."""
-    return atomic_write_text(path, yaml.safe_dump(to_dict(config), sort_keys=False))
+    return atomic_write_text(path, dump_yaml(to_dict(config)))
 
 
 def diff(a: dict, b: dict, prefix: str = "") -> list[str]:

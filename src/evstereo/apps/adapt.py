@@ -34,11 +34,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 from tqdm import tqdm
 
 from evstereo.calibration import StereoCalibration
-from evstereo.config import ConfigError, apply_overrides, from_dict, parse_yaml, save_yaml, to_dict
+from evstereo.config import ConfigError, apply_overrides, dump_yaml, from_dict, parse_yaml, save_yaml, to_dict
 from evstereo.data import StereoEventSource
 from evstereo.data.representation import FrameRepresentation, network_tensors
 from evstereo.data.transforms import pad_frame
@@ -378,7 +377,7 @@ def _freeze_batchnorm(model: torch.nn.Module) -> None:
 
 
 def _read_adapt_file(path: Path) -> tuple[str, AdaptTarget, AdaptConfig]:
-    document = parse_yaml(path.read_text()) or {}
+    document = parse_yaml(path.read_text(), aliases=True) or {}
     try:
         return (
             str(document["source_checkpoint"]),
@@ -472,7 +471,7 @@ class _Session:
             "target": to_dict(self.target),
             "adapt": to_dict(self.settings),
         }
-        atomic_write_text(paths.root / "adapt.yaml", yaml.safe_dump(document, sort_keys=False))
+        atomic_write_text(paths.root / "adapt.yaml", dump_yaml(document))
         self._save(optimizer, 0)
         return 0
 

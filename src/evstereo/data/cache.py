@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from evstereo.config import parse_yaml
+from evstereo.config import dump_yaml, parse_yaml
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import CacheError
@@ -98,7 +98,7 @@ class RepresentationCache:
         if not path.is_file():
             return False
         try:
-            found = parse_yaml(path.read_text())
+            found = parse_yaml(path.read_text(), aliases=True)
         except (OSError, yaml.YAMLError) as exc:
             raise CacheError(f"{path}: unreadable cache manifest ({exc})") from exc
         if found != self.manifest():
@@ -109,9 +109,7 @@ class RepresentationCache:
         """Write the manifest (once)."""
         make_folder_inside(self.root, self.directory)
         if not self.exists():
-            atomic_write_text(
-                self.directory / MANIFEST_NAME, yaml.safe_dump(self.manifest(), sort_keys=False)
-            )
+            atomic_write_text(self.directory / MANIFEST_NAME, dump_yaml(self.manifest()))
 
     def check_destinations(self, sequence: DsecSequence) -> None:
         """Refuse, before anything is written, a link (or a file) where the sequence's cache folders

@@ -31,7 +31,7 @@ import yaml
 from tqdm import tqdm
 
 import evstereo
-from evstereo.config import from_dict, parse_yaml, to_dict
+from evstereo.config import dump_yaml, from_dict, parse_yaml, to_dict
 from evstereo.data import layout
 from evstereo.data.layout import CAMERAS
 from evstereo.errors import EvstereoError
@@ -256,7 +256,7 @@ def _check_output_dir(out_dir: Path, force: bool) -> None:
 def _synthetic_meta(path: Path) -> dict | None:
     """The content of ``path/meta.yaml`` when it describes a synthetic data set, else None."""
     try:
-        meta = parse_yaml((path / META_FILE).read_text())
+        meta = parse_yaml((path / META_FILE).read_text(), aliases=True)
     except (OSError, yaml.YAMLError):
         return None
     return meta if isinstance(meta, dict) and meta.get("format") == META_FORMAT else None
@@ -341,7 +341,7 @@ def generate(
             "summary": _data_set_summary(summaries),
             "sequences": summaries,
         }
-        atomic_write_text(partial / META_FILE, yaml.safe_dump(meta, sort_keys=False))
+        atomic_write_text(partial / META_FILE, dump_yaml(meta))
         _check_output_dir(out_dir, force)
         _install(partial, out_dir)
     except BaseException:
@@ -386,7 +386,7 @@ def read_meta(root: str | os.PathLike) -> SyntheticMeta:
     path = Path(root) / META_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found (is {root} a synthetic data set?)")
-    meta = parse_yaml(path.read_text())
+    meta = parse_yaml(path.read_text(), aliases=True)
     if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
         raise MetaFormatError(f"{path}: not an evstereo synthetic data set description")
     if meta.get("format_version") != META_FORMAT_VERSION:

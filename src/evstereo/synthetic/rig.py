@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import yaml
 
+from evstereo.config import dump_yaml
 from evstereo.data.layout import CAMERAS
 from evstereo.synthetic.sections import RigConfig
 
@@ -130,4 +130,4 @@ def cam_to_cam_yaml(rig: StereoRig) -> str:
         "# Synthetic rectified stereo rig written by evstereo.synthetic (DSEC cam_to_cam.yaml layout).\n"
         "# Cameras 1 and 2 (frame cameras in DSEC) are copies of the event cameras 0 and 3.\n"
     )
-    return header + yaml.safe_dump(document, sort_keys=False)
+    return header + dump_yaml(document)
