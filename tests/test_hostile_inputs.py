@@ -242,6 +242,18 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     state = torch.load(checkpoint, weights_only=True)
     state["config"]["model"]["fpn_channels"] = 1_000_000
     torch.save(state, bad / "huge_width.pt")
+    # Declared sizes beyond the bounds: a .raw header, a rectify map of a few KB.
+    events = random_events(4000, 48, 64, seed=5, duration_us=100_000)
+    for name, header in {
+        "huge_geometry": b"% evt 2.0\n% geometry 100000x100000\n% end\n",
+        "text_geometry": b"% evt 2.0\n% format EVT2;height=abc;width=64\n% end\n",
+        "negative_geometry": b"% evt 2.0\n% geometry -64x48\n% end\n",
+    }.items():
+        (bad / f"{name}.raw").write_bytes(encode_evt2(events, header))
+    with h5py.File(bad / "huge_map.h5", "w") as f:
+        f.create_dataset("rectify_map", shape=(32768, 32768, 2), dtype="f4", chunks=(64, 64, 2))
+    with h5py.File(bad / "group_map.h5", "w") as f:
+        f.create_group("rectify_map")
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -571,6 +583,13 @@ CASES = [
     case("train-seed-1e23", lambda i, o: train(i, o, "--set", "seed=1.0e+23"), "seed must be a whole number from 0 to 4,294,967,295"),
     case("predict-checkpoint-huge-width", lambda i, o: ["predict", i.huge_width__pt, i.left, i.right, "--out", str(o / "pred")], lambda i, o: f"{i.huge_width__pt}: its config is refused: model.fpn_channels must be a whole number from 1 to 4,096"),
     case("evaluate-checkpoint-huge-width", lambda i, o: evaluate(i, o, checkpoint=i.huge_width__pt), "its config is refused: model.fpn_channels"),
+    # declared sizes checked before anything of that size is read
+    case("info-raw-huge-geometry", lambda i, o: ["info", i.huge_geometry__raw], lambda i, o: f"{i.huge_geometry__raw}: header field 'geometry' must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
+    case("predict-raw-huge-geometry", lambda i, o: predict(i, o, left=i.huge_geometry__raw, right=i.clean__raw), "header field 'geometry' must be two whole numbers of pixels from 1 to 8192"),
+    case("info-raw-text-geometry", lambda i, o: ["info", i.text_geometry__raw], lambda i, o: f"{i.text_geometry__raw}: header field 'format' gives {{'height': 'abc', 'width': '64'}}"),
+    case("info-raw-negative-geometry", lambda i, o: ["info", i.negative_geometry__raw], lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
+    case("predict-rectify-map-declares-32768-squared", lambda i, o: predict(i, o, "--rectify-maps", i.huge_map__h5, i.huge_map__h5), lambda i, o: f"{i.huge_map__h5}: rectify_map declares 32768x32768 pixels"),
+    case("predict-rectify-map-is-a-group", lambda i, o: predict(i, o, "--rectify-maps", i.group_map__h5, i.group_map__h5), lambda i, o: f"{i.group_map__h5}: a readable HDF5 file, but its '/rectify_map' is a group, not a dataset"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),

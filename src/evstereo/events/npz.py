@@ -11,7 +11,7 @@ import numpy as np
 from evstereo.events.container import Events, EventsError
 from evstereo.events.dsec_h5 import EventFileError, check_regular_file
 from evstereo.io_utils import atomic_output
-from evstereo.limits import MAX_IMAGE_SIDE
+from evstereo.limits import MAX_IMAGE_SIDE, available_memory_bytes
 
 NPZ_KEYS = ("x", "y", "t", "p")
 _ZIP_SIGNATURES = (b"PK\x03\x04", b"PK\x05\x06")  # a zip with members, an empty zip
@@ -68,8 +68,37 @@ def read_npz(path: str | os.PathLike, height: int | None = None, width: int | No
 
 
 def check_npz_sizes(path: Path) -> None:
-    """Refuse an ``.npz`` whose array headers claim more elements than the member holds bytes for
-    (a header that claims 2**40 elements would make NumPy allocate them before reading)."""
+    """Refuse an ``.npz`` whose array headers declare what cannot be events, before any is inflated.
+
+    From the headers alone: no array may claim more elements than its member holds bytes for (a
+    header that claims 2**40 elements would make NumPy allocate them before reading); ``x, y, t,
+    p`` must be 1-D and of one length, ``height`` and ``width`` one number each (a 4 MB file can
+    deflate to gigabytes in any member); and together (the arrays that are read) they must fit the
+    memory available.
+    """
+    shapes = _declared_shapes(path)
+    lengths = {}
+    for name, (shape, _) in shapes.items():
+        if name in NPZ_KEYS:
+            if len(shape) != 1:
+                raise EventsError(f"{path}: array {name!r} has shape {shape}, expected one dimension (N,)")
+            lengths[name] = shape[0]
+        elif name in ("height", "width") and shape != ():
+            raise EventsError(f"{path}: '{name}' must be one integer, its header declares shape {shape}")
+    if len(set(lengths.values())) > 1:
+        raise EventsError(f"{path}: arrays x, y, t, p must be of one length, their headers declare {lengths}")
+    declared = sum(claimed for name, (_, claimed) in shapes.items() if name in (*NPZ_KEYS, "height", "width"))
+    available = available_memory_bytes()
+    if available is not None and declared > available:
+        raise EventsError(
+            f"{path}: its arrays declare {declared / 2**30:,.1f} GiB, and {available / 2**30:,.1f} GiB "
+            "of memory are available (nothing was inflated)"
+        )
+
+
+def _declared_shapes(path: Path) -> dict[str, tuple[tuple, int]]:
+    """``{array name: (shape, bytes)}`` from the ``.npy`` headers of the archive's members."""
+    shapes = {}
     try:
         with zipfile.ZipFile(path) as archive:
             for info in archive.infolist():
@@ -84,8 +113,9 @@ def check_npz_sizes(path: Path) -> None:
                     )
                     shape, _, dtype = read_header(member)
                 claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                name = info.filename.removesuffix(".npy")
+                shapes[name] = (tuple(shape), claimed)
                 if claimed > info.file_size:
-                    name = info.filename.removesuffix(".npy")
                     raise EventsError(
                         f"{path}: array {name!r} claims shape {shape} ({claimed:,} bytes) but its member "
                         f"holds {info.file_size:,} bytes; the file is damaged"
@@ -94,6 +124,7 @@ def check_npz_sizes(path: Path) -> None:
         if isinstance(exc, EventsError):
             raise
         raise EventFileError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+    return shapes
 
 
 def _size(data, key: str, path: Path) -> int:

@@ -29,11 +29,14 @@ import numpy as np
 from evstereo.errors import EvstereoError
 from evstereo.events.container import Events
 from evstereo.events.dsec_h5 import check_regular_file
+from evstereo.limits import LimitError, check_image_size
 
 EVT2_CD_ON = 0x1
 EVT2_TIME_HIGH = 0x8
 EVT2_SKIPPED = (0xA, 0xE, 0xF)
 GEN3_VGA = (480, 640)
+#: The longest header line read (a camera writes lines of a few dozen bytes).
+MAX_HEADER_LINE = 65536
 _CHUNK_WORDS = 1 << 24
 
 
@@ -54,15 +57,27 @@ class RawHeader:
 
 
 def read_raw_header(path: str | os.PathLike) -> RawHeader:
-    """Parse the ``%`` header lines (the data starts right after them)."""
+    """Parse the ``%`` header lines (the data starts right after them).
+
+    A sensor size the header gives (``% geometry WxH``, or ``height=H`` and ``width=W`` in
+    ``% format``) must be two whole numbers from 1 to :data:`~evstereo.limits.MAX_IMAGE_SIDE`.
+
+    Raises:
+        RawFormatError: naming the file and the field: a size that is not such numbers, or a
+            header line longer than :data:`MAX_HEADER_LINE` bytes.
+    """
     fields: dict[str, str] = {}
     offset = 0
     complete = True
     with open(path, "rb") as f:
         while True:
-            line = f.readline()
+            line = f.readline(MAX_HEADER_LINE + 1)
             if not line.startswith(b"%"):
                 break
+            if len(line) > MAX_HEADER_LINE:
+                raise RawFormatError(
+                    f"{path}: header line at byte offset {offset} is longer than {MAX_HEADER_LINE} bytes"
+                )
             offset += len(line)
             if not line.endswith(b"\n"):
                 complete = False
@@ -73,16 +88,36 @@ def read_raw_header(path: str | os.PathLike) -> RawHeader:
             key, _, value = text.partition(" ")
             if key:
                 fields[key] = value.strip()
+    height, width = _header_size(Path(path), fields) if complete else (None, None)
+    return RawHeader(fields, offset, height, width, complete)
+
+
+def _header_size(path: Path, fields: dict[str, str]) -> tuple[int | None, int | None]:
+    """The sensor (height, width) the header fields give, (None, None) when they give none."""
     height = width = None
     if "geometry" in fields:
         match = re.fullmatch(r"(\d+)x(\d+)", fields["geometry"])
-        if match:
-            width, height = int(match.group(1)), int(match.group(2))
+        if not match:
+            raise RawFormatError(
+                f"{path}: header field 'geometry' is {fields['geometry']!r}, expected WIDTHxHEIGHT in pixels"
+            )
+        height, width = _bounded_size(path, "geometry", match.group(2), match.group(1))
     if "format" in fields:
-        sizes = dict(re.findall(r"(height|width)=(\d+)", fields["format"]))
+        sizes = dict(re.findall(r"\b(height|width)=([^;,\s]*)", fields["format"]))
         if sizes:
-            height, width = int(sizes["height"]), int(sizes["width"])
-    return RawHeader(fields, offset, height, width, complete)
+            if set(sizes) != {"height", "width"} or not all(v.isdigit() for v in sizes.values()):
+                raise RawFormatError(
+                    f"{path}: header field 'format' gives {sizes}; expected height=H and width=W in pixels"
+                )
+            height, width = _bounded_size(path, "format", sizes["height"], sizes["width"])
+    return height, width
+
+
+def _bounded_size(path: Path, field: str, height: str, width: str) -> tuple[int, int]:
+    try:
+        return check_image_size(int(height), int(width), f"{path}: header field {field!r}")
+    except LimitError as exc:
+        raise RawFormatError(str(exc)) from None
 
 
 def _check_format(path: Path, header: RawHeader) -> None:

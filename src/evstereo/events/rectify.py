@@ -18,31 +18,51 @@ from evstereo.calibration import CameraCalibration
 from evstereo.events.container import Events, EventsError
 from evstereo.events.dsec_h5 import EventFileError, check_regular_file
 from evstereo.io_utils import atomic_output
+from evstereo.limits import MAX_IMAGE_SIDE
 
 
 def load_rectify_map(path: str | os.PathLike) -> np.ndarray:
-    """Read ``/rectify_map`` from a DSEC ``rectify_map.h5``: float32 (H, W, 2)."""
+    """Read ``/rectify_map`` from a DSEC ``rectify_map.h5``: float32 (H, W, 2).
+
+    The declared shape and type are checked before the data is read: (H, W, 2) numbers with H and
+    W within :data:`~evstereo.limits.MAX_IMAGE_SIDE` (a 1 KB file can declare 32768 x 32768 x 2).
+    """
     path = Path(path)
     if not path.exists():
         raise EventFileError(f"{path}: rectify map not found")
     check_regular_file(path, "rectify map")
     try:
-        with h5py.File(path, "r") as f:
-            if "rectify_map" not in f:
-                raise EventFileError(f"{path}: missing dataset 'rectify_map'")
-            rectify_map = f["rectify_map"][()]
+        file = h5py.File(path, "r")
     except OSError as exc:
         raise EventFileError(f"{path}: not a readable HDF5 file ({exc})") from exc
-    if rectify_map.ndim != 3 or rectify_map.shape[2] != 2:
-        raise EventFileError(f"{path}: rectify_map has shape {rectify_map.shape}, expected (H, W, 2)")
-    if rectify_map.dtype.kind not in "fiu":
-        raise EventFileError(f"{path}: rectify_map holds {rectify_map.dtype} values, expected numbers")
+    try:
+        with file as f:
+            dataset = f.get("rectify_map")
+            if not isinstance(dataset, h5py.Dataset):
+                found = "missing" if dataset is None else "a group, not a dataset"
+                raise EventFileError(f"{path}: a readable HDF5 file, but its '/rectify_map' is {found}")
+            _check_declared_map(path, dataset.shape, dataset.dtype)
+            rectify_map = dataset[()]
+    except OSError as exc:
+        raise EventFileError(f"{path}: cannot read '/rectify_map' ({exc})") from exc
     bad = ~np.isfinite(rectify_map)
     if bad.any():
         raise EventFileError(
             f"{path}: rectify_map holds {int(bad.sum())} values that are NaN or infinite; a rectify map must be finite"
         )
     return rectify_map.astype(np.float32, copy=False)
+
+
+def _check_declared_map(path: Path, shape: tuple, dtype: np.dtype) -> None:
+    if len(shape) != 3 or shape[2] != 2:
+        raise EventFileError(f"{path}: rectify_map has shape {shape}, expected (H, W, 2)")
+    if dtype.kind not in "fiu":
+        raise EventFileError(f"{path}: rectify_map holds {dtype} values, expected numbers")
+    if not (1 <= shape[0] <= MAX_IMAGE_SIDE and 1 <= shape[1] <= MAX_IMAGE_SIDE):
+        raise EventFileError(
+            f"{path}: rectify_map declares {shape[0]}x{shape[1]} pixels; a sensor has 1 to "
+            f"{MAX_IMAGE_SIDE} pixels a side (nothing was read)"
+        )
 
 
 def write_rectify_map(path: str | os.PathLike, rectify_map: np.ndarray) -> Path:

@@ -41,6 +41,7 @@ from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
+from evstereo.limits import check_image_size
 from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file, sha256_of
 
@@ -178,7 +179,7 @@ class PredictorOptions:
                 raise ConfigError(
                     f"--sensor-size must be two positive numbers (height width), got {' '.join(map(str, size))}"
                 )
-            object.__setattr__(self, "sensor_size", tuple(int(n) for n in size))
+            object.__setattr__(self, "sensor_size", check_image_size(*size, "--sensor-size"))
         check_precision(self.precision)
         if self.onnx_model is not None and (
             self.device != "cpu" or self.inference is not None or self.precision != "fp32" or self.compiled

@@ -36,6 +36,7 @@ from evstereo.inference.predictor import (
 )
 from evstereo.inference.stream.buffer import DEFAULT_BUFFER_BOUND, BufferBound, CameraBuffer
 from evstereo.inference.stream.packets import packet_events
+from evstereo.limits import MAX_RATE_HZ, check_image_size
 
 #: The furthest apart (µs) a packet's newest event and the other camera's newest event may be: one
 #: camera may stall or start late, but not by hours; further apart, the two clocks differ.
@@ -144,21 +145,19 @@ class StereoStream:
                 ``device``, ``inference`` (``"soft"``, ``"local"`` or ``"wta"``), ``precision``,
                 ``compiled``, ``onnx_model``.
         """
+        check_rate(rate_hz)
         predictor = Predictor(PredictorOptions(checkpoint, **options))
         return cls.from_predictor(predictor, rate_hz=rate_hz, buffer_bound=buffer_bound)
 
     def _start(
         self, predictor: Predictor, rate_hz: float, rectification: Rectification, bound: BufferBound
     ) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise InvalidArgumentError(
-                f"rate must be a positive, finite number of frames per second, got {rate_hz}"
-            )
+        check_rate(rate_hz)
         if rectification.sensor_size is None:
             raise InvalidArgumentError(
                 "a stream needs the sensor size (height, width) when no rectify maps are given"
             )
-        height, width = (int(n) for n in rectification.sensor_size)
+        height, width = check_image_size(*rectification.sensor_size, "sensor_size")
         maps = rectification.maps or (identity_rectify_map(height, width),) * 2
         self._lookups = {camera: RectifyLookup(m) for camera, m in zip(CAMERAS, maps)}
         self.predictor = predictor
@@ -281,3 +280,16 @@ class StereoStream:
             else:
                 keep_from = int(np.searchsorted(t, next_timestamp - rep.window_us, side="left"))
             buffer.drop_before(keep_from)
+
+
+def check_rate(rate_hz: float) -> None:
+    """Raise :class:`InvalidArgumentError` unless ``rate_hz`` is a finite number of frames per
+    second in ``(0, MAX_RATE_HZ]`` (frame times are whole microseconds: a higher rate repeats them)."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise InvalidArgumentError(
+            f"rate must be a positive, finite number of frames per second, got {rate_hz}"
+        )
+    if rate_hz > MAX_RATE_HZ:
+        raise InvalidArgumentError(
+            f"rate_hz must be at most {MAX_RATE_HZ:g} frames per second (one per microsecond), got {rate_hz:g}"
+        )
