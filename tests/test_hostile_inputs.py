@@ -254,6 +254,12 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
         f.create_dataset("rectify_map", shape=(32768, 32768, 2), dtype="f4", chunks=(64, 64, 2))
     with h5py.File(bad / "group_map.h5", "w") as f:
         f.create_group("rectify_map")
+    # Paths to read that are FIFOs, devices or folders: every path argument is checked first.
+    os.mkfifo(bad / "fifo.txt")
+    os.mkfifo(bad / "fifo.onnx")
+    os.mkfifo(bad / "fifo.yaml")
+    (bad / "zero.txt").symlink_to("/dev/zero")
+    (bad / "folder.yaml").mkdir()
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -590,6 +596,17 @@ CASES = [
     case("info-raw-negative-geometry", lambda i, o: ["info", i.negative_geometry__raw], lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
     case("predict-rectify-map-declares-32768-squared", lambda i, o: predict(i, o, "--rectify-maps", i.huge_map__h5, i.huge_map__h5), lambda i, o: f"{i.huge_map__h5}: rectify_map declares 32768x32768 pixels"),
     case("predict-rectify-map-is-a-group", lambda i, o: predict(i, o, "--rectify-maps", i.group_map__h5, i.group_map__h5), lambda i, o: f"{i.group_map__h5}: a readable HDF5 file, but its '/rectify_map' is a group, not a dataset"),
+    # paths to read that would block forever or never end: refused before they are opened
+    case("predict-timestamps-file-is-a-fifo", lambda i, o: predict(i, o, "--timestamps-file", i.fifo__txt), lambda i, o: f"{i.fifo__txt}: is a FIFO (named pipe), not a regular file: cannot be read as the timestamps file"),
+    case("predict-timestamps-file-is-dev-zero", lambda i, o: predict(i, o, "--timestamps-file", i.zero__txt), lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the timestamps file"),
+    case("predict-onnx-is-a-fifo", lambda i, o: predict(i, o, "--onnx", i.fifo__onnx), lambda i, o: f"{i.fifo__onnx}: is a FIFO (named pipe), not a regular file: cannot be read as the ONNX model"),
+    case("predict-onnx-missing", lambda i, o: predict(i, o, "--onnx", str(o / "absent.onnx")), lambda i, o: f"{o / 'absent.onnx'}: ONNX model not found"),
+    case("predict-onnx-is-a-folder", lambda i, o: predict(i, o, "--onnx", str(i.bad / "used")), lambda i, o: f"{i.bad / 'used'}: is a folder, not a regular file: cannot be read as the ONNX model"),
+    case("predict-calibration-is-a-fifo", lambda i, o: predict(i, o, "--calibration", i.fifo__yaml), lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the calibration file"),
+    case("predict-rectify-map-is-a-fifo", lambda i, o: predict(i, o, "--rectify-maps", i.fifo__h5, i.fifo__h5), lambda i, o: f"{i.fifo__h5}: is a FIFO (named pipe), not a regular file: cannot be read as the rectify map"),
+    case("train-config-is-a-fifo", lambda i, o: ["train", i.fifo__yaml, "--out", str(o / "run")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the config file"),
+    case("preprocess-config-is-a-folder", lambda i, o: ["preprocess", i.folder__yaml], lambda i, o: f"{i.folder__yaml}: is a folder, not a regular file: cannot be read as the config file"),
+    case("plan-config-is-a-device", lambda i, o: ["plan", i.zero__txt], lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the config file"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),

@@ -22,6 +22,7 @@ import yaml
 
 from evstereo.config import parse_yaml
 from evstereo.errors import EvstereoError, InvalidArgumentError
+from evstereo.io_utils import check_input_file
 from evstereo.limits import MAX_IMAGE_SIDE
 
 CAMERA_PAIRS = {"event": ("cam0", "cam3", "cams_03"), "frame": ("cam1", "cam2", "cams_12")}
@@ -102,9 +103,7 @@ class StereoCalibration:
         """
         if cameras not in CAMERA_PAIRS:
             raise InvalidArgumentError(f"cameras must be one of {sorted(CAMERA_PAIRS)}, got {cameras!r}")
-        path = Path(path)
-        if not path.is_file():
-            raise CalibrationError(f"calibration file not found: {path}")
+        path = check_input_file(path, "calibration file", CalibrationError)
         try:
             data = parse_yaml(path.read_text(), aliases=True)
         except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:

@@ -33,7 +33,7 @@ from typing import Any, TypeVar
 import yaml
 
 from evstereo.errors import EvstereoError
-from evstereo.io_utils import atomic_write_text
+from evstereo.io_utils import atomic_write_text, check_input_file
 
 T = TypeVar("T")
 
@@ -293,9 +293,7 @@ def read_yaml(path: str | os.PathLike) -> dict:
     Raises:
         ConfigError: naming the file: missing, not YAML, or not a mapping at the top level.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+    path = check_input_file(path, "config file", ConfigError)
     try:
         document = parse_yaml(path.read_text()) or {}
     except yaml.YAMLError as exc:

@@ -48,6 +48,50 @@ def refuse_non_regular(path: str | os.PathLike) -> None:
     )
 
 
+class InputFileError(EvstereoError, OSError):
+    """A path given to read that is absent, or not a regular file (a folder, a FIFO, a device)."""
+
+
+def check_input_file(
+    path: str | os.PathLike,
+    what: str = "file",
+    error: type[EvstereoError] = InputFileError,
+    max_bytes: int | None = None,
+) -> Path:
+    """``path`` when it is a regular file (or a link to one) to read; else ``error`` saying what it is.
+
+    Every path the package reads from a user goes through this before it is opened: a FIFO would
+    block the read forever and a device (``/dev/zero``) never end it, so neither is ever opened.
+
+    Args:
+        what: what the file is for, in the message (``"timestamps file"``).
+        error: the exception class to raise (an :class:`~evstereo.errors.EvstereoError`).
+        max_bytes: refuse a larger file (for files read whole as text).
+    """
+    path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if stat.S_ISREG(info.st_mode):
+        if max_bytes is not None and info.st_size > max_bytes:
+            raise error(
+                f"{path}: the {what} holds {info.st_size:,} bytes, more than the {max_bytes:,} accepted"
+            )
+        return path
+    if stat.S_ISDIR(info.st_mode):
+        found = "a folder"
+    elif stat.S_ISFIFO(info.st_mode):
+        found = "a FIFO (named pipe)"
+    elif stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode):
+        found = "a device"
+    else:
+        found = "not a regular file"
+    raise error(f"{path}: is {found}, not a regular file: cannot be read as the {what}")
+
+
 def _special_kind(mode: int) -> str:
     if stat.S_ISFIFO(mode):
         return "a FIFO"

@@ -15,6 +15,7 @@ from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
 from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
+from evstereo.io_utils import check_input_file
 from evstereo.limits import check_thread_count
 from evstereo.models.disparity import ESTIMATORS
 
@@ -117,6 +118,7 @@ def _whole_number(text: str) -> int:
 
 def read_timestamps_file(path: Path) -> list[int]:
     """The integer microseconds of a text file with one timestamp per line (at least one)."""
+    check_input_file(path, "timestamps file", CommandError, MAX_TIMESTAMPS_FILE_BYTES)
     try:
         timestamps = [_whole_number(v) for v in path.read_text().split()]
     except ValueError as exc:
@@ -125,6 +127,9 @@ def read_timestamps_file(path: Path) -> list[int]:
         raise CommandError(f"{path}: lists no timestamps")
     return timestamps
 
+
+#: The largest ``--timestamps-file`` read (about 3 million timestamps of 20 digits).
+MAX_TIMESTAMPS_FILE_BYTES = 64 * 2**20
 
 #: The config section ``predict --set`` may change: the checkpoint's event representation.
 REPRESENTATION_KEYS = "data.representation."

@@ -26,7 +26,6 @@ The datasets are compressed with Blosc + ZSTD, so ``hdf5plugin`` must be importe
 from __future__ import annotations
 
 import os
-import stat
 from pathlib import Path
 
 import h5py
@@ -34,7 +33,7 @@ import numpy as np
 
 from evstereo.errors import EvstereoError
 from evstereo.events.container import Events, EventsError
-from evstereo.io_utils import atomic_output
+from evstereo.io_utils import atomic_output, check_input_file
 
 try:
     import hdf5plugin
@@ -59,24 +58,7 @@ class EventFileError(EvstereoError, OSError):
 def check_regular_file(path: str | os.PathLike, what: str = "event file") -> Path:
     """``path`` when it is a regular file (or a link to one); else an :class:`EventFileError` that
     says what it is: absent, a folder, a FIFO or a device (never opened: a FIFO would block)."""
-    path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise EventFileError(f"{path}: {what} not found") from None
-    except OSError as exc:
-        raise EventFileError(f"{path}: cannot read the {what} ({exc.strerror})") from None
-    if stat.S_ISREG(mode):
-        return path
-    if stat.S_ISDIR(mode):
-        found = "a folder"
-    elif stat.S_ISFIFO(mode):
-        found = "a FIFO (named pipe)"
-    elif stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
-        found = "a device"
-    else:
-        found = "not a regular file"
-    raise EventFileError(f"{path}: is {found}, not a regular file: cannot be read as the {what}")
+    return check_input_file(path, what, EventFileError)
 
 
 def blosc_zstd():

@@ -41,6 +41,7 @@ from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
+from evstereo.io_utils import check_input_file
 from evstereo.limits import check_image_size
 from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file, sha256_of
@@ -188,6 +189,17 @@ class PredictorOptions:
                 "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
                 "no --device, --inference, --precision or --compile"
             )
+        for path, what in self._input_files():
+            check_input_file(path, what)
+
+    def _input_files(self) -> list[tuple[str | os.PathLike, str]]:
+        """The files the options name besides the checkpoint, with what each is for."""
+        files = [(path, "rectify map") for path in self.rectify_maps or ()]
+        if self.calibration is not None:
+            files.append((self.calibration, "calibration file"))
+        if self.onnx_model is not None:
+            files.append((self.onnx_model, "ONNX model"))
+        return files
 
 
 @dataclass(frozen=True, eq=False)
