@@ -158,3 +158,21 @@ def test_bad_pairs_are_refused_naming_what_is_wrong(tmp_path):
         StereoEventSource(InMemoryEventSource(small, "early.npz"), later)
     with pytest.raises(ValueError, match="different kinds"):
         StereoEventSource.from_files(tmp_path / "a.h5", tmp_path / "b.npz")
+
+
+def test_a_calibration_of_another_size_is_refused_naming_both_sizes(tiny_tree, shared_data):
+    """The real 480x640 DSEC calibration for a 48x64 recording with its own maps gave depth ten
+    times too far and rc 0 (issue 33); the recording's own calibration is the positive control."""
+    from evstereo.calibration import CalibrationError, StereoCalibration
+
+    sequence = tiny_tree / "test" / "synth_planes_test_00"
+    left, right = (sequence / "events" / camera / "events.h5" for camera in ("left", "right"))
+    own = StereoCalibration.from_dsec_yaml(sequence / "calibration" / "cam_to_cam.yaml")
+    assert StereoEventSource.from_files(left, right, calibration=own).height == own.left.rect_height
+    dsec = StereoCalibration.from_dsec_yaml(shared_data / "dsec_calibration" / "cam_to_cam.yaml")
+    with pytest.raises(CalibrationError) as raised:
+        StereoEventSource.from_files(left, right, calibration=dsec)
+    assert str(raised.value).startswith(
+        f"{dsec.source}: the left camera is calibrated as a 480x640 sensor rectified to 480x640, but the "
+        f"recording's is {own.left.height}x{own.left.width} rectified to {own.left.rect_height}x{own.left.rect_width}"
+    )

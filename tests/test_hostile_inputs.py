@@ -260,6 +260,13 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     os.mkfifo(bad / "fifo.yaml")
     (bad / "zero.txt").symlink_to("/dev/zero")
     (bad / "folder.yaml").mkdir()
+    # Calibrations of other image sizes than the recording's (whose maps are its own).
+    calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
+    for name, resolution in (("vga_calibration", [640, 480]), ("huge_calibration", [8192, 8192])):
+        changed = yaml.safe_load(calibration.read_text())
+        for camera in ("cam0", "cam3", "camRect0", "camRect3"):
+            changed["intrinsics"][camera]["resolution"] = resolution
+        (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -607,6 +614,9 @@ CASES = [
     case("train-config-is-a-fifo", lambda i, o: ["train", i.fifo__yaml, "--out", str(o / "run")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the config file"),
     case("preprocess-config-is-a-folder", lambda i, o: ["preprocess", i.folder__yaml], lambda i, o: f"{i.folder__yaml}: is a folder, not a regular file: cannot be read as the config file"),
     case("plan-config-is-a-device", lambda i, o: ["plan", i.zero__txt], lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the config file"),
+    # calibrations of another size: depth from them would be silently wrong
+    case("predict-calibration-of-another-size", lambda i, o: predict(i, o, "--calibration", i.vga_calibration__yaml), lambda i, o: f"{i.vga_calibration__yaml}: the left camera is calibrated as a 480x640 sensor rectified to 480x640, but the recording's is 48x64 rectified to 48x64"),
+    case("predict-calibration-claims-8192", lambda i, o: predict(i, o, "--calibration", i.huge_calibration__yaml), "is calibrated as a 8192x8192 sensor rectified to 8192x8192, but the recording's is 48x64"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),

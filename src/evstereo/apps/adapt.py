@@ -48,7 +48,7 @@ from evstereo.experiment.checkpoint import load_checkpoint, load_model_weights, 
 from evstereo.experiment.config import ExperimentConfig
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
-from evstereo.io_utils import atomic_write_text
+from evstereo.io_utils import atomic_write_text, check_input_file
 from evstereo.locking import FolderLock
 from evstereo.losses import LossConfig
 from evstereo.losses.proxy import proxy_loss
@@ -234,9 +234,13 @@ def _recordings(target: AdaptTarget, config: ExperimentConfig, rate_hz: float) -
         return unlabelled_split(data, target.split, rate_hz)
     if not (target.left and target.right):
         raise AdaptError("give --data ROOT or the two event files LEFT RIGHT")
-    for path in (target.left, target.right, target.calibration):
-        if path and not Path(path).is_file():
-            raise AdaptError(f"{path}: file not found")
+    for path, what in (
+        (target.left, "event file"),
+        (target.right, "event file"),
+        (target.calibration, "calibration file"),
+    ):
+        if path:
+            check_input_file(path, what, AdaptError)
     calibration = StereoCalibration.from_dsec_yaml(target.calibration) if target.calibration else None
     source = StereoEventSource.from_files(target.left, target.right, calibration=calibration)
     return [unlabelled_pair(source, f"{Path(target.left).name} + {Path(target.right).name}", rate_hz, rep)]

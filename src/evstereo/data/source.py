@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from evstereo.calibration import StereoCalibration
+from evstereo.calibration import CalibrationError, StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.layout import CAMERAS, EVENTS_FILE, RECTIFY_MAP_FILE, rectify_map_beside
 from evstereo.data.rectification import RectifyLookup
@@ -159,7 +159,9 @@ class StereoEventSource:
                 RectifyLookup(m, name=f"{camera} rectify map ({how})") for camera, m in zip(CAMERAS, maps)
             )
         )
-        return cls(left, right, *lookups, rectification=how)
+        source = cls(left, right, *lookups, rectification=how)
+        check_calibration_fits(calibration, source)
+        return source
 
     def __repr__(self) -> str:
         names = ", ".join(source.name for source in self.sources.values())
@@ -258,6 +260,33 @@ class StereoEventSource:
             close = getattr(source, "close", None)
             if close is not None:
                 close()
+
+
+def check_calibration_fits(calibration: StereoCalibration | None, source: StereoEventSource) -> None:
+    """Refuse a calibration made for other sensors or another rectified size than ``source``'s.
+
+    Depth is ``focal * baseline / disparity`` with the focal length in pixels of the calibration's
+    rectified image: a calibration of 480x640 images used for a 48x64 recording gives depth ten
+    times too far, without any other sign.
+
+    Raises:
+        CalibrationError: naming the file and both sizes.
+    """
+    if calibration is None:
+        return
+    recording = {"left": source.sources["left"], "right": source.sources["right"]}
+    for camera, calibrated in (("left", calibration.left), ("right", calibration.right)):
+        raw = (recording[camera].height, recording[camera].width)
+        if (calibrated.height, calibrated.width) != raw or (
+            calibrated.rect_height,
+            calibrated.rect_width,
+        ) != (source.height, source.width):
+            raise CalibrationError(
+                f"{calibration.source}: the {camera} camera is calibrated as a {calibrated.height}x"
+                f"{calibrated.width} sensor rectified to {calibrated.rect_height}x{calibrated.rect_width}, "
+                f"but the recording's is {raw[0]}x{raw[1]} rectified to {source.height}x{source.width} "
+                f"(rectification: {source.rectification}); its depth would be wrong: give this rig's calibration"
+            )
 
 
 def _check_inside_sensor(what: str, total: int, outside: int, image: Events, rectification: str = "") -> None:

@@ -23,7 +23,7 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.layout import CAMERAS
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.source import StereoEventSource
+from evstereo.data.source import StereoEventSource, check_calibration_fits
 from evstereo.errors import InvalidArgumentError
 from evstereo.events import Events, EventsError, InMemoryEventSource, identity_rectify_map
 from evstereo.inference.predictor import (
@@ -170,6 +170,7 @@ class StereoStream:
         self._next_number = 1
         self._frames_made = 0
         checked = self._stereo_source((0, 0))  # refuses a rectification that does not fit the sensor
+        check_calibration_fits(predictor.calibration, checked)
         self.height, self.width = checked.height, checked.width
 
     @property
