@@ -131,6 +131,42 @@ def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, t
     assert "max_steps: 7" in (run / "config.yaml").read_text()
 
 
+class _Killed(Exception):
+    """Stands for the SIGKILL of issue 33's run: raised before a step, after a checkpoint."""
+
+
+def test_an_unfinished_run_is_never_extended_to_a_step_before_its_planned_end(
+    tiny_tree, tmp_path, capsys, monkeypatch
+):
+    run = tmp_path / "run"
+    settings = ["--set", "train.epochs=2", "--set", "train.val_every_epochs=0"]
+    settings += ["--set", "train.checkpoint_every_steps=1", "--set", "optim.warmup_epochs=0"]
+    original = trainer_module._Trainer._train_step
+
+    def killed_at_step_three(self, batch):
+        if self.step == 2:
+            raise _Killed
+        return original(self, batch)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(trainer_module._Trainer, "_train_step", killed_at_step_three)
+        with pytest.raises(_Killed):
+            main(train_args(tiny_tree, run, *settings))
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 2
+    config_before = (run / "config.yaml").read_text()
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run), "--extend-to", "3"]) == 2
+    error = capsys.readouterr().err
+    steps = int(error.split("train.epochs=2 x ")[1].split()[0])
+    assert 2 * steps > 3  # the plan reaches beyond the step asked for: an extension would shorten it
+    assert (
+        f"--extend-to 3: the run's schedule already reaches step {2 * steps} (train.epochs=2 x {steps} steps; it stopped at step 2)"
+        in error
+    )
+    assert (run / "config.yaml").read_text() == config_before  # the refusal wrote nothing
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 2
+
+
 def test_extend_to_needs_resume(tiny_tree, tmp_path, capsys):
     assert main(train_args(tiny_tree, tmp_path / "run", "--extend-to", "9")) == 2
     assert "extending a run's schedule needs --resume RUN_DIR" in capsys.readouterr().err

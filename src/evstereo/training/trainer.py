@@ -280,6 +280,8 @@ class _Trainer:
                 f"{train_cfg.batch_size}"
             )
         self.total_steps = train_cfg.max_steps or train_cfg.epochs * self.steps_per_epoch
+        if extended:
+            self._check_extension()
         # With a time budget and no max_steps the schedule's length is estimated from the measured speed.
         self.fit_schedule_to_budget = train_cfg.time_budget_s is not None and train_cfg.max_steps is None
         model = create_model(config.model).to(self.device)
@@ -338,6 +340,28 @@ class _Trainer:
             metrics={"best_val_mae": self.best_val_mae, **self._fitted_schedule(), **(metrics or {})},
             rng=states,
         )
+
+    def _check_extension(self) -> None:
+        """Refuse an ``--extend-to`` that does not lie beyond the end the run's schedule planned
+        (its saved ``train.max_steps``, its epochs' steps, or the length a time budget fitted):
+        an unfinished run "extended" to an earlier step would anneal early and stop there."""
+        if not self.paths.last.is_file():
+            return  # stopped before its first checkpoint: it starts again from step 0
+        state = load_checkpoint(self.paths.last)
+        saved = saved_experiment(state["config"]).train
+        fitted = state["metrics"].get("schedule")
+        if fitted:
+            planned, how = int(fitted["total_steps"]), "fitted to its time budget"
+        elif saved.max_steps is not None:
+            planned, how = saved.max_steps, "train.max_steps"
+        else:
+            planned = saved.epochs * self.steps_per_epoch
+            how = f"train.epochs={saved.epochs} x {self.steps_per_epoch} steps"
+        if self.total_steps <= planned:
+            raise ConfigError(
+                f"--extend-to {self.total_steps}: the run's schedule already reaches step {planned} ({how}; "
+                f"it stopped at step {state['step']}); give a later step, or resume without --extend-to"
+            )
 
     def _fitted_schedule(self) -> dict:
         """What a resume needs of a schedule fitted to a time budget (nothing otherwise)."""
