@@ -267,6 +267,19 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
         for camera in ("cam0", "cam3", "camRect0", "camRect3"):
             changed["intrinsics"][camera]["resolution"] = resolution
         (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
+    # DSEC files whose layout holds the wrong kind of thing.
+    for name in ("nan_t_offset.h5", "p_is_a_group.h5", "float_x.h5"):
+        (bad / name).write_bytes(source.read_bytes())
+    with h5py.File(bad / "nan_t_offset.h5", "r+") as f:
+        del f["t_offset"]
+        f["t_offset"] = np.float64("nan")
+    with h5py.File(bad / "p_is_a_group.h5", "r+") as f:
+        del f["events/p"]
+        f.create_group("events/p")
+    with h5py.File(bad / "float_x.h5", "r+") as f:
+        x = f["events/x"][:]
+        del f["events/x"]
+        f["events/x"] = x.astype(np.float32)
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -617,6 +630,12 @@ CASES = [
     # calibrations of another size: depth from them would be silently wrong
     case("predict-calibration-of-another-size", lambda i, o: predict(i, o, "--calibration", i.vga_calibration__yaml), lambda i, o: f"{i.vga_calibration__yaml}: the left camera is calibrated as a 480x640 sensor rectified to 480x640, but the recording's is 48x64 rectified to 48x64"),
     case("predict-calibration-claims-8192", lambda i, o: predict(i, o, "--calibration", i.huge_calibration__yaml), "is calibrated as a 8192x8192 sensor rectified to 8192x8192, but the recording's is 48x64"),
+    # readers: one line naming the file and the field, never a traceback
+    case("info-nan-t-offset", lambda i, o: ["info", i.nan_t_offset__h5], lambda i, o: f"{i.nan_t_offset__h5}: 't_offset' is nan, not a whole number of microseconds"),
+    case("predict-nan-t-offset", lambda i, o: predict(i, o, left=i.nan_t_offset__h5), lambda i, o: f"{i.nan_t_offset__h5}: 't_offset' is nan"),
+    case("info-p-is-a-group", lambda i, o: ["info", i.p_is_a_group__h5], lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
+    case("predict-p-is-a-group", lambda i, o: predict(i, o, right=i.p_is_a_group__h5), lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
+    case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),

@@ -25,6 +25,7 @@ The datasets are compressed with Blosc + ZSTD, so ``hdf5plugin`` must be importe
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -156,27 +157,53 @@ class DsecEventReader:
             raise EventFileError(f"{self.path}: not a readable HDF5 file ({exc})") from exc
         try:
             missing = [key for key in REQUIRED_KEYS if key not in f]
-            lengths = {k: f[f"events/{k}"].shape[0] for k in "xytp"} if not missing else {}
-        except (KeyError, OSError) as exc:  # h5py raises KeyError for a damaged object header
-            f.close()
-            raise EventFileError(f"{self.path}: damaged HDF5 file ({exc})") from exc
-        if missing:
-            f.close()
-            raise EventFileError(f"{self.path}: missing dataset {missing[0]!r} (expected {REQUIRED_KEYS})")
-        if len(set(lengths.values())) != 1:
-            f.close()
-            raise EventFileError(f"{self.path}: event datasets have unequal lengths {lengths}")
-        try:
+            if missing:
+                raise EventFileError(
+                    f"{self.path}: missing dataset {missing[0]!r} (expected {REQUIRED_KEYS})"
+                )
+            self._check_layout(f)
+            lengths = {k: f[f"events/{k}"].shape[0] for k in "xytp"}
+            if len(set(lengths.values())) != 1:
+                raise EventFileError(f"{self.path}: event datasets have unequal lengths {lengths}")
             ms_to_idx = self._read(f, "ms_to_idx", slice(None))
             self._check_index(f, ms_to_idx, lengths["t"])
-        except EventFileError:
+            t_offset = self._time_offset(f)
+        except (KeyError, OSError) as exc:  # h5py raises KeyError for a damaged object header
             f.close()
-            raise
+            if isinstance(exc, EventFileError):
+                raise
+            raise EventFileError(f"{self.path}: damaged HDF5 file ({exc})") from exc
         self._ms_to_idx = ms_to_idx.astype(np.int64)
-        self._t_offset = int(f["t_offset"][()])
+        self._t_offset = t_offset
         self._num_events = lengths["t"]
         self._file, self._pid = f, os.getpid()
         return f
+
+    def _check_layout(self, f: h5py.File) -> None:
+        """Refuse a required key that is a group, or an event dataset that is not 1-D integers."""
+        for key in REQUIRED_KEYS:
+            if not isinstance(f[key], h5py.Dataset):
+                raise EventFileError(f"{self.path}: '{key}' is a group, not a dataset")
+        for key in ("events/x", "events/y", "events/t", "events/p"):
+            dataset = f[key]
+            if dataset.ndim != 1 or dataset.dtype.kind not in "iub":
+                raise EventFileError(
+                    f"{self.path}: '{key}' holds {dataset.dtype} of shape {dataset.shape}, expected integers (N,)"
+                )
+
+    def _time_offset(self, f: h5py.File) -> int:
+        """``/t_offset`` as an int: one whole number of microseconds (a float one must be whole)."""
+        value = np.asarray(f["t_offset"][()])
+        if value.size != 1 or value.dtype.kind not in "iuf":
+            raise EventFileError(
+                f"{self.path}: 't_offset' must be one number of microseconds, got {value.dtype} {value.shape}"
+            )
+        number = value.reshape(()).item()
+        if isinstance(number, float) and not (math.isfinite(number) and number.is_integer()):
+            raise EventFileError(f"{self.path}: 't_offset' is {number}, not a whole number of microseconds")
+        if not -(2**62) <= number <= 2**62:
+            raise EventFileError(f"{self.path}: 't_offset' is {number} us, beyond any clock")
+        return int(number)
 
     def _check_index(self, f: h5py.File, ms_to_idx: np.ndarray, num_events: int) -> None:
         """Refuse an ``ms_to_idx`` that is not monotone, out of bounds, or inconsistent with ``t``."""
