@@ -280,6 +280,12 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
         x = f["events/x"][:]
         del f["events/x"]
         f["events/x"] = x.astype(np.float32)
+    with open(bad / "huge_timestamps.txt", "wb") as f:  # sparse: 65 MiB that take no disk
+        f.truncate(65 * 2**20)
+    flat = random_events(200, 48, 64)
+    np.savez(
+        bad / "x_2d.npz", x=np.stack([flat.x, flat.x], 1), y=flat.y, t=flat.t, p=flat.p, height=48, width=64
+    )
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
 
@@ -627,6 +633,9 @@ CASES = [
     case("train-config-is-a-fifo", lambda i, o: ["train", i.fifo__yaml, "--out", str(o / "run")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the config file"),
     case("preprocess-config-is-a-folder", lambda i, o: ["preprocess", i.folder__yaml], lambda i, o: f"{i.folder__yaml}: is a folder, not a regular file: cannot be read as the config file"),
     case("plan-config-is-a-device", lambda i, o: ["plan", i.zero__txt], lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the config file"),
+    case("predict-timestamps-file-over-64-mib", lambda i, o: predict(i, o, "--timestamps-file", i.huge_timestamps__txt), lambda i, o: f"{i.huge_timestamps__txt}: the timestamps file holds 68,157,440 bytes, more than the 67,108,864 accepted"),
+    case("adapt-calibration-is-a-fifo", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.fifo__yaml, "--out", str(o / "a")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the calibration file"),
+    case("info-npz-x-is-2d", lambda i, o: ["info", i.x_2d__npz], lambda i, o: f"{i.x_2d__npz}: array 'x' has shape (200, 2), expected one dimension (N,)"),
     # calibrations of another size: depth from them would be silently wrong
     case("predict-calibration-of-another-size", lambda i, o: predict(i, o, "--calibration", i.vga_calibration__yaml), lambda i, o: f"{i.vga_calibration__yaml}: the left camera is calibrated as a 480x640 sensor rectified to 480x640, but the recording's is 48x64 rectified to 48x64"),
     case("predict-calibration-claims-8192", lambda i, o: predict(i, o, "--calibration", i.huge_calibration__yaml), "is calibrated as a 8192x8192 sensor rectified to 8192x8192, but the recording's is 48x64"),
@@ -676,4 +685,4 @@ def test_the_table_covers_every_command():
 
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
-    assert commands <= covered and len(CASES) >= 120
+    assert commands <= covered and len(CASES) >= 200
