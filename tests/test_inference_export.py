@@ -229,6 +229,7 @@ def test_export_and_predict_say_what_to_install_without_onnxruntime(
     assert main(args) == 2
     assert "need onnxruntime: pip install evstereo[onnx]" in capsys.readouterr().err
     assert not out.exists()
+    out.write_bytes(b"a file named as a graph: the missing runtime is said first")
     args = [
         "predict",
         str(untrained_checkpoint),
