@@ -257,6 +257,7 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     # Paths to read that are FIFOs, devices or folders: every path argument is checked first.
     os.mkfifo(bad / "fifo.txt")
     os.mkfifo(bad / "fifo.onnx")
+    os.mkfifo(bad / "fifo.npy")
     os.mkfifo(bad / "fifo.yaml")
     (bad / "zero.txt").symlink_to("/dev/zero")
     (bad / "folder.yaml").mkdir()
@@ -630,6 +631,7 @@ CASES = [
     case("predict-onnx-is-a-folder", lambda i, o: predict(i, o, "--onnx", str(i.bad / "used")), lambda i, o: f"{i.bad / 'used'}: is a folder, not a regular file: cannot be read as the ONNX model"),
     case("predict-calibration-is-a-fifo", lambda i, o: predict(i, o, "--calibration", i.fifo__yaml), lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the calibration file"),
     case("predict-rectify-map-is-a-fifo", lambda i, o: predict(i, o, "--rectify-maps", i.fifo__h5, i.fifo__h5), lambda i, o: f"{i.fifo__h5}: is a FIFO (named pipe), not a regular file: cannot be read as the rectify map"),
+    case("predict-lidar-is-a-fifo", lambda i, o: predict(i, o, "--calibration", str(i.tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"), "--lidar", i.fifo__npy), lambda i, o: f"{i.fifo__npy}: is a FIFO (named pipe), not a regular file: cannot be read as the LiDAR points file"),
     case("train-config-is-a-fifo", lambda i, o: ["train", i.fifo__yaml, "--out", str(o / "run")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the config file"),
     case("preprocess-config-is-a-folder", lambda i, o: ["preprocess", i.folder__yaml], lambda i, o: f"{i.folder__yaml}: is a folder, not a regular file: cannot be read as the config file"),
     case("plan-config-is-a-device", lambda i, o: ["plan", i.zero__txt], lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the config file"),

@@ -1,4 +1,6 @@
-"""``evstereo predict CHECKPOINT LEFT RIGHT --out DIR``: disparity and depth maps for your own recordings."""
+"""``evstereo predict CHECKPOINT LEFT RIGHT --out DIR``: disparity and depth maps for your own recordings;
+``evstereo predict CHECKPOINT DATA_FILE --out DIR`` for an MVSEC ``*_data.hdf5`` or M3ED ``*_data.h5``,
+which holds both cameras (rectified and given depth by its data set's calibration)."""
 
 from __future__ import annotations
 
@@ -15,9 +17,11 @@ from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
 from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
+from evstereo.inference.views import POINT_COLOURS, ViewOptions
 from evstereo.io_utils import check_input_file
 from evstereo.limits import check_thread_count
 from evstereo.models.disparity import ESTIMATORS
+from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
 
 HELP = "predict disparity (PNG, colour) and depth (.npy) from a left/right pair of event files"
 
@@ -27,8 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "checkpoint",
         help="checkpoint written by evstereo train (or the demo), or a shipped model's name (small-synthetic)",
     )
-    parser.add_argument("left", help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz")
-    parser.add_argument("right", help="right events, same kind as LEFT")
+    parser.add_argument(
+        "left",
+        help="left events: DSEC events.h5, Prophesee EVT 2.0 .raw, or .npz; or an MVSEC *_data.hdf5 / "
+        "M3ED *_data.h5 holding both cameras (then no RIGHT)",
+    )
+    parser.add_argument("right", nargs="?", help="right events, same kind as LEFT")
     parser.add_argument(
         "--out", required=True, help="output folder (must be empty or absent, unless --force)"
     )
@@ -50,7 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rectify-maps", nargs=2, metavar=("LEFT_MAP", "RIGHT_MAP"), help="DSEC rectify_map.h5 files"
     )
     parser.add_argument(
-        "--calibration", help="DSEC cam_to_cam.yaml: depth in metres (and rectification maps)"
+        "--calibration",
+        help="DSEC cam_to_cam.yaml: depth in metres (and rectification maps); for an MVSEC file the "
+        "scene's <scene>_calib.zip (default: the one beside it)",
     )
     add_override_option(
         parser,
@@ -81,6 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="with --follow: stop once neither file has grown for S seconds (default 5)",
     )
+    add_view_arguments(parser)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     parser.add_argument(
         "--onnx",
@@ -104,6 +115,82 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the network through torch.compile (needs a C++ compiler on CPU; the first frame takes minutes)",
     )
     parser.add_argument("--threads", type=int, help="CPU threads of the network (default: all cores)")
+    add_hint_options(parser)
+
+
+def add_hint_options(parser: argparse.ArgumentParser) -> None:
+    """``--hints`` and ``--lidar``, for a model trained with hints (docs/guided.md)."""
+    parser.add_argument(
+        "--hints",
+        metavar="proxy|DIR",
+        help="hints for a hint-trained model: 'proxy' (the proxy labels of each frame's own events, "
+        "self-guided) or a folder of per-frame disparity PNGs (DSEC format) or depth .npy (metres, "
+        "with --calibration), named by timestamp (us) or frame index (six digits)",
+    )
+    parser.add_argument(
+        "--lidar",
+        metavar="FILE|DIR",
+        help="LiDAR points (.npy, N x 3 metres in the LiDAR frame; one file or one per frame) projected "
+        "with --calibration and the cam_to_lidar.yaml beside it",
+    )
+
+
+def add_view_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--video``, ``--pointcloud`` and their settings (:mod:`evstereo.inference.views`)."""
+    views = parser.add_argument_group('video and point clouds (docs/engine.md, "Seeing the depth")')
+    views.add_argument(
+        "--video",
+        metavar="OUT.mp4",
+        help="also write a video: the left events, the disparity and (with --calibration) the depth of each "
+        "frame side by side, its timestamp written on it (outside --out; --force replaces it)",
+    )
+    views.add_argument(
+        "--video-codec",
+        choices=tuple(VIDEO_CODECS),
+        default=DEFAULT_CODEC,
+        help=f"{', '.join(f'{k}: {v}' for k, v in VIDEO_CODECS.items())} (default {DEFAULT_CODEC}; "
+        "avc1 only where OpenCV has an H.264 encoder)",
+    )
+    views.add_argument("--video-fps", type=float, help="the video's frame rate (default: --rate, real time)")
+    views.add_argument(
+        "--pointcloud",
+        action="store_true",
+        help="write OUT/pointcloud/NNNNNN.ply, 3D points in metres in the rectified left camera (needs --calibration)",
+    )
+    views.add_argument(
+        "--pointcloud-every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --pointcloud: every N-th frame only",
+    )
+    views.add_argument(
+        "--pointcloud-colour",
+        choices=POINT_COLOURS,
+        default="disparity",
+        help="colour the points by the disparity's colour picture or by the event picture",
+    )
+    views.add_argument(
+        "--depth-range",
+        type=float,
+        nargs=2,
+        metavar=("NEAR", "FAR"),
+        help="metres: the video's depth scale and the points kept (default: the depth of the largest "
+        "disparity to that of 4 px)",
+    )
+
+
+def view_options(args: argparse.Namespace) -> ViewOptions:
+    """The video and point clouds the arguments ask for."""
+    return ViewOptions(
+        video=args.video,
+        video_codec=args.video_codec,
+        video_fps=args.video_fps,
+        replace_video=args.force,
+        pointcloud_every=args.pointcloud_every if args.pointcloud else None,
+        pointcloud_colour=args.pointcloud_colour,
+        depth_range=None if args.depth_range is None else tuple(args.depth_range),
+    )
 
 
 def _whole_number(text: str) -> int:
@@ -191,6 +278,8 @@ def predictor_options(args: argparse.Namespace) -> PredictorOptions:
         compiled=args.compile,
         inference=args.inference,
         onnx_model=args.onnx,
+        hints=args.hints,
+        lidar=args.lidar,
     )
 
 
@@ -204,12 +293,19 @@ def run(args: argparse.Namespace) -> int:
     recording = (args.left, args.right, args.out)
     try:
         if args.follow:
+            if args.right is None:
+                raise CommandError("--follow reads two growing .raw files: give LEFT and RIGHT")
             if timestamps is not None or args.force:
                 raise CommandError(
                     "--follow predicts at --rate into an empty --out: no --timestamps or --force"
                 )
             options = FollowOptions(
-                predictor_options(args), *recording, args.rate, args.max_frames, idle_s=args.follow_idle
+                predictor_options(args),
+                *recording,
+                args.rate,
+                args.max_frames,
+                idle_s=args.follow_idle,
+                views=view_options(args),
             )
             summary = follow_recording(options)
         else:
@@ -221,10 +317,13 @@ def run(args: argparse.Namespace) -> int:
                 args.max_frames,
                 args.force,
                 progress=not args.quiet,
+                views=view_options(args),
             )
             summary = predict_recording(options)
     except MissingOnnxError as exc:
         raise CommandError(str(exc)) from exc
     depth = ", depth in metres" if summary.depth else ""
     print(f"{summary.frames} frames (rectification: {summary.rectification}{depth}) -> {summary.out_dir}")
+    if args.video:
+        print(f"video: {args.video}")
     return 0

@@ -14,10 +14,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from evstereo.commands import CommandError, add_override_option
+from evstereo.commands import CommandError, add_dataset_option, add_override_option
 from evstereo.experiment.config import load_experiment
 from evstereo.limits import MAX_STEPS, check_count
 from evstereo.training.distributed import PeerFailed
+from evstereo.training.run_dir import tensorboard_installed
 from evstereo.training.trainer import TrainingDiverged, train
 
 HELP = "train EV-MGDispNet from an experiment config (YAML); resumable, DDP through torchrun"
@@ -29,11 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<config name>)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
     parser.add_argument(
+        "--init",
+        metavar="CHECKPOINT|NAME",
+        help="a new run starts from these weights (a checkpoint or shipped model of the same shape; "
+        "weights only: a fresh optimiser and schedule)",
+    )
+    parser.add_argument(
         "--data-root",
         type=Path,
         metavar="ROOT",
         help="the data set's root (data.root); with --resume: continue a run whose data moved",
     )
+    add_dataset_option(parser)
     parser.add_argument(
         "--extend-to",
         type=int,
@@ -47,7 +55,13 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("give a CONFIG for a new run or --resume RUN_DIR")
     if args.extend_to is not None:
         check_count(args.extend_to, "--extend-to", MAX_STEPS)
-    config = load_experiment(args.config, args.overrides) if args.config else None
+    if args.init is not None and args.resume is not None:
+        raise CommandError("--init starts a new run from weights; --resume continues one: not both")
+    if args.dataset is not None and args.config is None:
+        raise CommandError("--dataset changes data.dataset of the CONFIG; a resumed run keeps its own")
+    overrides = list(args.overrides) + ([f"data.dataset={args.dataset}"] if args.dataset else [])
+    overrides += [f"train.init_from={args.init}"] if args.init else []
+    config = load_experiment(args.config, overrides) if args.config else None
     if args.resume is not None:
         if args.out is not None and args.out != args.resume:
             raise CommandError("--out and --resume name different run directories")
@@ -69,5 +83,10 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{result.stopped_because}: {result.steps} steps, {result.epochs_completed} epochs in "
         f"{result.train_seconds:.0f} s; best validation MAE {result.best_val_mae:.3f}; run in {result.run_dir}"
+        + (
+            ""
+            if tensorboard_installed()
+            else " (metrics.jsonl only: pip install tensorboard for TensorBoard events)"
+        )
     )
     return 0

@@ -86,6 +86,7 @@ ADDED_SETTINGS = {
     ("train", "sync_batchnorm"): False,
     ("train", "accumulate_steps"): 1,
     ("model", "checkpoint_mga"): False,
+    ("train", "init_from"): "",
 }
 
 
@@ -157,6 +158,9 @@ class TrainConfig:
         sync_batchnorm: with several processes, batch normalisation over the whole batch of
             every process (SyncBatchNorm, as the Concentration Net code trains on 4 GPUs) instead
             of each process's share; no effect in one process.
+        init_from: a checkpoint or shipped model's name whose weights a new run starts from
+            (``train --init``; weights only: a fresh optimiser and schedule); it must be a model of
+            this config's shape. ``""``: fresh weights.
     """
 
     epochs: int = 100
@@ -173,6 +177,7 @@ class TrainConfig:
     val_batch_size: int = 1
     progress: bool = True
     sync_batchnorm: bool = True
+    init_from: str = ""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "accumulate_steps", "log_every_steps", "val_batch_size"):
@@ -206,6 +211,12 @@ class ExperimentConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
+        if self.data.hints.enabled and not self.model.resolved().uses_hints:
+            raise ConfigError(
+                f"data.hints.probability={self.data.hints.probability} gives training samples hints, but the "
+                "model reads none: pick a guided preset (model.preset: small_guided) or set model.hint_cost "
+                "/ hint_refinement / hint_hallucination"
+            )
         check_count(self.seed, "seed", MAX_SEED, minimum=0)
         check_model_bounds(self.model)
 

@@ -15,11 +15,18 @@ rate-spaced frames start once a whole window is recorded. Output::
     OUT/disparity/NNNNNN.png    uint16 = round(disparity * 256) (DSEC convention)
     OUT/color/NNNNNN.png        colour picture of the disparity
     OUT/depth/NNNNNN.npy        float32 depth in metres, 0 where no estimate (with a calibration)
+    OUT/pointcloud/NNNNNN.ply   3D points in metres (with a calibration and ``views.pointcloud_every``)
     OUT/timestamps.csv          "# index, timestamp_us"
+
+and, with ``views.video``, a video of the frames beside the folder (:mod:`~evstereo.inference.views`).
 
 ``OUT`` must be empty or absent unless ``force``, which replaces those files only
 (:class:`~evstereo.output_folder.OutputFolder`); nothing is written unless every frame is predicted,
 and a model output that is NaN or infinite is an error, never an all-zero PNG.
+
+With hints (``PredictorOptions.hints``: ``proxy``, a folder of per-frame files, or ``lidar``
+points), a hint-trained model gets each frame's hints; hint files name the frames by timestamp
+(µs) or by index in ``timestamps.csv`` (six digits), and are all checked before the first frame.
 
 :func:`predict_recording` takes a :class:`PredictOptions`: the files, the frames and the
 :class:`~evstereo.inference.predictor.PredictorOptions` of the
@@ -41,23 +48,33 @@ from tqdm import tqdm
 
 from evstereo.config import ConfigError
 from evstereo.data.config import RepresentationConfig
+from evstereo.data.hint_files import HintFrame
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
+    RECORDING,
+    Prediction,
     Predictor,
     PredictorOptions,
     rate_frame_time,
     rate_frames_until,
 )
+from evstereo.inference.views import FrameViews, ViewOptions
 from evstereo.io_utils import atomic_output, atomic_write_text
 from evstereo.limits import MAX_RATE_HZ, LimitError
 from evstereo.output_folder import OutputFolder
 from evstereo.viz import disparity_to_rgb, write_rgb_png
 
 #: What ``predict`` writes into its output folder (and ``force`` replaces).
-PREDICT_OUTPUTS = ("disparity/[0-9]*.png", "color/[0-9]*.png", "depth/[0-9]*.npy", "timestamps.csv")
+PREDICT_OUTPUTS = (
+    "disparity/[0-9]*.png",
+    "color/[0-9]*.png",
+    "depth/[0-9]*.npy",
+    "pointcloud/[0-9]*.ply",
+    "timestamps.csv",
+)
 
 
 @dataclass(frozen=True)
@@ -129,6 +146,7 @@ class PredictOptions:
         force: write into a non-empty ``out_dir``, replacing what an earlier prediction wrote there.
         progress: say how many frames are coming, over which time, and show a progress bar
             (on standard error).
+        views: the video and point clouds to write besides the maps (none by default).
 
     Raises:
         ConfigError: a rate that is not positive and finite (without timestamps), or ``max_frames < 1``.
@@ -143,6 +161,7 @@ class PredictOptions:
     max_frames: int | None = None
     force: bool = False
     progress: bool = False
+    views: ViewOptions = ViewOptions()
 
     def __post_init__(self) -> None:
         if self.timestamps is not None:
@@ -168,6 +187,21 @@ def write_frame(
             np.save(tmp, depth)
 
 
+def write_frame_and_views(
+    folder: Path, index: int, prediction: Prediction, max_disparity: int, views: FrameViews
+) -> None:
+    """Frame ``index``'s files (:func:`write_frame`) and its video picture and point cloud."""
+    write_frame(folder, index, prediction.disparity, prediction.depth, max_disparity)
+    views.add(
+        folder,
+        index,
+        prediction.timestamp_us,
+        prediction.disparity,
+        prediction.depth,
+        prediction.left_polarity,
+    )
+
+
 def write_timestamps(folder: Path, timestamps: list[int]) -> None:
     """``folder/timestamps.csv``: ``# index, timestamp_us`` and a row per frame, written atomically."""
     rows = "".join(f"{index}, {timestamp}\n" for index, timestamp in enumerate(timestamps))
@@ -177,6 +211,7 @@ def write_timestamps(folder: Path, timestamps: list[int]) -> None:
 def predict_recording(options: PredictOptions) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``options.out_dir`` (see the module doc)."""
     output = OutputFolder(options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict")
+    options.views.check(options.predictor.calibration, options.out_dir)
     predictor = Predictor(options.predictor)
     source = predictor.open_recording(options.left, options.right)
     try:
@@ -186,6 +221,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             raise InvalidArgumentError(
                 f"no frame to predict in the shared time range {source.common_range} us"
             )
+        predictor.open_hints([HintFrame(RECORDING, t, i) for i, t in enumerate(times)])
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
         # The writer is the innermost context: it finishes before the staging folder is moved in
@@ -194,26 +230,31 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
             span_s = (times[-1] - times[0]) / 1e6
             print(f"predicting {len(times)} frames over {span_s:.3f} s of the recording", file=sys.stderr)
         bar = tqdm(total=len(times), desc="predict", unit="frame", disable=not options.progress)
-        with torch.no_grad(), output as staging, ThreadPoolExecutor(1, "evstereo-writer") as writer, bar:
+        views = FrameViews(
+            options.views,
+            predictor.calibration,
+            predictor.max_disparity,
+            None if options.timestamps else options.rate_hz,
+        )
+        with (
+            torch.no_grad(),
+            output as staging,
+            views,
+            ThreadPoolExecutor(1, "evstereo-writer") as writer,
+            bar,
+        ):
             writing = None
             for index, timestamp in enumerate(times):
                 frame = f"{options.predictor.checkpoint}: frame {index} ({timestamp} us)"
-                prediction = predictor.predict(source, timestamp, frame)
+                prediction = predictor.predict(source, timestamp, frame, index)
                 if writing is not None:
                     writing.result()
                 writing = writer.submit(
-                    write_frame,
-                    staging,
-                    index,
-                    prediction.disparity,
-                    prediction.depth,
-                    predictor.max_disparity,
+                    write_frame_and_views, staging, index, prediction, predictor.max_disparity, views
                 )
                 bar.update()
             writing.result()
             write_timestamps(staging, times)
     finally:
         source.close()
-    return PredictionSummary(
-        output.target, len(times), source.rectification, predictor.calibration is not None
-    )
+    return PredictionSummary(output.target, len(times), source.rectification, predictor.gives_depth)

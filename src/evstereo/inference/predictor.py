@@ -29,20 +29,27 @@ from evstereo.calibration import StereoCalibration
 from evstereo.compiler_cache import use_private_compiler_caches
 from evstereo.config import ConfigError, from_dict, to_dict
 from evstereo.data import RepresentationConfig
+from evstereo.data.depth_gt import depth_from_disparity
+from evstereo.data.hint_files import HintFolder, HintFrame, LidarHints
+from evstereo.data.hints import HintRequest, check_hint_maps
+from evstereo.data.recording_files import benchmark_of_file, open_benchmark_recording
 from evstereo.data.source import (
     StereoEventSource,
     choose_rectification,
     rectification_from_calibration,
     sensor_size_of,
 )
+from evstereo.errors import InvalidArgumentError
 from evstereo.events import load_rectify_map
 from evstereo.experiment.checkpoint import CheckpointError
 from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
+from evstereo.guidance import ProxyHints
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.io_utils import check_input_file
 from evstereo.limits import check_image_size
+from evstereo.models.config import ModelConfig
 from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file, sha256_of
 
@@ -51,6 +58,8 @@ from evstereo.models.pretrained import resolve_model_file, sha256_of
 PRECISIONS = ("fp32", "bf16")
 #: Frames per second of ``predict``, ``--follow`` and the stream when no rate is given.
 DEFAULT_RATE_HZ = 10.0
+#: The sequence name of a recording's frames in hint requests (hint folders of one recording are flat).
+RECORDING = "recording"
 #: What :attr:`Rectification.description` says of maps handed over.
 GIVEN_MAPS = "given rectify maps"
 
@@ -143,7 +152,9 @@ class PredictorOptions:
         rectify_maps: the left and right camera's ``rectify_map.h5``; default: a
             ``rectify_map.h5`` beside each DSEC ``events.h5``, else maps computed from the
             calibration, else none (the events are taken as rectified).
-        calibration: a DSEC ``cam_to_cam.yaml``: depth in metres (and the rectification).
+        calibration: a DSEC ``cam_to_cam.yaml``: depth in metres (and the rectification); for an
+            MVSEC data file, the scene's ``<scene>_calib.zip`` or its folder (default: the one
+            beside the file; :mod:`evstereo.data.recording_files`).
         sensor_size: (height, width) of the raw sensors when the files do not say it; default:
             the rectify maps' size.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``.
@@ -153,6 +164,11 @@ class PredictorOptions:
         onnx_model: an ``.onnx`` file exported from ``checkpoint`` (``evstereo export``): the network
             runs in onnxruntime on the CPU in float32 (the checkpoint still gives the
             representation and the colour scale).
+        hints: where each frame's hints come from, for a model trained with hints: ``"proxy"``
+            (the proxy labels of the frame's own events) or a folder of per-frame hint files
+            (:mod:`evstereo.data.hint_files`); None: no hints.
+        lidar: LiDAR points (a ``.npy`` of N x 3, or a folder of per-frame ones), projected with
+            ``calibration`` and the ``cam_to_lidar.yaml`` beside it; instead of ``hints``.
 
     Raises:
         ConfigError: a sensor size that is not two positive numbers, an unknown precision, or an
@@ -169,6 +185,8 @@ class PredictorOptions:
     compiled: bool = False
     inference: str | None = None
     onnx_model: str | os.PathLike | None = None
+    hints: str | os.PathLike | None = None
+    lidar: str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "representation", types.MappingProxyType(dict(self.representation or {})))
@@ -189,6 +207,14 @@ class PredictorOptions:
                 "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
                 "no --device, --inference, --precision or --compile"
             )
+        if self.hints is not None and self.lidar is not None:
+            raise ConfigError("give one hint source: --hints or --lidar, not both")
+        if self.lidar is not None and self.calibration is None:
+            raise ConfigError(f"--lidar {self.lidar}: LiDAR points need the rig's --calibration")
+
+    def check_input_files(self) -> None:
+        """Refuse a file the options name (besides the checkpoint) that is absent or not a regular
+        file (a FIFO would block the read forever), before anything is loaded."""
         for path, what in self._input_files():
             check_input_file(path, what)
 
@@ -199,6 +225,8 @@ class PredictorOptions:
             files.append((self.calibration, "calibration file"))
         if self.onnx_model is not None:
             files.append((self.onnx_model, "ONNX model"))
+        if self.lidar is not None and not Path(self.lidar).is_dir():  # a folder holds one file a frame
+            files.append((self.lidar, "LiDAR points file"))
         return files
 
 
@@ -210,11 +238,14 @@ class Prediction:
         timestamp_us: the frame time; its window holds events before it.
         disparity: float32 (H, W) pixels in the rectified left view, >= 0.
         depth: float32 (H, W) metres, 0 where there is no estimate; None without a calibration.
+        left_polarity: int8 (H, W), the polarity of the newest left event per pixel of the
+            frame's window (+1 ON, -1 OFF, 0 none): MES channel 0 of the network input.
     """
 
     timestamp_us: int
     disparity: np.ndarray
     depth: np.ndarray | None
+    left_polarity: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,6 +285,11 @@ class Rectification:
         return cls.of(*rectification_from_calibration(calibration), sensor_size)
 
 
+def is_benchmark_calibration(path: str | os.PathLike) -> bool:
+    """Whether a ``--calibration`` is an MVSEC scene's (a ``.zip`` or a folder), not a DSEC YAML."""
+    return Path(path).suffix.lower() == ".zip" or Path(path).is_dir()
+
+
 class Predictor:
     """A trained model ready for frames: loaded once, then called per frame (see the module doc).
 
@@ -279,6 +315,7 @@ class Predictor:
     """
 
     def __init__(self, options: PredictorOptions):
+        options.check_input_files()
         device = resolve_device(options.device)
         if options.compiled:
             use_private_compiler_caches()  # refused before the model is loaded
@@ -291,8 +328,15 @@ class Predictor:
         else:
             checkpoint_sha256 = sha256_of(resolve_model_file(options.checkpoint))
             network = OnnxDisparityModel(options.onnx_model, checkpoint_sha256=checkpoint_sha256)
-        calibration = StereoCalibration.from_dsec_yaml(options.calibration) if options.calibration else None
+        calibration = None
+        if options.calibration and not is_benchmark_calibration(options.calibration):
+            calibration = StereoCalibration.from_dsec_yaml(options.calibration)
         self._hold(options, network, representation, calibration, device, config.model.max_disparity)
+        self.takes_hints = network.takes_hints if options.onnx_model is not None else config.model.uses_hints
+        if options.hints is not None or options.lidar is not None:
+            self._check_takes_hints()
+            if os.fspath(options.hints) == "proxy":
+                self.hint_source = ProxyHints(int(self.max_disparity))
 
     @classmethod
     def from_model(
@@ -308,6 +352,8 @@ class Predictor:
         predictor = cls.__new__(cls)
         options = PredictorOptions(checkpoint="a model in memory", device=str(device))
         predictor._hold(options, model.eval(), representation, calibration, torch.device(device), None)
+        config = getattr(model, "config", None)
+        predictor.takes_hints = bool(config is not None and config.uses_hints)
         return predictor
 
     def _hold(self, options, model, representation, calibration, device, max_disparity) -> None:
@@ -317,6 +363,58 @@ class Predictor:
         self.calibration = calibration
         self.device = device
         self.max_disparity = max_disparity
+        self.hint_source = None
+        self.recording_focal_baseline: float | None = None
+        self.recording_size: tuple[int, int] | None = None
+
+    @property
+    def gives_depth(self) -> bool:
+        """Whether predictions come with depth: a calibration, or a benchmark file's ``f * b``."""
+        return self.calibration is not None or self.recording_focal_baseline is not None
+
+    def _check_takes_hints(self) -> None:
+        if not self.takes_hints:
+            raise InvalidArgumentError(
+                f"{self.options.checkpoint}: the model was built without hint support (trained without "
+                "hints); run it without --hints / --lidar, or use a hint-trained model (preset small_guided)"
+            )
+
+    def use_hints(self, source) -> None:
+        """Give every frame the hints of ``source`` (a hint source, :mod:`evstereo.data.hints`:
+        called with each frame's :class:`~evstereo.data.hints.HintRequest`), or none (None).
+
+        Raises:
+            ValueError: hints for a model without hint support.
+        """
+        if source is not None:
+            self._check_takes_hints()
+        self.hint_source = source
+
+    def open_hints(self, frames: list[HintFrame]) -> None:
+        """Open the hint folder or LiDAR files of the options for ``frames`` (of the sequence
+        ``"recording"``), checking every file before any frame is predicted."""
+        if self.options.lidar is not None:
+            self.use_hints(
+                LidarHints(self.options.lidar, frames, self.options.calibration, self.max_disparity)
+            )
+        elif self.options.hints is not None and os.fspath(self.options.hints) != "proxy":
+            focal_baseline = (
+                self.recording_focal_baseline if self.calibration is None else self.calibration.focal_baseline
+            )
+            size = self.frame_size()  # only hint files need it: a recording without them may not say it
+            folder = HintFolder(self.options.hints, frames, *size, self.max_disparity, focal_baseline)
+            self.use_hints(folder)
+
+    def frame_size(self) -> tuple[int, int]:
+        """(H, W) of the rectified frames: the calibration's rectified size, else the sensor's."""
+        if self.calibration is not None:
+            return self.calibration.left.rect_height, self.calibration.left.rect_width
+        if self.recording_size is not None:
+            return self.recording_size
+        rectification = self.rectification()
+        if rectification.sensor_size is None:
+            raise InvalidArgumentError("hint files need the frame size: give --calibration or --sensor-size")
+        return tuple(int(n) for n in rectification.sensor_size)
 
     def rectification(self, event_paths: tuple[Path, Path] | None = None) -> Rectification:
         """The rectification of the options: their rectify maps, else (for DSEC ``events.h5``
@@ -332,26 +430,102 @@ class Predictor:
         return Rectification.given_or_calibrated(maps, self.calibration, self.options.sensor_size)
 
     def open_recording(
-        self, left_path: str | os.PathLike, right_path: str | os.PathLike
+        self, left_path: str | os.PathLike, right_path: str | os.PathLike | None = None
     ) -> StereoEventSource:
         """The stereo source of two event files of one kind, rectified as :meth:`rectification` says
-        (:meth:`StereoEventSource.from_files`)."""
+        (:meth:`StereoEventSource.from_files`), or of one MVSEC or M3ED data file holding both
+        cameras (``right_path`` None or the same file), rectified by its data set's calibration
+        (:func:`~evstereo.data.recording_files.open_benchmark_recording`), whose ``f * b`` then
+        gives the depth.
+
+        Raises:
+            InvalidArgumentError: no ``right_path`` for a file of one camera, or options that a
+                benchmark file does not take (rectify maps, a sensor size, LiDAR points).
+        """
+        dataset = benchmark_of_file(left_path)
+        if dataset is not None:
+            self._check_benchmark_options(left_path, right_path, dataset)
+            recording = open_benchmark_recording(left_path, self.options.calibration)
+            self.recording_focal_baseline = recording.focal_baseline
+            self.recording_size = (recording.source.height, recording.source.width)
+            return recording.source
+        if right_path is None:
+            raise InvalidArgumentError(
+                f"{left_path}: not an MVSEC or M3ED file holding both cameras; give the RIGHT camera's file too"
+            )
+        if self.options.calibration and is_benchmark_calibration(self.options.calibration):
+            raise InvalidArgumentError(
+                f"--calibration {self.options.calibration}: an MVSEC calibration rectifies an MVSEC "
+                f"*_data.hdf5, not {left_path}; give a DSEC cam_to_cam.yaml"
+            )
         return StereoEventSource.from_files(
             left_path, right_path, self.options.rectify_maps, self.calibration, self.options.sensor_size
         )
 
-    def predict(self, source: StereoEventSource, timestamp_us: int, frame: str) -> Prediction:
+    def _check_benchmark_options(
+        self, left_path: str | os.PathLike, right_path: str | os.PathLike | None, dataset: str
+    ) -> None:
+        if right_path is not None and Path(right_path).resolve() != Path(left_path).resolve():
+            raise InvalidArgumentError(
+                f"{left_path}: a {dataset.upper()} file holds both cameras; give it once, without {right_path}"
+            )
+        given = {
+            "--rectify-maps": self.options.rectify_maps,
+            "--sensor-size": self.options.sensor_size,
+            "--lidar": self.options.lidar,
+        }
+        for flag, value in given.items():
+            if value is not None:
+                raise InvalidArgumentError(
+                    f"{flag}: {left_path} is a {dataset.upper()} file, rectified by its own calibration; "
+                    f"give no {flag}"
+                )
+
+    def predict(self, source: StereoEventSource, timestamp_us: int, frame: str, index: int = 0) -> Prediction:
         """The frame at ``timestamp_us`` of ``source``: its network input
-        (:meth:`StereoEventSource.network_input` of :attr:`representation`), the disparity
-        (:func:`frame_disparity`) and the depth of the calibration.
+        (:meth:`StereoEventSource.network_input` of :attr:`representation`) with the hints of
+        :attr:`hint_source` (frame number ``index``), the disparity (:func:`frame_disparity`) and the
+        depth of the calibration.
 
         Raises:
-            ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``).
+            ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``), or
+                hints that do not fit the frame.
         """
         batch = source.network_input(timestamp_us, self.representation, self.device)
+        if self.hint_source is not None:
+            batch |= self.frame_hints(source, timestamp_us, frame, index)
         disparity = frame_disparity(self.model, batch, frame)
-        depth = None if self.calibration is None else self.calibration.depth_from_disparity(disparity)
-        return Prediction(timestamp_us, disparity, depth)
+        if self.calibration is not None:
+            depth = self.calibration.depth_from_disparity(disparity)
+        elif self.recording_focal_baseline is not None:
+            depth = depth_from_disparity(disparity, self.recording_focal_baseline, 0.0)
+        else:
+            depth = None
+        polarity = np.sign(batch["left_mes"][0, 0].cpu().numpy()).astype(np.int8)
+        return Prediction(timestamp_us, disparity, depth, polarity)
+
+    def frame_hints(
+        self, source: StereoEventSource, timestamp_us: int, frame: str, index: int
+    ) -> dict[str, torch.Tensor]:
+        """``hint_disparity`` and ``hint_confidence`` (1, 1, H, W) of a frame, from :attr:`hint_source`."""
+        request = HintRequest(
+            sequence=RECORDING,
+            frame=index,
+            timestamp_us=timestamp_us,
+            file_index=index,
+            height=source.height,
+            width=source.width,
+            ground_truth=None,
+            windows=lambda: source.windows(timestamp_us, self.representation),
+        )
+        limit = float(
+            self.max_disparity or getattr(self.model, "config", ModelConfig()).resolved().max_disparity
+        )
+        hints = check_hint_maps(self.hint_source(request, None), source.height, source.width, limit, frame)
+        return {
+            key: torch.from_numpy(np.ascontiguousarray(value))[None, None].to(self.device)
+            for key, value in hints.maps().items()
+        }
 
 
 def changed_representation(

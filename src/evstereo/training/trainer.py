@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import enum
 import gc
+import logging
 import math
 import os
 import statistics
@@ -24,12 +25,12 @@ from pathlib import Path
 import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
-from tqdm import tqdm
 
 from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch, make_loader
 from evstereo.errors import EvstereoError
 from evstereo.experiment.checkpoint import (
+    CheckpointError,
     check_config,
     load_checkpoint,
     load_model_weights,
@@ -41,9 +42,11 @@ from evstereo.experiment.checkpoint import (
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
 from evstereo.experiment.loading import check_model_memory
+from evstereo.guidance import TrainingHints, precompute_proxies
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
 from evstereo.models import EVMGDispNet, create_model
+from evstereo.models.pretrained import resolve_model_file
 from evstereo.training.distributed import (
     DistInfo,
     PeerFailed,
@@ -58,10 +61,13 @@ from evstereo.training.distributed import (
 )
 from evstereo.training.evaluation import evaluate_model
 from evstereo.training.memory_plan import GIB, memory_warning, plan_memory
+from evstereo.training.progress import TrainingProgress
 from evstereo.training.run_dir import RunDirectory
 from evstereo.training.schedule import Anchor, anchor_for_new_end, warmup_cosine_factor
 from evstereo.training.sync_batchnorm import convert_sync_batchnorm
 from evstereo.training.threads import ThreadTrial, apply_thread_policy, plan_thread_trial
+
+logger = logging.getLogger(__name__)
 
 #: With a time budget (and no max_steps) the speed is measured from step 5 of the run (or the end
 #: of the thread trial, when there is one) over a window of at least 20 steps and at least a tenth
@@ -223,7 +229,7 @@ def train(
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
-        trainer = _Trainer(config, paths, info, extended=extend_to is not None)
+        trainer = _Trainer(config, paths, info, extended=extend_to is not None, initialise=not resume)
         try:
             with together(info):  # a refusal on the main process ends every process, with its message
                 if info.is_main:
@@ -242,8 +248,48 @@ def train(
         shutdown_distributed(info)
 
 
+def initial_weights(model: torch.nn.Module, name: str) -> None:
+    """Load the weights of the checkpoint or shipped model ``name`` into ``model`` (``train --init``).
+
+    Raises:
+        CheckpointError / UnknownModelError: ``name`` is no model, or one of another shape (named).
+    """
+    path = resolve_model_file(name)
+    state = load_checkpoint(path)
+    try:
+        load_model_weights(model, state, path)
+    except CheckpointError as error:
+        raise CheckpointError(
+            f"--init {name}: a model of another shape than this config's: {error}"
+        ) from None
+    logger.info("weights from %s (%s)", name, path)
+
+
+def training_hints(
+    dataset: DsecStereo, config: ExperimentConfig, threads: int, progress: bool
+) -> TrainingHints:
+    """The hint source of ``dataset``'s training samples, its frames' proxies computed now when
+    ``data.hints.proxy_share`` asks for them."""
+    hints = config.data.hints
+    max_disparity = int(config.model.resolved().max_disparity)
+    proxies = {}
+    if hints.proxy_share > 0:
+        requests = (dataset.hint_request(i) for i in range(len(dataset)))
+        proxies = precompute_proxies(requests, max_disparity, threads=threads, progress=progress)
+    source = TrainingHints(hints, max_disparity, config.seed, proxies)
+    logger.info("%s", source.describe())
+    return source
+
+
 class _Trainer:
-    def __init__(self, config: ExperimentConfig, paths: RunDirectory, info: DistInfo, extended: bool = False):
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        paths: RunDirectory,
+        info: DistInfo,
+        extended: bool = False,
+        initialise: bool = True,
+    ):
         self.config, self.paths, self.info = config, paths, info
         self.extended = extended  # train.max_steps was moved later on this resume
         self.device = info.device
@@ -267,6 +313,10 @@ class _Trainer:
             config.data, config.data.train_split, augment=True, compact_mes=True
         )
         self.train_set.augmentation_seed = config.seed
+        if config.data.hints.enabled:
+            self.train_set.hint_source = training_hints(
+                self.train_set, config, self.threads, info.is_main and train_cfg.progress
+            )
         self.val_set = None
         if config.data.val_split and train_cfg.val_every_epochs > 0:
             self.val_set = DsecStereo.from_config(config.data, config.data.val_split, augment=False)
@@ -285,6 +335,8 @@ class _Trainer:
         # With a time budget and no max_steps the schedule's length is estimated from the measured speed.
         self.fit_schedule_to_budget = train_cfg.time_budget_s is not None and train_cfg.max_steps is None
         model = create_model(config.model).to(self.device)
+        if initialise and train_cfg.init_from:
+            initial_weights(model, train_cfg.init_from)
         if info.enabled and train_cfg.sync_batchnorm:
             model = convert_sync_batchnorm(model)
         self.model = model
@@ -302,6 +354,7 @@ class _Trainer:
         )
         self.warmup_steps = round(optim.warmup_epochs * self.steps_per_epoch)
         self.schedule_anchor: Anchor | None = None  # set where a time budget moved the schedule's end
+        self.schedule_fitted = False  # whether total_steps is fitted to the time budget yet
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer,
             lambda step: warmup_cosine_factor(
@@ -386,6 +439,7 @@ class _Trainer:
         fitted = state["metrics"].get("schedule")
         if fitted and self.fit_schedule_to_budget and not self.extended:
             self.total_steps = int(fitted["total_steps"])
+            self.schedule_fitted = True
             self.schedule_anchor = (
                 (int(fitted["anchor"][0]), float(fitted["anchor"][1])) if fitted["anchor"] else None
             )
@@ -470,17 +524,18 @@ class _Trainer:
         if message is not None:
             warnings.warn(message, stacklevel=2)
 
-    def _progress_bar(self) -> tqdm:
-        return tqdm(
-            total=self.total_steps,
-            initial=self.step,
-            disable=not (self.config.train.progress and self.info.is_main),
+    def _progress_bar(self) -> TrainingProgress:
+        """Steps, or the time budget's seconds until the schedule is fitted to it (:mod:`~evstereo.training.progress`)."""
+        return TrainingProgress(
+            self.total_steps,
+            self.step,
+            self.config.train.time_budget_s if self.fit_schedule_to_budget else None,
+            steps_known=self.schedule_fitted,
             desc=f"train {self.config.name}",
-            unit="step",
-            dynamic_ncols=True,
+            disable=not (self.config.train.progress and self.info.is_main),
         )
 
-    def _train_batches(self, bar: tqdm, clock: _RunClock) -> StopReason:
+    def _train_batches(self, bar: TrainingProgress, clock: _RunClock) -> StopReason:
         """The rest of this epoch's batches, up to the end of the schedule or of the time budget."""
         for batch in self._loader():
             done = self.step - clock.first_step
@@ -492,8 +547,7 @@ class _Trainer:
             self.batch_in_epoch += 1
             clock.window_samples += self.config.train.batch_size
             lr = self.optimizer.param_groups[0]["lr"]
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
+            bar.advance(self.step, loss=f"{loss:.3f}", lr=f"{lr:.2e}", epoch=self.epoch)
             self._log_step(loss, parts, lr, clock)
             self._save_if_due()
             if self._budget_spent(clock, bar):
@@ -537,7 +591,7 @@ class _Trainer:
         if every and self.step % every == 0:
             self._checkpoint(self.paths.last)
 
-    def _budget_spent(self, clock: _RunClock, bar: tqdm) -> bool:
+    def _budget_spent(self, clock: _RunClock, bar: TrainingProgress) -> bool:
         """Whether the time budget is spent (on any process); fits the schedule to it once the
         speed is measured (see :data:`BUDGET_CALIBRATION_SHARE`)."""
         budget = self.config.train.time_budget_s
@@ -548,7 +602,7 @@ class _Trainer:
             self._calibrate(clock, elapsed, budget, bar)
         return any_true(elapsed >= budget, self.info)
 
-    def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: tqdm) -> None:
+    def _calibrate(self, clock: _RunClock, elapsed: float, budget_s: float, bar: TrainingProgress) -> None:
         """Measure the speed from step ``first`` over :data:`BUDGET_CALIBRATION_STEPS` steps, or more
         when those take less than :data:`BUDGET_CALIBRATION_SHARE` of the budget, then fit the
         schedule; fit it again at the end of every further window of as many steps, from that
@@ -570,8 +624,7 @@ class _Trainer:
             step_seconds = (elapsed - clock.calibration_start) / window
             clock.calibration_start = elapsed  # the next window's speed, for the next fit
             self._fit_schedule(elapsed, step_seconds, budget_s)
-            bar.total = self.total_steps
-            bar.refresh()
+            bar.steps_known(self.total_steps, self.step)
 
     def _fit_schedule(self, elapsed: float, step_seconds: float, budget_s: float) -> None:
         """Set the schedule's length to the steps that fit the rest of the time budget at the measured
@@ -582,6 +635,7 @@ class _Trainer:
             self.step, self.warmup_steps, self.total_steps, self.schedule_anchor
         )
         self.total_steps = total
+        self.schedule_fitted = True
 
     def _train_step(self, batch: dict) -> tuple[float, dict]:
         """One optimiser step; returns the loss and, on logging steps only, the loss parts (means over ranks).
