@@ -157,6 +157,7 @@ def test_predict_refuses_what_a_data_file_does_not_take(
 ):
     mvsec_file, m3ed_file = _mvsec_file(mvsec_tree), _m3ed_file(m3ed_tree)
     base = ["predict", str(untrained_checkpoint)]
+    (tmp_path / "x_calib.zip").write_bytes(b"a file that exists: a missing one is named first")
     cases = [
         ([str(mvsec_file), str(m3ed_file)], "holds both cameras; give it once"),
         ([str(m3ed_file), "--calibration", str(tmp_path / "x_calib.zip")], "holds its own calibration"),

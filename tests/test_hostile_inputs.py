@@ -122,6 +122,7 @@ def _write_bad_files(bad: Path, tree: Path, checkpoint: Path) -> None:
     (old_run / "checkpoints").mkdir(parents=True)
     (old_run / "checkpoints" / "last.pt").write_bytes(checkpoint.read_bytes())
     _write_second_round_files(bad, tree, checkpoint, source)
+    _write_third_round_files(bad, tree, checkpoint, source)
 
 
 def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: Path) -> None:
@@ -225,6 +226,69 @@ def _write_second_round_files(bad: Path, tree: Path, checkpoint: Path, source: P
     late = np.full(len(events), 2**64 - 1, np.uint64)
     np.savez(bad / "t_max.npz", x=events.x, y=events.y, t=late, p=events.p, height=48, width=64)
     _write_linked_folders(bad, tree, users_pngs)
+
+
+def _alias_bomb(levels: int, fan_out: int = 9) -> str:
+    """A YAML flow list whose ``levels`` nested aliases repeat ``fan_out`` items ``fan_out ** levels`` times."""
+    nodes = [f"&a0 [{', '.join(['lol'] * fan_out)}]"]
+    nodes += [f"&a{level} [{', '.join([f'*a{level - 1}'] * fan_out)}]" for level in range(1, levels + 1)]
+    return "[" + ", ".join(nodes) + "]"
+
+
+def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Path) -> None:
+    """The bad inputs of the third hostile-input round (issue 33): YAML aliases, declared sizes
+    beyond the bounds, non-regular files as every path argument, calibrations of another size."""
+    (bad / "alias_bomb.yaml").write_text(f"name: {_alias_bomb(5)}\n")
+    state = torch.load(checkpoint, weights_only=True)
+    state["config"]["model"]["fpn_channels"] = 1_000_000
+    torch.save(state, bad / "huge_width.pt")
+    # Declared sizes beyond the bounds: a .raw header, a rectify map of a few KB.
+    events = random_events(4000, 48, 64, seed=5, duration_us=100_000)
+    for name, header in {
+        "huge_geometry": b"% evt 2.0\n% geometry 100000x100000\n% end\n",
+        "text_geometry": b"% evt 2.0\n% format EVT2;height=abc;width=64\n% end\n",
+        "negative_geometry": b"% evt 2.0\n% geometry -64x48\n% end\n",
+    }.items():
+        (bad / f"{name}.raw").write_bytes(encode_evt2(events, header))
+    with h5py.File(bad / "huge_map.h5", "w") as f:
+        f.create_dataset("rectify_map", shape=(32768, 32768, 2), dtype="f4", chunks=(64, 64, 2))
+    with h5py.File(bad / "group_map.h5", "w") as f:
+        f.create_group("rectify_map")
+    # Paths to read that are FIFOs, devices or folders: every path argument is checked first.
+    os.mkfifo(bad / "fifo.txt")
+    os.mkfifo(bad / "fifo.onnx")
+    os.mkfifo(bad / "fifo.npy")
+    os.mkfifo(bad / "fifo.yaml")
+    (bad / "zero.txt").symlink_to("/dev/zero")
+    (bad / "folder.yaml").mkdir()
+    # Calibrations of other image sizes than the recording's (whose maps are its own).
+    calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
+    for name, resolution in (("vga_calibration", [640, 480]), ("huge_calibration", [8192, 8192])):
+        changed = yaml.safe_load(calibration.read_text())
+        for camera in ("cam0", "cam3", "camRect0", "camRect3"):
+            changed["intrinsics"][camera]["resolution"] = resolution
+        (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
+    # DSEC files whose layout holds the wrong kind of thing.
+    for name in ("nan_t_offset.h5", "p_is_a_group.h5", "float_x.h5"):
+        (bad / name).write_bytes(source.read_bytes())
+    with h5py.File(bad / "nan_t_offset.h5", "r+") as f:
+        del f["t_offset"]
+        f["t_offset"] = np.float64("nan")
+    with h5py.File(bad / "p_is_a_group.h5", "r+") as f:
+        del f["events/p"]
+        f.create_group("events/p")
+    with h5py.File(bad / "float_x.h5", "r+") as f:
+        x = f["events/x"][:]
+        del f["events/x"]
+        f["events/x"] = x.astype(np.float32)
+    with open(bad / "huge_timestamps.txt", "wb") as f:  # sparse: 65 MiB that take no disk
+        f.truncate(65 * 2**20)
+    flat = random_events(200, 48, 64)
+    np.savez(
+        bad / "x_2d.npz", x=np.stack([flat.x, flat.x], 1), y=flat.y, t=flat.t, p=flat.p, height=48, width=64
+    )
+    (bad / "shared_inductor_cache").mkdir()
+    (bad / "shared_inductor_cache").chmod(0o777)
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -536,6 +600,55 @@ CASES = [
     case("demo-negative-minutes", lambda i, o: ["demo", "--minutes", "-3", "--out", str(o / "demo")], "got -3"),
     case("demo-nan-minutes", lambda i, o: ["demo", "--minutes", "nan", "--out", str(o / "demo")], "got nan"),
     case("demo-unknown-device", lambda i, o: ["demo", "--device", "banana", "--out", str(o / "demo")], "unknown device 'banana'"),
+    # -- third round (issue 33): YAML aliases
+    case("train-alias-bomb-config", lambda i, o: ["train", i.alias_bomb__yaml, "--out", str(o / "run")], lambda i, o: f"{i.alias_bomb__yaml}: not valid YAML (found the alias *a0; aliases are not accepted at line 1"),
+    case("train-alias-bomb-in-set", lambda i, o: train(i, o, "--set", f"name={_alias_bomb(5)}"), "aliases are not accepted"),
+    case("predict-alias-in-set", lambda i, o: predict(i, o, "--set", "data.representation.num_events=[&n 1, *n]"), "found the alias *n; aliases are not accepted"),
+    # counts, sizes and seeds bounded where the config is read, before anything is forked or allocated
+    case("train-huge-num-workers", lambda i, o: train(i, o, "--set", "data.num_workers=100000"), "data.num_workers must be a whole number from 0 to 64, got 100000"),
+    case("preprocess-huge-workers", lambda i, o: ["preprocess", i.no_cache__yaml, "--set", f"cache_dir={o / 'c'}", "--workers", "100000"], "--workers must be a whole number from 0 to 64, got 100000"),
+    case("synth-huge-workers", lambda i, o: ["synth", "--preset", "tiny", "--workers", "100000", "--out", str(o / "d")], "--workers must be a whole number from 1 to 64, got 100000"),
+    case("synth-huge-seed", lambda i, o: synth(i, o, "--seed", str(10**23), "--out", str(o / "d")), "--seed must be a whole number from 0 to 4,294,967,295"),
+    case("train-huge-model-width", lambda i, o: train(i, o, "--set", "model.fpn_channels=1000000"), "model.fpn_channels must be a whole number from 1 to 4,096, got 1000000"),
+    case("train-model-beyond-memory", lambda i, o: train(i, o, *[item for name in ("eaa_channels", "eaa_spade_hidden", "feature_channels", "fpn_channels", "mga_ffn_channels", "refinement_channels") for item in ("--set", f"model.{name}=4096")]), "the config's model: training of a model of"),
+    case("train-huge-pad-multiple", lambda i, o: train(i, o, "--set", "data.pad_multiple=10000000"), "data.pad_multiple must be a whole number from 1 to 1,024, got 10000000"),
+    case("train-negative-seed", lambda i, o: train(i, o, "--set", "seed=-1"), "seed must be a whole number from 0 to 4,294,967,295, got -1"),
+    case("train-seed-1e23", lambda i, o: train(i, o, "--set", "seed=1.0e+23"), "seed must be a whole number from 0 to 4,294,967,295"),
+    case("predict-checkpoint-huge-width", lambda i, o: ["predict", i.huge_width__pt, i.left, i.right, "--out", str(o / "pred")], lambda i, o: f"{i.huge_width__pt}: its config is refused: model.fpn_channels must be a whole number from 1 to 4,096"),
+    case("evaluate-checkpoint-huge-width", lambda i, o: evaluate(i, o, checkpoint=i.huge_width__pt), "its config is refused: model.fpn_channels"),
+    # declared sizes checked before anything of that size is read
+    case("info-raw-huge-geometry", lambda i, o: ["info", i.huge_geometry__raw], lambda i, o: f"{i.huge_geometry__raw}: header field 'geometry' must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
+    case("predict-raw-huge-geometry", lambda i, o: predict(i, o, left=i.huge_geometry__raw, right=i.clean__raw), "header field 'geometry' must be two whole numbers of pixels from 1 to 8192"),
+    case("info-raw-text-geometry", lambda i, o: ["info", i.text_geometry__raw], lambda i, o: f"{i.text_geometry__raw}: header field 'format' gives {{'height': 'abc', 'width': '64'}}"),
+    case("info-raw-negative-geometry", lambda i, o: ["info", i.negative_geometry__raw], lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
+    case("predict-rectify-map-declares-32768-squared", lambda i, o: predict(i, o, "--rectify-maps", i.huge_map__h5, i.huge_map__h5), lambda i, o: f"{i.huge_map__h5}: rectify_map declares 32768x32768 pixels"),
+    case("predict-rectify-map-is-a-group", lambda i, o: predict(i, o, "--rectify-maps", i.group_map__h5, i.group_map__h5), lambda i, o: f"{i.group_map__h5}: a readable HDF5 file, but its '/rectify_map' is a group, not a dataset"),
+    # paths to read that would block forever or never end: refused before they are opened
+    case("predict-timestamps-file-is-a-fifo", lambda i, o: predict(i, o, "--timestamps-file", i.fifo__txt), lambda i, o: f"{i.fifo__txt}: is a FIFO (named pipe), not a regular file: cannot be read as the timestamps file"),
+    case("predict-timestamps-file-is-dev-zero", lambda i, o: predict(i, o, "--timestamps-file", i.zero__txt), lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the timestamps file"),
+    case("predict-onnx-is-a-fifo", lambda i, o: predict(i, o, "--onnx", i.fifo__onnx), lambda i, o: f"{i.fifo__onnx}: is a FIFO (named pipe), not a regular file: cannot be read as the ONNX model"),
+    case("predict-onnx-missing", lambda i, o: predict(i, o, "--onnx", str(o / "absent.onnx")), lambda i, o: f"{o / 'absent.onnx'}: ONNX model not found"),
+    case("predict-onnx-is-a-folder", lambda i, o: predict(i, o, "--onnx", str(i.bad / "used")), lambda i, o: f"{i.bad / 'used'}: is a folder, not a regular file: cannot be read as the ONNX model"),
+    case("predict-calibration-is-a-fifo", lambda i, o: predict(i, o, "--calibration", i.fifo__yaml), lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the calibration file"),
+    case("predict-rectify-map-is-a-fifo", lambda i, o: predict(i, o, "--rectify-maps", i.fifo__h5, i.fifo__h5), lambda i, o: f"{i.fifo__h5}: is a FIFO (named pipe), not a regular file: cannot be read as the rectify map"),
+    case("predict-lidar-is-a-fifo", lambda i, o: predict(i, o, "--calibration", str(i.tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"), "--lidar", i.fifo__npy), lambda i, o: f"{i.fifo__npy}: is a FIFO (named pipe), not a regular file: cannot be read as the LiDAR points file"),
+    case("train-config-is-a-fifo", lambda i, o: ["train", i.fifo__yaml, "--out", str(o / "run")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the config file"),
+    case("preprocess-config-is-a-folder", lambda i, o: ["preprocess", i.folder__yaml], lambda i, o: f"{i.folder__yaml}: is a folder, not a regular file: cannot be read as the config file"),
+    case("plan-config-is-a-device", lambda i, o: ["plan", i.zero__txt], lambda i, o: f"{i.zero__txt}: is a device, not a regular file: cannot be read as the config file"),
+    case("predict-timestamps-file-over-64-mib", lambda i, o: predict(i, o, "--timestamps-file", i.huge_timestamps__txt), lambda i, o: f"{i.huge_timestamps__txt}: the timestamps file holds 68,157,440 bytes, more than the 67,108,864 accepted"),
+    case("adapt-calibration-is-a-fifo", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.fifo__yaml, "--out", str(o / "a")], lambda i, o: f"{i.fifo__yaml}: is a FIFO (named pipe), not a regular file: cannot be read as the calibration file"),
+    case("info-npz-x-is-2d", lambda i, o: ["info", i.x_2d__npz], lambda i, o: f"{i.x_2d__npz}: array 'x' has shape (200, 2), expected one dimension (N,)"),
+    # calibrations of another size: depth from them would be silently wrong
+    case("predict-calibration-of-another-size", lambda i, o: predict(i, o, "--calibration", i.vga_calibration__yaml), lambda i, o: f"{i.vga_calibration__yaml}: the left camera is calibrated as a 480x640 sensor rectified to 480x640, but the recording's is 48x64 rectified to 48x64"),
+    case("predict-calibration-claims-8192", lambda i, o: predict(i, o, "--calibration", i.huge_calibration__yaml), "is calibrated as a 8192x8192 sensor rectified to 8192x8192, but the recording's is 48x64"),
+    # readers: one line naming the file and the field, never a traceback
+    case("info-nan-t-offset", lambda i, o: ["info", i.nan_t_offset__h5], lambda i, o: f"{i.nan_t_offset__h5}: 't_offset' is nan, not a whole number of microseconds"),
+    case("predict-nan-t-offset", lambda i, o: predict(i, o, left=i.nan_t_offset__h5), lambda i, o: f"{i.nan_t_offset__h5}: 't_offset' is nan"),
+    case("info-p-is-a-group", lambda i, o: ["info", i.p_is_a_group__h5], lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
+    case("predict-p-is-a-group", lambda i, o: predict(i, o, right=i.p_is_a_group__h5), lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
+    case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
+    # compiler caches another user could write
+    case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),
 ]  # fmt: skip
 
@@ -552,7 +665,7 @@ def test_bad_input_fails_with_one_clear_line_and_changes_nothing(
     bad: Case, inputs: Inputs, tmp_path, capsys, monkeypatch
 ):
     for name, value in bad.env.items():
-        monkeypatch.setenv(name, value)
+        monkeypatch.setenv(name, value.format(bad=inputs.bad))
     watched = (tmp_path, inputs.bad, inputs.tree)
     before = [folder_state(folder) for folder in watched]
     code = run_main(bad.argv(inputs, tmp_path))
@@ -574,4 +687,4 @@ def test_the_table_covers_every_command():
 
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
-    assert commands <= covered and len(CASES) >= 120
+    assert commands <= covered and len(CASES) >= 200

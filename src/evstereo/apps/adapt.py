@@ -39,11 +39,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 from tqdm import tqdm
 
 from evstereo.calibration import StereoCalibration
-from evstereo.config import ConfigError, apply_overrides, from_dict, save_yaml, to_dict
+from evstereo.config import ConfigError, apply_overrides, dump_yaml, from_dict, parse_yaml, save_yaml, to_dict
 from evstereo.data import StereoEventSource
 from evstereo.data.datasets import AUTO, get_benchmark
 from evstereo.data.representation import FrameRepresentation, network_tensors
@@ -56,7 +55,7 @@ from evstereo.experiment.config import ExperimentConfig
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.hint_keys import HINT_KEYS
-from evstereo.io_utils import atomic_write_text
+from evstereo.io_utils import atomic_write_text, check_input_file
 from evstereo.locking import FolderLock
 from evstereo.losses import LossConfig
 from evstereo.losses.proxy import proxy_loss
@@ -245,9 +244,13 @@ def _recordings(target: AdaptTarget, config: ExperimentConfig, rate_hz: float) -
         return unlabelled_split(data, target.split, rate_hz)
     if not (target.left and target.right):
         raise AdaptError("give --data ROOT or the two event files LEFT RIGHT")
-    for path in (target.left, target.right, target.calibration):
-        if path and not Path(path).is_file():
-            raise AdaptError(f"{path}: file not found")
+    for path, what in (
+        (target.left, "event file"),
+        (target.right, "event file"),
+        (target.calibration, "calibration file"),
+    ):
+        if path:
+            check_input_file(path, what, AdaptError)
     calibration = StereoCalibration.from_dsec_yaml(target.calibration) if target.calibration else None
     source = StereoEventSource.from_files(target.left, target.right, calibration=calibration)
     return [unlabelled_pair(source, f"{Path(target.left).name} + {Path(target.right).name}", rate_hz, rep)]
@@ -430,7 +433,7 @@ def _freeze_batchnorm(model: torch.nn.Module) -> None:
 
 
 def _read_adapt_file(path: Path) -> tuple[str, AdaptTarget, AdaptConfig]:
-    document = yaml.safe_load(path.read_text()) or {}
+    document = parse_yaml(path.read_text(), aliases=True) or {}
     try:
         return (
             str(document["source_checkpoint"]),
@@ -528,7 +531,7 @@ class _Session:
             "target": to_dict(self.target),
             "adapt": to_dict(self.settings),
         }
-        atomic_write_text(paths.root / "adapt.yaml", yaml.safe_dump(document, sort_keys=False))
+        atomic_write_text(paths.root / "adapt.yaml", dump_yaml(document))
         self._save(optimizer, 0)
         return 0
 

@@ -11,13 +11,14 @@ import torch
 import yaml
 
 from evstereo.commands import CommandError, add_override_option
-from evstereo.config import ConfigError
+from evstereo.config import ConfigError, parse_yaml, quoted, yaml_problem
 from evstereo.inference.allocator import keep_freed_memory
 from evstereo.inference.follow import FollowOptions, follow_recording
 from evstereo.inference.onnx_runtime import MissingOnnxError
 from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
 from evstereo.inference.views import POINT_COLOURS, ViewOptions
+from evstereo.io_utils import check_input_file
 from evstereo.limits import check_thread_count
 from evstereo.models.disparity import ESTIMATORS
 from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
@@ -204,6 +205,7 @@ def _whole_number(text: str) -> int:
 
 def read_timestamps_file(path: Path) -> list[int]:
     """The integer microseconds of a text file with one timestamp per line (at least one)."""
+    check_input_file(path, "timestamps file", CommandError, MAX_TIMESTAMPS_FILE_BYTES)
     try:
         timestamps = [_whole_number(v) for v in path.read_text().split()]
     except ValueError as exc:
@@ -212,6 +214,9 @@ def read_timestamps_file(path: Path) -> list[int]:
         raise CommandError(f"{path}: lists no timestamps")
     return timestamps
 
+
+#: The largest ``--timestamps-file`` read (about 3 million timestamps of 20 digits).
+MAX_TIMESTAMPS_FILE_BYTES = 64 * 2**20
 
 #: The config section ``predict --set`` may change: the checkpoint's event representation.
 REPRESENTATION_KEYS = "data.representation."
@@ -251,10 +256,11 @@ def representation_changes(args: argparse.Namespace) -> dict:
                 f"keys {REPRESENTATION_KEYS}* (e.g. {REPRESENTATION_KEYS}num_events=100000)"
             )
         try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
+            value = parse_yaml(raw) if raw.strip() else ""
         except yaml.YAMLError as exc:
-            problem = " ".join(str(exc).split())  # one line
-            raise ConfigError(f"--set {item!r}: the value is not YAML ({problem})") from exc
+            raise ConfigError(f"--set {quoted(item)}: the value is not YAML ({yaml_problem(exc)})") from None
+        except RecursionError:
+            raise ConfigError(f"--set {quoted(item)}: the value is nested too deeply") from None
         change(key[len(REPRESENTATION_KEYS) :], value, f"--set {item}")
     return changes
 

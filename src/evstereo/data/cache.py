@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from evstereo.config import dump_yaml, parse_yaml
 from evstereo.data.catalog import open_split
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.errors import CacheError
@@ -54,6 +55,7 @@ from evstereo.io_utils import (
     refuse_links_below,
     refuse_non_regular,
 )
+from evstereo.limits import MAX_WORKERS, check_count
 from evstereo.parent_watch import exit_when_parent_dies
 
 CACHE_FORMAT_VERSION = 1
@@ -96,7 +98,7 @@ class RepresentationCache:
         if not path.is_file():
             return False
         try:
-            found = yaml.safe_load(path.read_text())
+            found = parse_yaml(path.read_text(), aliases=True)
         except (OSError, yaml.YAMLError) as exc:
             raise CacheError(f"{path}: unreadable cache manifest ({exc})") from exc
         if found != self.manifest():
@@ -107,9 +109,7 @@ class RepresentationCache:
         """Write the manifest (once)."""
         make_folder_inside(self.root, self.directory)
         if not self.exists():
-            atomic_write_text(
-                self.directory / MANIFEST_NAME, yaml.safe_dump(self.manifest(), sort_keys=False)
-            )
+            atomic_write_text(self.directory / MANIFEST_NAME, dump_yaml(self.manifest()))
 
     def check_destinations(self, sequence: DsecSequence) -> None:
         """Refuse, before anything is written, a link (or a file) where the sequence's cache folders
@@ -259,6 +259,8 @@ def preprocess(
         raise CacheError("data.cache_dir is not set: say where the cache goes")
     if workers is not None and (isinstance(workers, bool) or workers < 0):
         raise CacheError(f"workers must be >= 0 (0: in this process), got {workers}")
+    if workers is not None:
+        check_count(workers, "--workers", MAX_WORKERS, minimum=0)
     started = time.perf_counter()
     cache = RepresentationCache(config.cache_dir, config.representation)
     report = PreprocessReport(cache.directory)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from evstereo.calibration import StereoCalibration
+from evstereo.compiler_cache import use_private_compiler_caches
 from evstereo.config import ConfigError, from_dict, to_dict
 from evstereo.data import RepresentationConfig
 from evstereo.data.depth_gt import depth_from_disparity
@@ -46,6 +47,8 @@ from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.guidance import ProxyHints
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
+from evstereo.io_utils import check_input_file
+from evstereo.limits import check_image_size
 from evstereo.models.config import ModelConfig
 from evstereo.models.folding import fold_batchnorm
 from evstereo.models.pretrained import resolve_model_file, sha256_of
@@ -73,6 +76,8 @@ class InferenceModel(torch.nn.Module):
     ):
         super().__init__()
         check_precision(precision)
+        if compiled:
+            use_private_compiler_caches()  # never a cache folder another user could have planted
         self.network = torch.compile(model, dynamic=False) if compiled else model
         self.device = device
         self.precision = precision
@@ -193,7 +198,7 @@ class PredictorOptions:
                 raise ConfigError(
                     f"--sensor-size must be two positive numbers (height width), got {' '.join(map(str, size))}"
                 )
-            object.__setattr__(self, "sensor_size", tuple(int(n) for n in size))
+            object.__setattr__(self, "sensor_size", check_image_size(*size, "--sensor-size"))
         check_precision(self.precision)
         if self.onnx_model is not None and (
             self.device != "cpu" or self.inference is not None or self.precision != "fp32" or self.compiled
@@ -206,6 +211,23 @@ class PredictorOptions:
             raise ConfigError("give one hint source: --hints or --lidar, not both")
         if self.lidar is not None and self.calibration is None:
             raise ConfigError(f"--lidar {self.lidar}: LiDAR points need the rig's --calibration")
+
+    def check_input_files(self) -> None:
+        """Refuse a file the options name (besides the checkpoint) that is absent or not a regular
+        file (a FIFO would block the read forever), before anything is loaded."""
+        for path, what in self._input_files():
+            check_input_file(path, what)
+
+    def _input_files(self) -> list[tuple[str | os.PathLike, str]]:
+        """The files the options name besides the checkpoint, with what each is for."""
+        files = [(path, "rectify map") for path in self.rectify_maps or ()]
+        if self.calibration is not None:
+            files.append((self.calibration, "calibration file"))
+        if self.onnx_model is not None:
+            files.append((self.onnx_model, "ONNX model"))
+        if self.lidar is not None and not Path(self.lidar).is_dir():  # a folder holds one file a frame
+            files.append((self.lidar, "LiDAR points file"))
+        return files
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,7 +315,10 @@ class Predictor:
     """
 
     def __init__(self, options: PredictorOptions):
+        options.check_input_files()
         device = resolve_device(options.device)
+        if options.compiled:
+            use_private_compiler_caches()  # refused before the model is loaded
         model, config, _ = load_trained_model(options.checkpoint, device, options.inference)
         representation = changed_representation(config.data.representation, options.representation)
         check_input_channels(config.model, representation)

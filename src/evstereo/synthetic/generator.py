@@ -31,11 +31,12 @@ import yaml
 from tqdm import tqdm
 
 import evstereo
-from evstereo.config import from_dict, to_dict
+from evstereo.config import dump_yaml, from_dict, parse_yaml, to_dict
 from evstereo.data import layout
 from evstereo.data.layout import CAMERAS
 from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_write_text
+from evstereo.limits import MAX_SEED, MAX_WORKERS, check_count
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
 from evstereo.synthetic.config import FAMILIES, SynthConfig, SynthConfigError
@@ -255,7 +256,7 @@ def _check_output_dir(out_dir: Path, force: bool) -> None:
 def _synthetic_meta(path: Path) -> dict | None:
     """The content of ``path/meta.yaml`` when it describes a synthetic data set, else None."""
     try:
-        meta = yaml.safe_load((path / META_FILE).read_text())
+        meta = parse_yaml((path / META_FILE).read_text(), aliases=True)
     except (OSError, yaml.YAMLError):
         return None
     return meta if isinstance(meta, dict) and meta.get("format") == META_FORMAT else None
@@ -309,6 +310,9 @@ def generate(
         raise SynthConfigError(f"seed must be a non-negative integer, got {seed!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SynthConfigError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        check_count(workers, "--workers", MAX_WORKERS)
+    check_count(int(seed), "--seed", MAX_SEED, minimum=0)
     out_dir = Path(out_dir).absolute()
     _check_output_dir(out_dir, force)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -337,7 +341,7 @@ def generate(
             "summary": _data_set_summary(summaries),
             "sequences": summaries,
         }
-        atomic_write_text(partial / META_FILE, yaml.safe_dump(meta, sort_keys=False))
+        atomic_write_text(partial / META_FILE, dump_yaml(meta))
         _check_output_dir(out_dir, force)
         _install(partial, out_dir)
     except BaseException:
@@ -382,7 +386,7 @@ def read_meta(root: str | os.PathLike) -> SyntheticMeta:
     path = Path(root) / META_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found (is {root} a synthetic data set?)")
-    meta = yaml.safe_load(path.read_text())
+    meta = parse_yaml(path.read_text(), aliases=True)
     if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
         raise MetaFormatError(f"{path}: not an evstereo synthetic data set description")
     if meta.get("format_version") != META_FORMAT_VERSION:

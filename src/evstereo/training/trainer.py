@@ -41,6 +41,7 @@ from evstereo.experiment.checkpoint import (
 )
 from evstereo.experiment.config import ExperimentConfig, OptimConfig, resolve, saved_experiment
 from evstereo.experiment.device import PRECISION_NAMES, amp_dtype, autocast, needs_loss_scaling, to_device
+from evstereo.experiment.loading import check_model_memory
 from evstereo.guidance import TrainingHints, precompute_proxies
 from evstereo.io_utils import atomic_write_text
 from evstereo.losses import compute_loss
@@ -303,6 +304,7 @@ class _Trainer:
                 )
             )
         self.batch_per_rank = train_cfg.batch_size // info.world_size
+        check_model_memory(config.model, "the config's model", "training")
         self.threads = apply_thread_policy(self.device, config.data.num_workers, info.world_size)
         torch.manual_seed(config.seed)
         # Training samples travel as int8 MES codes (10x less to copy between processes) and are
@@ -328,6 +330,8 @@ class _Trainer:
                 f"{train_cfg.batch_size}"
             )
         self.total_steps = train_cfg.max_steps or train_cfg.epochs * self.steps_per_epoch
+        if extended:
+            self._check_extension()
         # With a time budget and no max_steps the schedule's length is estimated from the measured speed.
         self.fit_schedule_to_budget = train_cfg.time_budget_s is not None and train_cfg.max_steps is None
         model = create_model(config.model).to(self.device)
@@ -389,6 +393,28 @@ class _Trainer:
             metrics={"best_val_mae": self.best_val_mae, **self._fitted_schedule(), **(metrics or {})},
             rng=states,
         )
+
+    def _check_extension(self) -> None:
+        """Refuse an ``--extend-to`` that does not lie beyond the end the run's schedule planned
+        (its saved ``train.max_steps``, its epochs' steps, or the length a time budget fitted):
+        an unfinished run "extended" to an earlier step would anneal early and stop there."""
+        if not self.paths.last.is_file():
+            return  # stopped before its first checkpoint: it starts again from step 0
+        state = load_checkpoint(self.paths.last)
+        saved = saved_experiment(state["config"]).train
+        fitted = state["metrics"].get("schedule")
+        if fitted:
+            planned, how = int(fitted["total_steps"]), "fitted to its time budget"
+        elif saved.max_steps is not None:
+            planned, how = saved.max_steps, "train.max_steps"
+        else:
+            planned = saved.epochs * self.steps_per_epoch
+            how = f"train.epochs={saved.epochs} x {self.steps_per_epoch} steps"
+        if self.total_steps <= planned:
+            raise ConfigError(
+                f"--extend-to {self.total_steps}: the run's schedule already reaches step {planned} ({how}; "
+                f"it stopped at step {state['step']}); give a later step, or resume without --extend-to"
+            )
 
     def _fitted_schedule(self) -> dict:
         """What a resume needs of a schedule fitted to a time budget (nothing otherwise)."""

@@ -23,7 +23,7 @@ from evstereo.calibration import StereoCalibration
 from evstereo.data.config import RepresentationConfig
 from evstereo.data.layout import CAMERAS
 from evstereo.data.rectification import RectifyLookup
-from evstereo.data.source import StereoEventSource
+from evstereo.data.source import StereoEventSource, check_calibration_fits
 from evstereo.errors import InvalidArgumentError
 from evstereo.events import Events, EventsError, InMemoryEventSource, identity_rectify_map
 from evstereo.inference.predictor import (
@@ -36,6 +36,7 @@ from evstereo.inference.predictor import (
 )
 from evstereo.inference.stream.buffer import DEFAULT_BUFFER_BOUND, BufferBound, CameraBuffer
 from evstereo.inference.stream.packets import packet_events
+from evstereo.limits import MAX_RATE_HZ, check_image_size
 
 #: The furthest apart (µs) a packet's newest event and the other camera's newest event may be: one
 #: camera may stall or start late, but not by hours; further apart, the two clocks differ.
@@ -155,6 +156,7 @@ class StereoStream:
                 ``compiled``, ``onnx_model``, ``hints`` (``"proxy"`` only: the stream knows no frame
                 in advance).
         """
+        check_rate(rate_hz)
         if options.get("lidar") is not None or options.get("hints") not in (None, "proxy"):
             raise InvalidArgumentError(
                 "a stream from a checkpoint takes hints='proxy' only; give other hints per frame as a "
@@ -166,15 +168,12 @@ class StereoStream:
     def _start(
         self, predictor: Predictor, rate_hz: float, rectification: Rectification, bound: BufferBound
     ) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise InvalidArgumentError(
-                f"rate must be a positive, finite number of frames per second, got {rate_hz}"
-            )
+        check_rate(rate_hz)
         if rectification.sensor_size is None:
             raise InvalidArgumentError(
                 "a stream needs the sensor size (height, width) when no rectify maps are given"
             )
-        height, width = (int(n) for n in rectification.sensor_size)
+        height, width = check_image_size(*rectification.sensor_size, "sensor_size")
         maps = rectification.maps or (identity_rectify_map(height, width),) * 2
         self._lookups = {camera: RectifyLookup(m) for camera, m in zip(CAMERAS, maps)}
         self.predictor = predictor
@@ -187,6 +186,7 @@ class StereoStream:
         self._next_number = 1
         self._frames_made = 0
         checked = self._stereo_source((0, 0))  # refuses a rectification that does not fit the sensor
+        check_calibration_fits(predictor.calibration, checked)
         self.height, self.width = checked.height, checked.width
 
     @property
@@ -301,3 +301,16 @@ class StereoStream:
             else:
                 keep_from = int(np.searchsorted(t, next_timestamp - rep.window_us, side="left"))
             buffer.drop_before(keep_from)
+
+
+def check_rate(rate_hz: float) -> None:
+    """Raise :class:`InvalidArgumentError` unless ``rate_hz`` is a finite number of frames per
+    second in ``(0, MAX_RATE_HZ]`` (frame times are whole microseconds: a higher rate repeats them)."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise InvalidArgumentError(
+            f"rate must be a positive, finite number of frames per second, got {rate_hz}"
+        )
+    if rate_hz > MAX_RATE_HZ:
+        raise InvalidArgumentError(
+            f"rate_hz must be at most {MAX_RATE_HZ:g} frames per second (one per microsecond), got {rate_hz:g}"
+        )
