@@ -156,6 +156,8 @@ def reference_rows(config, frames: dict[str, Frames]) -> dict:
 
 
 def mean_spread(values: list[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.3f}"
     mean = statistics.fmean(values)
     return f"{mean:.3f} ± {(max(values) - min(values)) / 2:.3f}"
 

@@ -120,3 +120,22 @@ def test_the_demo_prints_no_warning_and_no_traceback_from_data_generation_to_rep
     for bad in ("Warning", "warning", "Traceback", "Error"):
         assert bad not in done.stderr, done.stderr[-3000:]
     assert "report:" in done.stdout and (out / "report.html").is_file()
+
+
+@pytest.mark.slow
+def test_a_hint_trained_demo_reports_its_self_guided_rows(tiny_tree, tmp_path):
+    out = tmp_path / "demo"
+    guided = ["--set", "model.preset=small_guided", "--set", "data.hints.probability=0.5"]
+    args = ["demo", "--preset", "tiny", "--minutes", "0.5", "--data", str(tiny_tree), "--out", str(out)]
+    assert main([*args, *guided]) == 0
+    content = json.loads((out / "metrics.json").read_text())
+    model = "ev_mgdispnet_small_guided"
+    for methods in (content["methods"], content["held_out"]["methods"]):
+        assert {f"{model}_self_guided", "proxies"} <= set(methods)
+        assert methods[f"{model}_self_guided"]["pooled"]["density"] == 1.0
+        assert 0 < methods["proxies"]["pooled"]["density"] < 1
+    adapted = content["held_out_adapted"]["methods"]
+    assert adapted["before_self_guided"] == content["held_out"]["methods"][f"{model}_self_guided"]
+    assert "after_self_guided" in adapted
+    report = (out / "report.md").read_text()
+    assert "self-guided (proxy hints; no ground truth)" in report and "self-guided after adaptation" in report

@@ -7,7 +7,7 @@
 #   evstereo train configs/demo.yaml --set train.time_budget_s=600 --out runs/demo
 name: demo
 model:
-  preset: small
+  preset: small_guided  # `small` reading hints (virtual stack hallucination, docs/guided.md)
 data:
   root: data/demo
   train_split: "train:-indoor"
@@ -15,6 +15,8 @@ data:
   test_split: "test:-indoor"
   crop: null  # whole frames: crops of them cut objects and learn slower (docs/demo.md)
   num_workers: 1
+  hints:
+    probability: 0.5  # half the samples hinted (a simulated LiDAR or their own proxies), half not
   representation:
     events_per_pixel: 1.085  # 29,998 events at 144x192: the 30,000 of the shipped weights, per pixel
 optim:

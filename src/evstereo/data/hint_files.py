@@ -96,14 +96,20 @@ def _hint_files(folder: Path, frames: list[HintFrame], suffixes: tuple[str, ...]
     return found
 
 
-def _read_npy(path: Path, what: str) -> np.ndarray:
-    """A float array from ``path``, its header checked before the data is read."""
+def _read_npy(path: Path, what: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """A float64 array from ``path`` whose header says numbers of ``shape`` (None: any length),
+    checked before the data is read."""
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError) as error:
         raise HintError(f"{path}: not a readable .npy array ({error})") from None
     if not isinstance(array, np.ndarray) or array.dtype.kind not in "fiu":
         raise HintError(f"{path}: {what} must be a numeric .npy array")
+    if len(array.shape) != len(shape) or any(
+        want not in (None, got) for want, got in zip(shape, array.shape)
+    ):
+        expected = " x ".join("N" if n is None else str(n) for n in shape)
+        raise HintError(f"{path}: {what} of shape {array.shape}, expected {expected}")
     return np.asarray(array, dtype=np.float64)
 
 
@@ -320,8 +326,6 @@ def _read_points(path: Path) -> np.ndarray:
         header = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError) as error:
         raise HintError(f"{path}: not a readable .npy array ({error})") from None
-    if header.ndim == 2 and header.shape[0] > MAX_LIDAR_POINTS:
+    if isinstance(header, np.ndarray) and header.ndim == 2 and header.shape[0] > MAX_LIDAR_POINTS:
         raise HintError(f"{path}: {header.shape[0]:,} points, more than the {MAX_LIDAR_POINTS:,} of one scan")
-    if header.dtype.kind not in "fiu":
-        raise HintError(f"{path}: LiDAR points must be numbers, got dtype {header.dtype}")
-    return np.asarray(header, dtype=np.float64)
+    return _read_npy(path, "LiDAR points", (None, 3))

@@ -170,8 +170,10 @@ PRESETS: dict[str, dict[str, object]] = {
         hint_hallucination=False,
     ),
 }
-#: The hint-trained presets: the same networks reading hints the way docs/guided.md measured best.
-GUIDED = dict(hint_cost=True, hint_refinement=True, hint_hallucination=False)
+#: The hint-trained presets: the same networks reading hints the way docs/guided.md measured best
+#: (virtual stack hallucination: with 5 % simulated LiDAR hints 0.30x the unguided MAE on the
+#: held-out family, against 0.53x for cost modulation and 0.52x for refinement inputs).
+GUIDED = dict(hint_cost=False, hint_refinement=False, hint_hallucination=True)
 PRESETS["paper_guided"] = {**PRESETS["paper"], **GUIDED}
 PRESETS["small_guided"] = {**PRESETS["small"], **GUIDED}
 
