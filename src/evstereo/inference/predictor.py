@@ -305,6 +305,9 @@ class Predictor:
         max_disparity: the checkpoint model's largest disparity (the colour pictures' scale).
         calibration: the loaded calibration, or None.
         device: where the network input goes.
+        takes_hints: whether the model reads hints (trained with them).
+        hint_source: where each frame's hints come from (:meth:`use_hints`, :meth:`open_hints`),
+            or None.
 
     Raises:
         DeviceError: a device this machine does not have.
