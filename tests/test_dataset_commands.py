@@ -217,3 +217,29 @@ def test_info_sums_up_each_camera_of_a_data_file(mvsec_tree, m3ed_tree, tmp_path
     assert main(["info", str(broken)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "davis/right/events: timestamps out of order: row 7" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "layout, splits", [("mvsec", ("split1_train_full", "split1_test_full")), ("m3ed", ("train", "test"))]
+)
+def test_train_runs_on_each_layout_from_the_command_line(layout, splits, mvsec_tree, m3ed_tree, tmp_path):
+    root = {"mvsec": mvsec_tree, "m3ed": m3ed_tree}[layout]
+    settings = [
+        f"data.root={root}",
+        f"data.train_split={splits[0]}",
+        "data.val_split=",
+        f"data.test_split={splits[1]}",
+    ]
+    settings += ["train.max_steps=2", "data.crop=null"]
+    args = [
+        "train",
+        str(REPO_ROOT / "configs" / "tiny.yaml"),
+        "--out",
+        str(tmp_path / "run"),
+        "--dataset",
+        layout,
+    ]
+    assert main([*args, *[item for s in settings for item in ("--set", s)]]) == 0
+    run = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    assert run["data"]["dataset"] == layout and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
