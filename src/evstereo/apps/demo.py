@@ -448,11 +448,14 @@ def adapt_to_held_out(
 
 
 def _method_name(name: str, model_method: str) -> str:
-    """``model`` -> the model's method name; ``model_on_sgbm_pixels`` -> ``<model>_on_sgbm_pixels``."""
+    """``model`` -> the model's method name; ``model_on_sgbm_pixels`` -> ``<model>_on_sgbm_pixels``;
+    ``self_guided`` -> ``<model>_self_guided``."""
     if name == "model":
         return model_method
-    if name in ("model_on_sgbm_pixels", "self_guided"):
-        return f"{model_method}_{name}"
+    if name == "model_on_sgbm_pixels":
+        return f"{model_method}_on_sgbm_pixels"
+    if name == "self_guided":
+        return f"{model_method}_self_guided"
     return name
 
 
