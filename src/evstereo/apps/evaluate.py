@@ -148,7 +148,7 @@ def evaluate_checkpoint(
     max_disparity = config.model.max_disparity
     with (
         output if output is not None else contextlib.nullcontext() as staging,
-        VideoFile(video.path, video.fps, video.codec)
+        VideoFile(video, pictures.video_fps, pictures.video_codec)
         if video is not None
         else contextlib.nullcontext() as movie,
     ):
