@@ -61,7 +61,7 @@ def test_each_hint_switch_changes_the_output_and_runs_without_hints(switch):
 
 
 def test_the_cost_gains_learn():
-    model = create_model(ModelConfig(preset="small_guided"))
+    model = create_model(ModelConfig(preset="small", hint_cost=True))
     model(batch(hints=sparse_hints()))["disparity"].mean().backward()
     assert model.hint_modulation.gains.grad is not None and model.hint_modulation.gains.grad.abs().sum() > 0
 

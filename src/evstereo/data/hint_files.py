@@ -151,11 +151,7 @@ class HintFolder:
                 raise HintError(
                     f"{path}: depth .npy hints need the rig's calibration (its focal length and baseline)"
                 )
-            depth = _read_npy(path, "a depth map")
-            if depth.shape != (self.height, self.width):
-                raise HintError(
-                    f"{path}: depth map of shape {depth.shape}, the frame is {self.height}x{self.width}"
-                )
+            depth = _read_npy(path, "a depth map", (self.height, self.width))
             if not np.isfinite(depth).all():
                 raise HintError(f"{path}: {np.count_nonzero(~np.isfinite(depth))} depths are NaN or infinite")
             if depth.min() < 0:
