@@ -17,13 +17,25 @@ calibration there:
 ``--compile`` adds a run of the float32 network through ``torch.compile`` (stages only: every
 ``predict_recording`` call would compile again).
 
+``--fast`` adds the fast mode (``predict --fast``: the network at half the frame's height and width,
+:mod:`evstereo.inference.fast_mode`) after each precision's exact mode, stages and end to end.
+
+``--profile`` prints instead where the network's time goes at 480x640 (``network_profile.py``:
+milliseconds, GFLOP and GFLOP/s per stage beside the machine's own matmul GFLOP/s), for the exact
+mode and, with ``--fast``, the fast mode's 240x320:
+
+    python benchmarks/bench_predict.py --profile [--fast] [--threads 2]
+
 ``--compare REV`` times ``predict_recording`` end to end (float32) of this checkout against git
 revision ``REV`` instead: ``REV`` is exported with ``git archive`` and each round runs one process
 per revision, alternately (the order flips every round), each importing its own ``evstereo`` and
 setting the allocator as its own ``evstereo predict`` does; prints the rounds, the medians and the
 median of the per-round ratios:
 
-    python benchmarks/bench_predict.py --compare f843ed8 [--rounds 3] [--frames 6] [--threads 2]
+    python benchmarks/bench_predict.py --compare f843ed8 [--rounds 3] [--frames 6] [--threads 2] [--fast]
+
+With ``--fast`` each round also runs this checkout's fast mode (and its ratio to ``REV``'s exact mode
+is printed).
 """
 
 from __future__ import annotations
@@ -47,9 +59,17 @@ from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
 from evstereo.events import mes_and_motion
 from evstereo.inference.allocator import keep_freed_memory
+from evstereo.inference.fast_mode import (
+    internal_network_input,
+    internal_size,
+    internal_window,
+    to_frame_disparity,
+)
 from evstereo.inference.predict import PredictOptions, predict_recording, write_frame
 from evstereo.inference.predictor import PRECISIONS, Predictor, PredictorOptions, frame_disparity
+from evstereo.models.example_input import random_batch
 from evstereo.models.pretrained import shipped_names, shipped_path
+from network_profile import profile_table
 
 SHARED = shared_data_dir()
 RECORDING = SHARED / "real_gen3_vga" / "events.h5"
@@ -66,11 +86,16 @@ def frame_times(source: StereoEventSource, frames: int) -> list[int]:
 
 
 def stage_times(
-    checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path
+    checkpoint: str, timestamps: list[int], precision: str, compiled: bool, folder: Path, fast: bool = False
 ) -> tuple[dict[str, list[float]], list[np.ndarray]]:
     """Seconds per stage and frame (both cameras; the first frame, the warm-up, dropped) and the disparities."""
     options = PredictorOptions(
-        checkpoint, rectify_maps=MAPS, calibration=CALIBRATION, precision=precision, compiled=compiled
+        checkpoint,
+        rectify_maps=MAPS,
+        calibration=CALIBRATION,
+        precision=precision,
+        compiled=compiled,
+        fast=fast,
     )
     predictor = Predictor(options)
     model, rep, calibration = predictor.model, predictor.representation, predictor.calibration
@@ -88,6 +113,20 @@ def stage_times(
 
     with torch.no_grad():
         for index, timestamp in enumerate(timestamps):  # timed() reads index
+            if fast:
+                disparity = fast_frame(timed, source, model, rep, timestamp)
+                disparities.append(disparity)
+                depth = timed("depth", calibration.depth_from_disparity, disparity)
+                timed(
+                    "write PNGs + depth",
+                    write_frame,
+                    folder,
+                    index,
+                    disparity,
+                    depth,
+                    predictor.max_disparity,
+                )
+                continue
             raw = timed("read events (h5, Blosc) + clip", source.raw_windows, timestamp, rep)
             rectified = [
                 timed("rectify", lookup.apply, events) for lookup, events in zip(source.lookups.values(), raw)
@@ -117,9 +156,28 @@ def stage_times(
     return {stage: values[1:] for stage, values in times.items()}, disparities
 
 
-def end_to_end(checkpoint: str, timestamps: list[int], precision: str, folder: Path) -> tuple[float, float]:
+def fast_frame(timed, source: StereoEventSource, model, rep, timestamp: int) -> np.ndarray:
+    """The fast mode's disparity of one frame, its stages timed as :meth:`Predictor.predict` runs them."""
+    height, width = internal_size(source.height, source.width)
+    window = internal_window(rep, height, width)
+    raw = timed("read events (h5, Blosc) + clip", source.raw_windows, timestamp, window)
+    rectified = [
+        timed("rectify", lookup.apply, events) for lookup, events in zip(source.lookups.values(), raw)
+    ]
+    batch = timed(
+        "MES + motion map (half size)", internal_network_input, tuple(rectified), window, height, width, "cpu"
+    )
+    small = timed("network (half size)", frame_disparity, model, batch, "benchmark")
+    return timed("resize disparity", to_frame_disparity, small, source.height, source.width)
+
+
+def end_to_end(
+    checkpoint: str, timestamps: list[int], precision: str, folder: Path, fast: bool = False
+) -> tuple[float, float]:
     """(seconds per frame of ``predict_recording`` over ``timestamps[1:]``, its one-off start-up)."""
-    predictor = PredictorOptions(checkpoint, rectify_maps=MAPS, calibration=CALIBRATION, precision=precision)
+    predictor = PredictorOptions(
+        checkpoint, rectify_maps=MAPS, calibration=CALIBRATION, precision=precision, fast=fast
+    )
 
     def predict(times: list[int]) -> None:
         predict_recording(PredictOptions(predictor, RECORDING, RECORDING, folder, tuple(times), force=True))
@@ -146,14 +204,15 @@ try:
 except ImportError:
     pass
 from evstereo.inference.predict import predict_recording
-checkpoint, threads, timestamps, recording, maps, calibration = sys.argv[1:7]
+checkpoint, threads, timestamps, recording, maps, calibration, fast = sys.argv[1:8]
 torch.set_num_threads(int(threads))
 timestamps = json.loads(timestamps)
 maps = tuple(json.loads(maps))
 try:  # a revision with the Predictor's options
     from evstereo.inference.predict import PredictOptions
     from evstereo.inference.predictor import PredictorOptions
-    options = PredictorOptions(checkpoint, rectify_maps=maps, calibration=calibration)
+    fast = {"fast": True} if fast == "1" else {}
+    options = PredictorOptions(checkpoint, rectify_maps=maps, calibration=calibration, **fast)
     def predict(out, times):
         predict_recording(PredictOptions(options, recording, recording, out, tuple(times), force=True))
 except ImportError:  # an earlier one: predict_recording's parameters
@@ -171,7 +230,9 @@ with tempfile.TemporaryDirectory() as out:
 """
 
 
-def compare(revision: str, checkpoint: str, timestamps: list[int], threads: int, rounds: int) -> None:
+def compare(
+    revision: str, checkpoint: str, timestamps: list[int], threads: int, rounds: int, fast: bool
+) -> None:
     """Seconds per frame of this checkout's predict against ``revision``'s (see the module doc)."""
     checkpoint = str(
         shipped_path(checkpoint) if checkpoint in shipped_names() else Path(checkpoint).resolve()
@@ -179,7 +240,9 @@ def compare(revision: str, checkpoint: str, timestamps: list[int], threads: int,
     here = Path(__file__).resolve().parents[1] / "src"
     with tempfile.TemporaryDirectory() as tmp:
         commit = export_revision(revision, Path(tmp))
-        sources = {commit: Path(tmp) / "src", "this checkout": here}
+        sources = {commit: (Path(tmp) / "src", "0"), "this checkout": (here, "0")}
+        if fast:
+            sources["this checkout, --fast"] = (here, "1")
         arguments = [
             checkpoint,
             str(threads),
@@ -191,10 +254,10 @@ def compare(revision: str, checkpoint: str, timestamps: list[int], threads: int,
         times: dict[str, list[float]] = defaultdict(list)
         for round_index in range(rounds):
             order = list(sources.items())
-            for name, src in order if round_index % 2 == 0 else reversed(order):
+            for name, (src, fast_flag) in order if round_index % 2 == 0 else reversed(order):
                 env = {**os.environ, "PYTHONPATH": str(src), "EVSTEREO_NUM_THREADS": str(threads)}
                 result = subprocess.run(
-                    [sys.executable, "-c", END_TO_END_WORKER, *arguments],
+                    [sys.executable, "-c", END_TO_END_WORKER, *arguments, fast_flag],
                     env=env,
                     capture_output=True,
                     text=True,
@@ -207,12 +270,27 @@ def compare(revision: str, checkpoint: str, timestamps: list[int], threads: int,
                 + f" per frame [load {os.getloadavg()[0]:.1f}]",
                 flush=True,
             )
-    old, new = times[commit], times["this checkout"]
-    ratios = [b / a for a, b in zip(old, new)]
-    print(
-        f"predict end to end, s per frame (median of {rounds}): {commit} {statistics.median(old):.3f}, "
-        f"this checkout {statistics.median(new):.3f}; this / {commit} = x{statistics.median(ratios):.2f}"
-    )
+    old = times[commit]
+    for name, new in times.items():
+        if name == commit:
+            continue
+        ratios = [b / a for a, b in zip(old, new)]
+        print(
+            f"predict end to end, s per frame (median of {rounds}): {commit} {statistics.median(old):.3f}, "
+            f"{name} {statistics.median(new):.3f} ({1 / statistics.median(new):.1f} frames/s); "
+            f"{name} / {commit} = x{statistics.median(ratios):.2f}"
+        )
+
+
+def profile(checkpoint: str, fast: bool) -> None:
+    """The network's profile at 480x640 (and at the fast mode's internal size), as ``predict`` runs it."""
+    model = Predictor(PredictorOptions(checkpoint)).model.network  # BatchNorm folded, float32
+    sizes = [(480, 640)] + [internal_size(480, 640)] * fast
+    for height, width in sizes:
+        batch = random_batch(1, height, width, model.config.num_channels)
+        batch = {key: batch[key] for key in ("left_mes", "right_mes", "left_motion", "right_motion")}
+        print(f"\nthe network at {height}x{width} ({checkpoint}, no gradients):")
+        print("\n".join(profile_table(model, batch)))
 
 
 def main() -> None:
@@ -225,6 +303,8 @@ def main() -> None:
     parser.add_argument("--allocator", choices=("keep", "default"), default="keep")
     parser.add_argument("--compare", metavar="REV", help="end to end against this git revision (see above)")
     parser.add_argument("--rounds", type=int, default=3, help="with --compare: rounds per revision")
+    parser.add_argument("--fast", action="store_true", help="also the fast mode (predict --fast)")
+    parser.add_argument("--profile", action="store_true", help="where the network's time goes (see above)")
     args = parser.parse_args()
     if not RECORDING.is_file():
         raise SystemExit(
@@ -237,21 +317,29 @@ def main() -> None:
         f"{args.threads} threads, {args.model}, {args.frames} frames at 480x640, "
         f"freed memory kept by the allocator: {kept}"
     )
+    if args.profile:
+        profile(args.model, args.fast)
+        return
     source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS)
     timestamps = frame_times(source, args.frames)
     source.close()
     if args.compare:
-        compare(args.compare, args.model, timestamps, args.threads, args.rounds)
+        compare(args.compare, args.model, timestamps, args.threads, args.rounds, args.fast)
         return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         reference = None
-        variants = [(precision, False) for precision in args.precision] + [("fp32", True)] * args.compile
-        for precision, compiled in variants:
-            name = precision + (" + torch.compile" if compiled else "")
+        variants = [
+            (precision, False, fast)
+            for precision in args.precision
+            for fast in (False, True)[: 1 + args.fast]
+        ]
+        variants += [("fp32", True, False)] * args.compile
+        for precision, compiled, fast in variants:
+            name = precision + (" + torch.compile" if compiled else "") + (" --fast" if fast else "")
             start = time.perf_counter()
             stages, disparities = stage_times(
-                args.model, timestamps, precision, compiled, folder / f"stages_{name}"
+                args.model, timestamps, precision, compiled, folder / f"stages_{name}", fast
             )
             print(f"\n{name}: stage medians over {args.frames} frames [load {os.getloadavg()[0]:.1f}]")
             if compiled:  # predict_recording would compile the model again for every call
@@ -266,15 +354,15 @@ def main() -> None:
             print(f"  {'sum of the stages':<28} {1000 * total:8.1f} ms")
             if not compiled:
                 per_frame, start_up = end_to_end(
-                    args.model, timestamps, precision, folder / f"predict_{name}"
+                    args.model, timestamps, precision, folder / f"predict_{name}", fast
                 )
                 print(f"  predict_recording: {per_frame:.3f} s per frame, start-up {start_up:.2f} s")
             if reference is None:
-                reference = disparities
+                reference, reference_name = disparities, name
             else:
                 differences = np.concatenate([np.abs(a - b).ravel() for a, b in zip(disparities, reference)])
                 print(
-                    f"  against {variants[0][0]}: disparity differs by {differences.mean():.3f} px on average, "
+                    f"  against {reference_name}: disparity differs by {differences.mean():.3f} px on average, "
                     f"{differences.max():.2f} px at most"
                 )
 

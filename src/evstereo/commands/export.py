@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height", type=int, help=f"ONNX input height (default {SENSOR_SIZE[0]}, DSEC)")
     parser.add_argument("--width", type=int, help=f"ONNX input width (default {SENSOR_SIZE[1]}, DSEC)")
     parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="the fast mode's graph: the network at half the frame's height and width, for predict --onnx --fast",
+    )
+    parser.add_argument(
         "--dynamic",
         action="store_true",
         help="dynamic height and width: not supported (see docs/engine.md, 'Export to ONNX')",
@@ -44,9 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.weights is not None:
-        if args.dynamic or args.height is not None or args.width is not None:
+        if args.dynamic or args.fast or args.height is not None or args.width is not None:
             raise CommandError(
-                "--height, --width and --dynamic are ONNX options: a weights file fits every input size"
+                "--height, --width, --fast and --dynamic are ONNX options: a weights file fits every input size"
             )
         path = export_weights(args.checkpoint, args.weights)
         print(f"{path}: model weights and config, {path.stat().st_size / 1e6:.2f} MB")
@@ -56,11 +61,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         height = SENSOR_SIZE[0] if args.height is None else args.height
         width = SENSOR_SIZE[1] if args.width is None else args.width
-        result = export_checkpoint(args.checkpoint, args.onnx, height, width)
+        result = export_checkpoint(args.checkpoint, args.onnx, height, width, fast=args.fast)
     except MissingOnnxError as exc:
         raise CommandError(str(exc)) from exc
+    mode = f" (the fast mode of {height}x{width} frames)" if args.fast else ""
     print(
-        f"{result.path}: inputs {result.height}x{result.width}; onnxruntime matches PyTorch to "
+        f"{result.path}: inputs {result.height}x{result.width}{mode}; onnxruntime matches PyTorch to "
         f"{result.max_difference_px:.2g} px (tolerance {TOLERANCE_PX:g} px); export took {result.export_s:.0f} s"
     )
     return 0

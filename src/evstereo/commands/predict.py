@@ -115,6 +115,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the network through torch.compile (needs a C++ compiler on CPU; the first frame takes minutes)",
     )
     parser.add_argument("--threads", type=int, help="CPU threads of the network (default: all cores)")
+    parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="the fast mode: the network at half the frame's height and width, about 3x faster, "
+        "at a measured cost in accuracy (docs/performance.md)",
+    )
     add_hint_options(parser)
 
 
@@ -280,6 +286,7 @@ def predictor_options(args: argparse.Namespace) -> PredictorOptions:
         onnx_model=args.onnx,
         hints=args.hints,
         lidar=args.lidar,
+        fast=args.fast,
     )
 
 

@@ -26,8 +26,10 @@ from evstereo.data.representation import camera_representation, network_tensors
 from evstereo.errors import EvstereoError, InvalidArgumentError
 from evstereo.events import Events
 from evstereo.experiment.loading import load_trained_model
+from evstereo.inference.fast_mode import FAST_SCALE, internal_size
 from evstereo.inference.onnx_runtime import (
     CHECKPOINT_SHA256_KEY,
+    FAST_SCALE_KEY,
     GUIDED_INPUT_NAMES,
     INPUT_NAMES,
     OUTPUT_NAMES,
@@ -146,13 +148,27 @@ def export_checkpoint(
     height: int = SENSOR_SIZE[0],
     width: int = SENSOR_SIZE[1],
     tolerance_px: float = TOLERANCE_PX,
+    fast: bool = False,
 ) -> ExportResult:
-    """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``."""
+    """Export the eval model of ``checkpoint`` (loaded with :func:`load_trained_model`) to ``out``;
+    with ``fast``, the graph of the fast mode for frames of ``height x width``: the network at the
+    internal grid's size (:func:`~evstereo.inference.fast_mode.internal_size`), marked as such."""
     check_export_size(height, width)
     check_output_path(out, "file")
     model, config, _ = load_trained_model(checkpoint)
     digest = sha256_of(resolve_model_file(checkpoint))
-    return export_model(model, config.data.representation, out, height, width, tolerance_px, digest)
+    if fast:
+        height, width = internal_size(height, width)
+    return export_model(
+        model,
+        config.data.representation,
+        out,
+        height,
+        width,
+        tolerance_px,
+        digest,
+        FAST_SCALE if fast else None,
+    )
 
 
 def export_model(
@@ -163,11 +179,13 @@ def export_model(
     width: int,
     tolerance_px: float = TOLERANCE_PX,
     checkpoint_sha256: str | None = None,
+    fast_scale: float | None = None,
 ) -> ExportResult:
     """Export ``model`` (eval mode) for inputs of ``height x width``, verify it, and write ``out``.
 
     ``checkpoint_sha256`` (the digest of the checkpoint file the model came from) is stored in the
-    graph's metadata, so ``predict CHECKPOINT --onnx OUT`` can tell a graph of another checkpoint.
+    graph's metadata, so ``predict CHECKPOINT --onnx OUT`` can tell a graph of another checkpoint;
+    ``fast_scale`` too, marking a graph of the fast mode.
 
     Raises:
         MissingOnnxError: onnx, onnxscript or onnxruntime is missing (the message says what to install).
@@ -187,8 +205,11 @@ def export_model(
     with atomic_output(out) as tmp:
         start = time.perf_counter()
         write_onnx(graph, inputs, tmp)
-        if checkpoint_sha256 is not None:
-            _store_metadata(tmp, {CHECKPOINT_SHA256_KEY: checkpoint_sha256})
+        metadata = {} if checkpoint_sha256 is None else {CHECKPOINT_SHA256_KEY: checkpoint_sha256}
+        if fast_scale is not None:
+            metadata[FAST_SCALE_KEY] = repr(float(fast_scale))
+        if metadata:
+            _store_metadata(tmp, metadata)
         export_s = time.perf_counter() - start
         got = OnnxDisparityModel(tmp)(batch)["disparity"]
         difference = float((got - expected).abs().max())

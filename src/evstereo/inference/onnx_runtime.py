@@ -18,7 +18,9 @@ H and W are the export size (padding to the network's multiple of 24 happens ins
 
 The file's metadata holds the SHA-256 of the checkpoint it was exported from
 (:data:`CHECKPOINT_SHA256_KEY`); given the checkpoint's digest, :class:`OnnxDisparityModel` refuses a
-graph exported from another one. An output whose size is not the input's is refused too.
+graph exported from another one. An output whose size is not the input's is refused too. A graph
+exported with ``--fast`` says so (:data:`FAST_SCALE_KEY`): it is the network at the fast mode's
+internal resolution, and ``predict --onnx`` runs it only with ``--fast``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ OUTPUT_NAMES = ("disparity",)
 INSTALL_HINT = "pip install evstereo[onnx]"
 #: The ONNX metadata key holding the SHA-256 of the checkpoint a graph was exported from.
 CHECKPOINT_SHA256_KEY = "evstereo_checkpoint_sha256"
+#: The ONNX metadata key of a graph exported with ``--fast``: the internal scale it runs at
+#: (:mod:`evstereo.inference.fast_mode`; H and W are then the internal grid's).
+FAST_SCALE_KEY = "evstereo_fast_scale"
 
 
 class OnnxModelError(EvstereoError, ValueError):
@@ -66,6 +71,9 @@ class OnnxDisparityModel:
         path: an ``.onnx`` file written by ``evstereo export``.
         threads: intra-op threads of the session (default: torch's thread count).
         checkpoint_sha256: the SHA-256 of the checkpoint the graph must come from (None: not checked).
+
+    Attributes:
+        fast_scale: the fast mode's internal scale of a graph exported with ``--fast``, else None.
 
     Calling it with a batch dict (``left_mes``, ``right_mes`` (1, L, H, W), ``left_motion``,
     ``right_motion`` (1, 1, H, W) and, for a graph with hint inputs (:attr:`takes_hints`),
@@ -95,7 +103,9 @@ class OnnxDisparityModel:
         self.input_names = names
         self.takes_hints = names == GUIDED_INPUT_NAMES
         self.input_shapes = {i.name: tuple(i.shape) for i in self.session.get_inputs()}
-        exported_from = self.session.get_modelmeta().custom_metadata_map.get(CHECKPOINT_SHA256_KEY)
+        metadata = self.session.get_modelmeta().custom_metadata_map
+        self.fast_scale = float(metadata[FAST_SCALE_KEY]) if FAST_SCALE_KEY in metadata else None
+        exported_from = metadata.get(CHECKPOINT_SHA256_KEY)
         if checkpoint_sha256 is not None and exported_from != checkpoint_sha256:
             origin = (
                 f"a checkpoint of SHA-256 {exported_from[:16]}..."

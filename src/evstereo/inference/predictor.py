@@ -46,6 +46,13 @@ from evstereo.experiment.config import check_input_channels
 from evstereo.experiment.device import DeviceError, autocast, resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.guidance import ProxyHints
+from evstereo.inference.fast_mode import (
+    internal_network_input,
+    internal_size,
+    internal_window,
+    to_frame_disparity,
+    to_frame_grid,
+)
 from evstereo.inference.onnx_runtime import OnnxDisparityModel
 from evstereo.io_utils import check_input_file
 from evstereo.limits import check_image_size
@@ -169,6 +176,8 @@ class PredictorOptions:
             (:mod:`evstereo.data.hint_files`); None: no hints.
         lidar: LiDAR points (a ``.npy`` of N x 3, or a folder of per-frame ones), projected with
             ``calibration`` and the ``cam_to_lidar.yaml`` beside it; instead of ``hints``.
+        fast: the fast mode (:mod:`~evstereo.inference.fast_mode`): the network runs at half the
+            frame's width and height; with ``onnx_model``, a graph exported with ``--fast``.
 
     Raises:
         ConfigError: a sensor size that is not two positive numbers, an unknown precision, or an
@@ -187,6 +196,7 @@ class PredictorOptions:
     onnx_model: str | os.PathLike | None = None
     hints: str | os.PathLike | None = None
     lidar: str | os.PathLike | None = None
+    fast: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "representation", types.MappingProxyType(dict(self.representation or {})))
@@ -211,6 +221,10 @@ class PredictorOptions:
             raise ConfigError("give one hint source: --hints or --lidar, not both")
         if self.lidar is not None and self.calibration is None:
             raise ConfigError(f"--lidar {self.lidar}: LiDAR points need the rig's --calibration")
+        if self.fast and (self.hints is not None or self.lidar is not None):
+            raise ConfigError("--fast runs without hints: give no --hints / --lidar with it")
+        if self.fast and self.compiled:
+            raise ConfigError("--fast and --compile: torch.compile has not been measured in the fast mode")
 
     def check_input_files(self) -> None:
         """Refuse a file the options name (besides the checkpoint) that is absent or not a regular
@@ -331,10 +345,12 @@ class Predictor:
         else:
             checkpoint_sha256 = sha256_of(resolve_model_file(options.checkpoint))
             network = OnnxDisparityModel(options.onnx_model, checkpoint_sha256=checkpoint_sha256)
+            check_onnx_mode(network, options.fast)
         calibration = None
         if options.calibration and not is_benchmark_calibration(options.calibration):
             calibration = StereoCalibration.from_dsec_yaml(options.calibration)
         self._hold(options, network, representation, calibration, device, config.model.max_disparity)
+        self.fast = options.fast
         self.takes_hints = network.takes_hints if options.onnx_model is not None else config.model.uses_hints
         if options.hints is not None or options.lidar is not None:
             self._check_takes_hints()
@@ -349,12 +365,14 @@ class Predictor:
         *,
         calibration: StereoCalibration | None = None,
         device: torch.device | str = "cpu",
+        fast: bool = False,
     ) -> Predictor:
         """A predictor of a model already in memory, run as it is (it is put in eval mode); its
         :attr:`options` name no checkpoint and :attr:`max_disparity` is None."""
         predictor = cls.__new__(cls)
-        options = PredictorOptions(checkpoint="a model in memory", device=str(device))
+        options = PredictorOptions(checkpoint="a model in memory", device=str(device), fast=fast)
         predictor._hold(options, model.eval(), representation, calibration, torch.device(device), None)
+        predictor.fast = fast
         config = getattr(model, "config", None)
         predictor.takes_hints = bool(config is not None and config.uses_hints)
         return predictor
@@ -391,6 +409,8 @@ class Predictor:
         """
         if source is not None:
             self._check_takes_hints()
+            if self.fast:
+                raise InvalidArgumentError("the fast mode runs without hints: give no hint source with it")
         self.hint_source = source
 
     def open_hints(self, frames: list[HintFrame]) -> None:
@@ -494,18 +514,35 @@ class Predictor:
             ValueError: the model's disparity is NaN or infinite somewhere (naming ``frame``), or
                 hints that do not fit the frame.
         """
+        if self.fast:
+            return self._predict_fast(source, timestamp_us, frame)
         batch = source.network_input(timestamp_us, self.representation, self.device)
         if self.hint_source is not None:
             batch |= self.frame_hints(source, timestamp_us, frame, index)
         disparity = frame_disparity(self.model, batch, frame)
-        if self.calibration is not None:
-            depth = self.calibration.depth_from_disparity(disparity)
-        elif self.recording_focal_baseline is not None:
-            depth = depth_from_disparity(disparity, self.recording_focal_baseline, 0.0)
-        else:
-            depth = None
         polarity = np.sign(batch["left_mes"][0, 0].cpu().numpy()).astype(np.int8)
-        return Prediction(timestamp_us, disparity, depth, polarity)
+        return Prediction(timestamp_us, disparity, self._depth(disparity), polarity)
+
+    def _predict_fast(self, source: StereoEventSource, timestamp_us: int, frame: str) -> Prediction:
+        """:meth:`predict` in the fast mode: the network on the internal grid, its disparity resized
+        to the frame (:mod:`~evstereo.inference.fast_mode`)."""
+        height, width = internal_size(source.height, source.width)
+        window = internal_window(self.representation, height, width)
+        batch = internal_network_input(
+            source.windows(timestamp_us, window), window, height, width, self.device
+        )
+        disparity = to_frame_disparity(frame_disparity(self.model, batch, frame), source.height, source.width)
+        polarity = np.sign(batch["left_mes"][0, 0].cpu().numpy()).astype(np.int8)
+        polarity = to_frame_grid(polarity, source.height, source.width)
+        return Prediction(timestamp_us, disparity, self._depth(disparity), polarity)
+
+    def _depth(self, disparity: np.ndarray) -> np.ndarray | None:
+        """Depth (H, W) in metres of a frame's disparity, or None without a calibration."""
+        if self.calibration is not None:
+            return self.calibration.depth_from_disparity(disparity)
+        if self.recording_focal_baseline is not None:
+            return depth_from_disparity(disparity, self.recording_focal_baseline, 0.0)
+        return None
 
     def frame_hints(
         self, source: StereoEventSource, timestamp_us: int, frame: str, index: int
@@ -529,6 +566,20 @@ class Predictor:
             key: torch.from_numpy(np.ascontiguousarray(value))[None, None].to(self.device)
             for key, value in hints.maps().items()
         }
+
+
+def check_onnx_mode(network: OnnxDisparityModel, fast: bool) -> None:
+    """Refuse an ONNX graph of the other mode: a graph exported with ``--fast`` runs at the internal
+    resolution and takes ``--fast``; one exported without it, the frame's, and not ``--fast``."""
+    if fast and network.fast_scale is None:
+        raise InvalidArgumentError(
+            f"{network.path}: exported without --fast; export it with --fast for the fast mode, or run without --fast"
+        )
+    if not fast and network.fast_scale is not None:
+        raise InvalidArgumentError(
+            f"{network.path}: exported with --fast (the network at {network.fast_scale:g}x the frame's size); "
+            "run it with --fast"
+        )
 
 
 def changed_representation(

@@ -20,6 +20,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from evstereo.models.layers import conv_bn_act
+from evstereo.models.ops import softmax_sum_cpu
+from evstereo.models.ops.compiled import kernels_apply
 
 NEGATIVE_SLOPE = 0.1
 #: Three 2x2 poolings: the input size must be a multiple of this.
@@ -118,8 +120,8 @@ class EdgeAwareAggregation(nn.Module):
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, a=NEGATIVE_SLOPE, mode="fan_out", nonlinearity="leaky_relu")
 
-    def channel_weights(self, mes: torch.Tensor, motion: torch.Tensor | None) -> torch.Tensor:
-        """W of Eq. 8: (B, L, H, W), softmax over L."""
+    def channel_logits(self, mes: torch.Tensor, motion: torch.Tensor | None) -> torch.Tensor:
+        """The logits of W (Eq. 8): (B, L, H, W)."""
         if mes.shape[-2] % SIZE_MULTIPLE or mes.shape[-1] % SIZE_MULTIPLE:
             raise ValueError(
                 f"EAA input {tuple(mes.shape[-2:])} is not a multiple of {SIZE_MULTIPLE}; pad it first"
@@ -131,7 +133,24 @@ class EdgeAwareAggregation(nn.Module):
         x = skips.pop()
         for block in self.up:
             x = block(x, skips.pop(), motion)
-        return torch.softmax(self.to_weights(x), dim=1)
+        return self.to_weights(x)
+
+    def channel_weights(self, mes: torch.Tensor, motion: torch.Tensor | None) -> torch.Tensor:
+        """W of Eq. 8: (B, L, H, W), softmax over L."""
+        return torch.softmax(self.channel_logits(mes, motion), dim=1)
 
     def forward(self, mes: torch.Tensor, motion: torch.Tensor | None) -> torch.Tensor:
-        return (self.channel_weights(mes, motion) * mes).sum(dim=1, keepdim=True)
+        return softmax_weighted_sum(self.channel_logits(mes, motion), mes)
+
+
+def softmax_weighted_sum(logits: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``(softmax(logits, dim=1) * values).sum(1, keepdim=True)``: (B, L, H, W) twice -> (B, 1, H, W).
+
+    Without gradients, on eager CPU tensors, one compiled pass over the pixels
+    (:mod:`~evstereo.models.ops.softmax_sum_cpu`; 3x faster at 480x640); else PyTorch's ops.
+    """
+    needs_grad = torch.is_grad_enabled() and (logits.requires_grad or values.requires_grad)
+    if needs_grad or torch.compiler.is_compiling() or not kernels_apply(logits, values):
+        return (torch.softmax(logits, dim=1) * values).sum(dim=1, keepdim=True)
+    total = softmax_sum_cpu.softmax_weighted_sum(logits.permute(0, 2, 3, 1), values.permute(0, 2, 3, 1))
+    return total.unsqueeze(1)

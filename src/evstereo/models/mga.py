@@ -25,6 +25,7 @@ from torch.utils.checkpoint import checkpoint
 
 from evstereo.models.ops import ms_deform_attn
 from evstereo.models.ops.export import exporting
+from evstereo.models.ops.ms_deform_attn import fused_inference_applies, ms_deform_attn_from_logits
 
 POSITION_TEMPERATURE = 10000.0
 
@@ -143,12 +144,19 @@ class MultiScaleDeformableAttention(nn.Module):
         b, q, c = queries.shape
         heads, levels, points = self.heads, self.levels, self.points
         value = self.value_proj(values).view(b, values.shape[1], heads, c // heads)
-        offsets = self.sampling_offsets(queries).view(b, q, 2, heads * levels * points)
+        offsets = self.sampling_offsets(queries)
         inverse_size = level_constants(tuple(spatial_shapes), c, queries.device, offsets.dtype)[2]
+        logits = self.attention_weights(queries)
+        if fused_inference_applies(value, offsets, logits, references):
+            sampled = ms_deform_attn_from_logits(
+                value, spatial_shapes, references, offsets, inverse_size, logits
+            )
+            return self.output_proj(sampled)
+        offsets = offsets.view(b, q, 2, heads * levels * points)
         inverse_size = inverse_size.view(2, 1, levels, 1).expand(2, heads, levels, points)
         locations = torch.addcmul(references.view(1, q, 2, 1), offsets, inverse_size.reshape(2, -1))
         locations = locations.view(b, q, 2, heads, levels, points).permute(0, 1, 3, 4, 5, 2)
-        weights = self.attention_weights(queries).view(b, q, heads, levels * points)
+        weights = logits.view(b, q, heads, levels * points)
         weights = softmax_last_dim(weights).view(b, q, heads, levels, points)
         return self.output_proj(ms_deform_attn(value, spatial_shapes, locations, weights))
 

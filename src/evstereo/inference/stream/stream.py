@@ -84,6 +84,8 @@ class StereoStream:
             its event ``windows()``) and returning :class:`~evstereo.data.hints.HintMaps` (a LiDAR
             scan projected for that time, say), e.g. :class:`evstereo.guidance.ProxyHints` for the
             self-guided mode; None: no hints. ``from_checkpoint(..., hints="proxy")`` does the same.
+        fast: the fast mode (:mod:`~evstereo.inference.fast_mode`: the network at half the frame's
+            height and width); ``from_checkpoint(..., fast=True)`` does the same.
 
     :meth:`from_checkpoint` loads a checkpoint as ``predict`` does; :meth:`from_predictor` runs a
     :class:`~evstereo.inference.predictor.Predictor` already built.
@@ -115,8 +117,11 @@ class StereoStream:
         device: torch.device | str = "cpu",
         buffer_bound: BufferBound = DEFAULT_BUFFER_BOUND,
         hints=None,
+        fast: bool = False,
     ):
-        predictor = Predictor.from_model(model, representation, calibration=calibration, device=device)
+        predictor = Predictor.from_model(
+            model, representation, calibration=calibration, device=device, fast=fast
+        )
         predictor.use_hints(hints)
         rectification = Rectification.given_or_calibrated(rectify_maps, calibration, sensor_size)
         self._start(predictor, rate_hz, rectification, buffer_bound)
@@ -154,7 +159,7 @@ class StereoStream:
                 checkpoint's representation config, e.g. ``{"window": "time", "window_us": 50000}``),
                 ``device``, ``inference`` (``"soft"``, ``"local"`` or ``"wta"``), ``precision``,
                 ``compiled``, ``onnx_model``, ``hints`` (``"proxy"`` only: the stream knows no frame
-                in advance).
+                in advance), ``fast``.
         """
         check_rate(rate_hz)
         if options.get("lidar") is not None or options.get("hints") not in (None, "proxy"):

@@ -130,6 +130,45 @@ def ms_deform_attn(
     return out.view(n, num_queries, heads * head_dim).to(value.dtype)
 
 
+def fused_inference_applies(*tensors: torch.Tensor) -> bool:
+    """Whether :func:`ms_deform_attn_from_logits` can take these tensors: eager CPU float32/64
+    tensors that need no gradient."""
+    needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    return not needs_grad and not torch.compiler.is_compiling() and kernels_apply(*tensors)
+
+
+def ms_deform_attn_from_logits(
+    value: torch.Tensor,
+    spatial_shapes: Sequence[tuple[int, int]],
+    references: torch.Tensor,
+    offsets: torch.Tensor,
+    inverse_sizes: torch.Tensor,
+    logits: torch.Tensor,
+) -> torch.Tensor:
+    """:func:`ms_deform_attn` for inference (see :func:`fused_inference_applies`), from the network's
+    raw outputs: the sampling location of each sample is ``references + offsets * inverse_sizes``
+    and its weight the softmax of its head's logits, both made in the kernel's loop.
+
+    Args:
+        value: (N, S, M, Dh).
+        spatial_shapes: ``L`` pairs ``(H_l, W_l)``.
+        references: (Lq, 2), ``(x, y)`` in [0, 1].
+        offsets: (N, Lq, 2 * M * L * P) in pixels, ordered (axis, head, level, point).
+        inverse_sizes: (2, L): ``1 / W_l`` then ``1 / H_l``.
+        logits: (N, Lq, M * L * P), ordered (head, level, point).
+
+    Returns:
+        (N, Lq, M * Dh), as :func:`ms_deform_attn` of the same locations and weights.
+    """
+    n, _, heads, head_dim = value.shape
+    shapes, starts = _levels([int(size) for shape in spatial_shapes for size in shape])
+    planes = value.detach().transpose(1, 2).contiguous()
+    out = ms_deform_attn_cpu.forward_from_logits(
+        planes, shapes, starts, references, offsets, inverse_sizes, logits
+    )
+    return out.view(n, logits.shape[1], heads * head_dim)
+
+
 def _levels(level_shapes: list[int]) -> tuple[np.ndarray, np.ndarray]:
     """Flat ``[H_0, W_0, H_1, W_1, ...]`` -> the kernels' level shapes (L, 2) and starts (L,), int64."""
     shapes = np.asarray(level_shapes, dtype=np.int64).reshape(-1, 2)

@@ -40,6 +40,31 @@ def forward(planes, level_shapes, level_starts, locations, weights):
     return out
 
 
+def forward_from_logits(planes, level_shapes, level_starts, references, offsets, inverse_sizes, logits):
+    """:func:`forward` for inference, with the sampling locations and the attention weights made
+    inside the loop from what the network's linear layers give, instead of two tensors of every
+    sample: values by plane (N, M, S, Dh), level shapes (L, 2) and starts (L,) int64, references
+    (Q, 2) ``(x, y)``, offsets (N, Q, 2 * M * L * P) in pixels, ordered (axis, head, level, point),
+    inverse sizes (2, L) (``1 / W_l`` then ``1 / H_l``), logits (N, Q, M * L * P) ordered (head,
+    level, point) -> (N, Q, M, Dh). The location of a sample is ``reference + offset * inverse
+    size`` and its weight the softmax of its head's ``L * P`` logits, as the network computes them."""
+    n, q = logits.shape[:2]
+    heads = planes.shape[1]
+    out = torch.empty((n, q, heads, planes.shape[-1]), dtype=planes.dtype)
+    with torch_threads():
+        _forward_from_logits_kernel(
+            planes.detach().numpy(),
+            level_shapes,
+            level_starts,
+            references.detach().contiguous().numpy(),
+            offsets.detach().contiguous().numpy(),
+            inverse_sizes.detach().contiguous().numpy(),
+            logits.detach().contiguous().numpy(),
+            out.numpy(),
+        )
+    return out
+
+
 def backward(planes, level_shapes, level_starts, locations, weights, grad_out):
     """The gradients of :func:`forward` for ``grad_out`` (N, Q, M, Dh): planes (N, M, S, Dh), locations, weights."""
     grad_planes = torch.zeros_like(planes)
@@ -101,6 +126,68 @@ def _forward_kernel(planes, level_shapes, level_starts, locations, weights, out)
                     weight = weights[b, query, m, level, point]
                     x0, fx = _cell(locations[b, query, m, level, point, 0], width)
                     y0, fy = _cell(locations[b, query, m, level, point, 1], height)
+                    for dy in range(2):
+                        y = y0 + dy
+                        if y < 0 or y >= height:
+                            continue
+                        wy = weight * (fy if dy else _ONE - fy)
+                        for dx in range(2):
+                            x = x0 + dx
+                            if x < 0 or x >= width:
+                                continue
+                            corner = wy * (fx if dx else _ONE - fx)
+                            row = start + y * width + x
+                            for c in range(head_dim):
+                                acc[c] += corner * planes[b, m, row, c]
+            out[b, query, m, :] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _location(reference, offset, inverse_size):
+    """``reference + offset * inverse_size`` rounded twice, as ``torch.addcmul`` on the CPU does."""
+    return reference + offset * inverse_size
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=FAST_SUMS)
+def _forward_from_logits_kernel(
+    planes, level_shapes, level_starts, references, offsets, inverse_sizes, logits, out
+):
+    n, q, samples = logits.shape
+    heads, _, head_dim = planes.shape[1:]
+    levels = level_shapes.shape[0]
+    per_head = samples // heads
+    points = per_head // levels
+    for plane in numba.prange(n * heads):
+        b = plane // heads
+        m = plane % heads
+        acc = np.empty(head_dim, planes.dtype)
+        e = np.empty(per_head, planes.dtype)
+        for query in range(q):
+            first = m * per_head
+            peak = logits[b, query, first]
+            for k in range(1, per_head):
+                peak = max(peak, logits[b, query, first + k])
+            total = _ZERO
+            for k in range(per_head):
+                e[k] = np.exp(logits[b, query, first + k] - peak)
+                total += e[k]
+            scale = _ONE / total
+            acc[:] = _ZERO
+            for level in range(levels):
+                height = level_shapes[level, 0]
+                width = level_shapes[level, 1]
+                start = level_starts[level]
+                for point in range(points):
+                    k = level * points + point
+                    weight = e[k] * scale
+                    x_norm = _location(
+                        references[query, 0], offsets[b, query, first + k], inverse_sizes[0, level]
+                    )
+                    y_norm = _location(
+                        references[query, 1], offsets[b, query, samples + first + k], inverse_sizes[1, level]
+                    )
+                    x0, fx = _cell(x_norm, width)
+                    y0, fy = _cell(y_norm, height)
                     for dy in range(2):
                         y = y0 + dy
                         if y < 0 or y >= height:
