@@ -8,6 +8,14 @@ ground truth of ``test:F`` scores the model before and after, SGBM on its own pi
 frames, and the proxy labels on their own pixels. Finished runs are reused (``OUT/F_seedS/``).
 
     python benchmarks/adapt.py --data DATA --checkpoint small-synthetic --minutes 3 --seeds 0 1 --out OUT
+
+``--compare-speed REV`` measures instead how many steps ``evstereo adapt`` makes in ``--minutes`` on
+this machine: one run of git revision ``REV`` (exported with ``git archive``) and one of this
+checkout, each in its own process with the defaults a user gets, on the events of
+``test:FAMILY`` (the first of ``--families``), and prints both runs' steps, thread counts and
+stage times, and the ratio:
+
+    python benchmarks/adapt.py --data DATA --compare-speed 42343bf --minutes 3 --families indoor --out OUT
 """
 
 from __future__ import annotations
@@ -15,13 +23,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from common import machine_description
+from common import export_revision, machine_description
 from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
 from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
 from evstereo.data import DsecStereo
@@ -29,6 +41,7 @@ from evstereo.events import event_count_images
 from evstereo.experiment.loading import load_trained_model
 from evstereo.io_utils import atomic_write_text, json_text
 from evstereo.metrics import MetricsTable, image_errors
+from evstereo.models.pretrained import shipped_names, shipped_path
 from evstereo.proxy import proxy_labels
 
 METHODS = ("before", "after", "sgbm", "sgbm_filled", "proxies", "median")
@@ -120,6 +133,44 @@ def adapted(
     }
 
 
+def adapt_run(src: Path, checkpoint: str, root: str, family: str, minutes: float, out: Path) -> dict:
+    """One ``evstereo adapt`` of the package at ``src`` in a process of its own: its steps and time."""
+    command = [sys.executable, "-m", "evstereo", "adapt", checkpoint, "--data", str(root)]
+    command += ["--split", f"test:{family}", "--minutes", str(minutes), "--out", str(out), "--no-progress"]
+    subprocess.run(command, env={**os.environ, "PYTHONPATH": str(src)}, check=True, capture_output=True)
+    records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    after = next(r for r in records if r["kind"] == "after")
+    steps = after.get("step", max(r["step"] for r in records if r["kind"] == "train"))
+    proxies = next(r for r in records if r["kind"] == "proxies")
+    return {
+        "steps": steps,
+        "seconds": after.get("seconds"),
+        "threads": after.get("threads"),
+        "proxy_density": proxies.get("density"),
+    }
+
+
+def compare_speed(revision: str, checkpoint: str, root: str, family: str, minutes: float, out: Path) -> None:
+    """Steps of ``revision``'s adapt against this checkout's in the same minutes (see the module doc)."""
+    here = Path(__file__).resolve().parents[1] / "src"
+    checkpoint = str(
+        shipped_path(checkpoint) if checkpoint in shipped_names() else Path(checkpoint).resolve()
+    )
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        commit = export_revision(revision, Path(tmp))
+        for name, src in ((commit, Path(tmp) / "src"), ("this checkout", here)):
+            results[name] = adapt_run(
+                src, checkpoint, root, family, minutes, out / f"speed_{name.replace(' ', '_')}"
+            )
+            print(f"{name}: {json.dumps(results[name])} [load {os.getloadavg()[0]:.1f}]", flush=True)
+    ratio = results["this checkout"]["steps"] / results[commit]["steps"]
+    print(f"adapt steps in {minutes:g} min on test:{family}: this checkout / {commit} = x{ratio:.2f}")
+    atomic_write_text(
+        out / "speed.json", json_text({"revision": commit, **results, "ratio": ratio}, indent=2)
+    )
+
+
 def _row(name: str, errors: dict) -> str:
     return f"| {name} | {errors['mae']:.3f} | {errors['1pe']:.1f} | {100 * errors['density']:.1f} % |"
 
@@ -134,10 +185,18 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--proxies-only", action="store_true", help="only the proxy labels against SGBM")
+    parser.add_argument("--compare-speed", metavar="REV", help="adapt's steps against this git revision's")
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], help="adapt.KEY=VALUE for every run"
     )
     args = parser.parse_args()
+    if args.compare_speed:
+        print(f"machine: {machine_description()}")
+        args.out.mkdir(parents=True, exist_ok=True)
+        compare_speed(
+            args.compare_speed, args.checkpoint, args.data, args.families[0], args.minutes, args.out
+        )
+        return
     device = torch.device(args.device)
     model, config, _ = load_trained_model(args.checkpoint, device)
     args.out.mkdir(parents=True, exist_ok=True)

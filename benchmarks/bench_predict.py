@@ -26,6 +26,13 @@ mode and, with ``--fast``, the fast mode's 240x320:
 
     python benchmarks/bench_predict.py --profile [--fast] [--threads 2]
 
+``--startup`` times what comes before the first frame, each in a fresh process: importing the
+package, loading the model, opening the files and predicting the first frame (which compiles the
+numba kernels, or loads them from the cache), once with an empty private numba cache (cold) and
+then twice with the cache the first run filled (warm):
+
+    python benchmarks/bench_predict.py --startup [--fast]
+
 ``--compare REV`` times ``predict_recording`` end to end (float32) of this checkout against git
 revision ``REV`` instead: ``REV`` is exported with ``git archive`` and each round runs one process
 per revision, alternately (the order flips every round), each importing its own ``evstereo`` and
@@ -230,6 +237,53 @@ with tempfile.TemporaryDirectory() as out:
 """
 
 
+#: Start-up of a process (argv: checkpoint, recording, maps as JSON, calibration, fast): prints the
+#: seconds of the imports, of building the Predictor and opening the files, and of the first frame.
+STARTUP_WORKER = """
+import json, sys, time
+start = time.perf_counter()
+import torch
+from evstereo.inference.allocator import keep_freed_memory
+from evstereo.inference.predictor import Predictor, PredictorOptions
+imported = time.perf_counter()
+keep_freed_memory()
+checkpoint, recording, maps, calibration, fast = sys.argv[1:6]
+options = PredictorOptions(checkpoint, rectify_maps=tuple(json.loads(maps)), calibration=calibration, fast=fast == "1")
+predictor = Predictor(options)
+source = predictor.open_recording(recording, recording)
+loaded = time.perf_counter()
+first, last = source.common_range
+with torch.no_grad():
+    predictor.predict(source, last, "first frame")
+done = time.perf_counter()
+print(json.dumps({"import": imported - start, "load": loaded - imported, "first_frame": done - loaded}))
+"""
+
+
+def startup(checkpoint: str, threads: int, fast: bool) -> None:
+    """Start-up seconds with a cold then a warm numba cache (see the module doc)."""
+    arguments = [checkpoint, str(RECORDING), json.dumps([str(m) for m in MAPS]), str(CALIBRATION), "01"[fast]]
+    with tempfile.TemporaryDirectory() as cache:
+        for run in ("cold", "warm", "warm"):
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache, "EVSTEREO_NUM_THREADS": str(threads)}
+            start = time.perf_counter()
+            result = subprocess.run(
+                [sys.executable, "-c", STARTUP_WORKER, *arguments],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            wall = time.perf_counter() - start
+            parts = json.loads(result.stdout.splitlines()[-1])
+            print(
+                f"{run} numba cache{' (--fast)' if fast else ''}: process {wall:.2f} s = import {parts['import']:.2f} s "
+                f"+ model and files {parts['load']:.2f} s + first frame {parts['first_frame']:.2f} s "
+                f"(+ {wall - sum(parts.values()):.2f} s interpreter start and exit)",
+                flush=True,
+            )
+
+
 def compare(
     revision: str, checkpoint: str, timestamps: list[int], threads: int, rounds: int, fast: bool
 ) -> None:
@@ -305,6 +359,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="with --compare: rounds per revision")
     parser.add_argument("--fast", action="store_true", help="also the fast mode (predict --fast)")
     parser.add_argument("--profile", action="store_true", help="where the network's time goes (see above)")
+    parser.add_argument("--startup", action="store_true", help="the time before the first frame (see above)")
     args = parser.parse_args()
     if not RECORDING.is_file():
         raise SystemExit(
@@ -319,6 +374,9 @@ def main() -> None:
     )
     if args.profile:
         profile(args.model, args.fast)
+        return
+    if args.startup:
+        startup(args.model, args.threads, args.fast)
         return
     source = StereoEventSource.from_files(RECORDING, RECORDING, MAPS)
     timestamps = frame_times(source, args.frames)

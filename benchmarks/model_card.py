@@ -4,7 +4,8 @@ For the checkpoint (a path or a shipped model's name) and a synthetic data set i
 evaluates the model on the test sequences of every scene family, of the training families together
 and of the held-out families together, and on each the baselines of the demo (SGBM tuned on the
 training frames, on its own pixels and hole-filled; the median training disparity) and the model on
-exactly SGBM's pixels. Where the real-data fixtures (``$EVSTEREO_SHARED_DATA``, by default ``../shared/data``)
+exactly SGBM's pixels; for a hint-trained model also self-guided (the proxy labels of each frame's
+own events as its hints) beside the proxy labels alone on their pixels. Where the real-data fixtures (``$EVSTEREO_SHARED_DATA``, by default ``../shared/data``)
 hold the real Prophesee Gen3 recording, the model
 also predicts from it given as both the left and the right camera, where every disparity is 0: its
 disparity there, over every pixel and over the pixels with an event in the window, says how far it
@@ -26,6 +27,7 @@ import torch
 
 from common import data_provenance, machine_description, shared_data_dir
 from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
+from evstereo.apps.self_guided import self_guided_tables
 from evstereo.data import DsecStereo
 from evstereo.data.splits import split_families
 from evstereo.experiment.loading import load_trained_model
@@ -34,6 +36,8 @@ from evstereo.synthetic.config import FAMILIES
 
 METHODS = {
     "model": "model",
+    "self_guided": "model, self-guided (its proxy labels as hints)",
+    "proxies": "proxy labels, their own pixels",
     "model_on_sgbm_pixels": "model on SGBM's pixels",
     "sgbm": "SGBM, its own pixels",
     "sgbm_filled": "SGBM, holes filled",
@@ -127,16 +131,21 @@ def main() -> None:
         evaluation, maps = evaluate_with_maps(model, test_set, device)
         tables = baseline_tables(test_set, baselines, max_disparity, maps)
         results[name] = {"split": split, "model": pooled(evaluation.table)}
+        if config.model.uses_hints:
+            guided = self_guided_tables(model, test_set, device, int(max_disparity))
+            results[name].update({method: pooled(table) for method, table in guided.items()})
         results[name].update({method: pooled(table) for method, table in tables.items()})
     print(f"\n{args.checkpoint} on {args.data} (trained on {data_config.train_split!r}), MAE px / 1PE %:\n")
     names = list(results)
     print("| | " + " | ".join(names) + " |")
     print("|---" * (len(names) + 1) + "|")
     for method, label in METHODS.items():
+        if method not in results[names[0]]:
+            continue
         cells = []
         for name in names:
             e = results[name][method]
-            density = f" ({100 * e['density']:.0f} %)" if method == "sgbm" else ""
+            density = f" ({100 * e['density']:.0f} %)" if method in ("sgbm", "proxies") else ""
             cells.append(f"{e['mae']:.2f} / {e['1pe']:.1f}{density}")
         print(f"| {label} | " + " | ".join(cells) + " |")
     same = identical_views(args.checkpoint)

@@ -320,6 +320,7 @@ class Predictor:
         calibration: the loaded calibration, or None.
         device: where the network input goes.
         takes_hints: whether the model reads hints (trained with them).
+        fast: whether frames are predicted in the fast mode (:mod:`~evstereo.inference.fast_mode`).
         hint_source: where each frame's hints come from (:meth:`use_hints`, :meth:`open_hints`),
             or None.
 
