@@ -64,6 +64,7 @@ import torch
 from common import export_revision, machine_description, shared_data_dir
 from evstereo.data.representation import CAMERAS
 from evstereo.data.source import StereoEventSource
+from evstereo.disparity_io import read_disparity_png
 from evstereo.events import mes_and_motion
 from evstereo.inference.allocator import keep_freed_memory
 from evstereo.inference.fast_mode import (
@@ -211,7 +212,7 @@ try:
 except ImportError:
     pass
 from evstereo.inference.predict import predict_recording
-checkpoint, threads, timestamps, recording, maps, calibration, fast = sys.argv[1:8]
+checkpoint, threads, timestamps, recording, maps, calibration, fast = sys.argv[1:8]  # argv[8]: the output folder
 torch.set_num_threads(int(threads))
 timestamps = json.loads(timestamps)
 maps = tuple(json.loads(maps))
@@ -226,14 +227,14 @@ except ImportError:  # an earlier one: predict_recording's parameters
     def predict(out, times):
         predict_recording(checkpoint, recording, recording, out, timestamps=times, rectify_maps=maps,
                           calibration_path=calibration, force=True)
-with tempfile.TemporaryDirectory() as out:
-    predict(out, timestamps[:1])  # compile
-    start = time.perf_counter()
-    predict(out, timestamps[:1])
-    one = time.perf_counter() - start
-    start = time.perf_counter()
-    predict(out, timestamps)
-    print((time.perf_counter() - start - one) / (len(timestamps) - 1))
+out = sys.argv[8]
+predict(out, timestamps[:1])  # compile
+start = time.perf_counter()
+predict(out, timestamps[:1])
+one = time.perf_counter() - start
+start = time.perf_counter()
+predict(out, timestamps)
+print((time.perf_counter() - start - one) / (len(timestamps) - 1))
 """
 
 
@@ -284,6 +285,26 @@ def startup(checkpoint: str, threads: int, fast: bool) -> None:
             )
 
 
+def print_differences(folder: Path, names: list[str], reference: str) -> None:
+    """How far each revision's first-round disparity PNGs lie from ``reference``'s (in px; the PNGs
+    hold disparity * 256, so 1/256 px is their resolution)."""
+
+    def pngs(name: str) -> list[Path]:
+        return sorted((folder / f"{name}_0".replace(" ", "_") / "disparity").glob("*.png"))
+
+    expected = [read_disparity_png(path) for path in pngs(reference)]
+    for name in names:
+        if name == reference:
+            continue
+        got = [read_disparity_png(path) for path in pngs(name)]
+        differences = np.concatenate([np.abs(a - b).ravel() for a, b in zip(got, expected)])
+        print(
+            f"{name} against {reference}: {len(got)} frames, disparity differs by {differences.mean():.4f} px "
+            f"on average, {differences.max():.4f} px at most, {100 * (differences > 0.01).mean():.3f} % of "
+            "pixels by more than 0.01 px"
+        )
+
+
 def compare(
     revision: str, checkpoint: str, timestamps: list[int], threads: int, rounds: int, fast: bool
 ) -> None:
@@ -310,8 +331,9 @@ def compare(
             order = list(sources.items())
             for name, (src, fast_flag) in order if round_index % 2 == 0 else reversed(order):
                 env = {**os.environ, "PYTHONPATH": str(src), "EVSTEREO_NUM_THREADS": str(threads)}
+                out = Path(tmp) / "predictions" / f"{name}_{round_index}".replace(" ", "_")
                 result = subprocess.run(
-                    [sys.executable, "-c", END_TO_END_WORKER, *arguments, fast_flag],
+                    [sys.executable, "-c", END_TO_END_WORKER, *arguments, fast_flag, str(out)],
                     env=env,
                     capture_output=True,
                     text=True,
@@ -324,6 +346,7 @@ def compare(
                 + f" per frame [load {os.getloadavg()[0]:.1f}]",
                 flush=True,
             )
+        print_differences(Path(tmp) / "predictions", list(sources), commit)
     old = times[commit]
     for name, new in times.items():
         if name == commit:
