@@ -31,9 +31,10 @@ from evstereo.models.ops import compiled
 MODES = {"exact": False, "fast": True}
 
 
-def split_table(predictor: Predictor, dataset: DsecStereo) -> MetricsTable:
-    """The predictor's frames of every sample of ``dataset`` scored against their ground truth."""
-    table = MetricsTable()
+def split_table(predictor: Predictor, dataset: DsecStereo) -> tuple[MetricsTable, list[np.ndarray]]:
+    """The predictor's frames of every sample of ``dataset`` scored against their ground truth, and
+    the disparities (H, W)."""
+    table, disparities = MetricsTable(), []
     with torch.no_grad():
         for index in range(len(dataset)):
             number, frame = dataset.locate(index)
@@ -46,7 +47,8 @@ def split_table(predictor: Predictor, dataset: DsecStereo) -> MetricsTable:
                     torch.from_numpy(prediction.disparity), target, target > 0, sequence.name, timestamp
                 )
             )
-    return table
+            disparities.append(prediction.disparity)
+    return table, disparities
 
 
 def main() -> None:

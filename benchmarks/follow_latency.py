@@ -6,7 +6,8 @@ second) is repeated end to end (each copy shifted by its length) to ``--seconds`
 EVT 2.0, into a left and a right ``.raw`` file (the same events in both: the network's cost does
 not depend on what they show) in chunks of ``--chunk-ms``, each appended once the wall clock has
 passed its last event, as a camera driver would. ``predict --follow`` runs in its own process, started
-before the first event and given ``--warm-up-s`` to load the model. A frame at time ``t`` holds the
+before the first event and given ``--warm-up-s`` to load the model (its ``--follow-idle`` is 3 s
+longer, so that it waits for the first event). A frame at time ``t`` holds the
 events before ``t``; its newest event reached the files with the chunk holding ``t - 1``, so its
 latency is the PNG's modification time minus that chunk's write time. The frames of the first
 ``--skip`` seconds are left out (start-up); a mode slower than ``--rate`` falls behind and its
@@ -127,9 +128,14 @@ def main() -> None:
             path.write_bytes(HEADER)
         out = Path(tmp) / "out"
         command = [sys.executable, "-m", "evstereo", "predict", args.model, *map(str, paths), "--follow"]
-        command += ["--out", str(out), "--rate", str(args.rate), "--follow-idle", "3"] + [
-            "--fast"
-        ] * args.fast
+        command += [
+            "--out",
+            str(out),
+            "--rate",
+            str(args.rate),
+            "--follow-idle",
+            f"{args.warm_up_s + 3:g}",
+        ] + ["--fast"] * args.fast
         follower = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         time.sleep(args.warm_up_s)
         written: list[tuple[int, float]] = []

@@ -65,7 +65,7 @@ def stage_flops(model: torch.nn.Module, forward: Callable[[], object]) -> dict[s
     flops = {}
     for stage in stage_names(model):
         flops[stage] = sum(counts.get(f"{root}.{stage}", {}).values()) / 1e9
-    flops[OUTSIDE] = total - sum(flops.values())
+    flops[OUTSIDE] = max(0.0, total - sum(flops.values()))  # rounding aside, no FLOP is counted outside
     return flops
 
 

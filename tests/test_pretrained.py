@@ -28,7 +28,7 @@ def test_every_shipped_model_is_in_the_package_and_small():
 
 def test_load_pretrained_gives_the_trained_small_model_in_eval_mode():
     model = load_pretrained("small-synthetic")
-    assert model.config.preset == "small" and not model.training
+    assert model.config.preset == "small_guided" and model.config.uses_hints and not model.training
     weights = safe_load(shipped_path("small-synthetic"))["model"]
     for key, value in model.state_dict().items():
         assert torch.equal(value, weights[key]), key

@@ -30,7 +30,7 @@ from evstereo.models.evmgdispnet import EVMGDispNet
 #: name -> file in ``evstereo/models/weights``.
 SHIPPED = {"small-synthetic": "small-synthetic.pt"}
 #: name -> SHA-256 of its file, as shipped (a new weights file needs its digest here).
-SHIPPED_SHA256 = {"small-synthetic": "385a80d836aa844d15627206b03f7d74148ddd32e9a421d65d06d2a10c156388"}
+SHIPPED_SHA256 = {"small-synthetic": "f6d84ac932e9e92d09e243dc8221b6029b29d9d251fcb9d48aca22e270f36be4"}
 
 
 class UnknownModelError(EvstereoError, ValueError):
