@@ -13,7 +13,10 @@ latency is the PNG's modification time minus that chunk's write time. The frames
 ``--skip`` seconds are left out (start-up); a mode slower than ``--rate`` falls behind and its
 latency grows frame by frame, which the last frames' figure shows.
 
-    python benchmarks/follow_latency.py [--model small-synthetic] [--rate 5] [--seconds 6] [--fast]
+    python benchmarks/follow_latency.py [--model small-synthetic] [--rate 5] [--seconds 6] [--fast] [--thin 4]
+
+``--thin N`` keeps every N-th event, for a camera that fires less than this recording's 5.4
+million events per second.
 """
 
 from __future__ import annotations
@@ -54,8 +57,12 @@ def evt2_words(events: Events) -> np.ndarray:
     return np.insert(cd, starts, marks)
 
 
-def repeated(events: Events, seconds: float) -> Events:
-    """``events`` repeated end to end over ``seconds``, each copy shifted by the recording's length."""
+def repeated(events: Events, seconds: float, thin: int = 1) -> Events:
+    """``events`` (every ``thin``-th of them) repeated end to end over ``seconds``, each copy shifted
+    by the recording's length."""
+    events = Events.unchecked(
+        events.x[::thin], events.y[::thin], events.t[::thin], events.p[::thin], events.height, events.width
+    )
     span = int(events.t[-1] - events.t[0]) + 1
     copies = int(np.ceil(seconds * 1e6 / span))
     shifts = np.repeat(np.arange(copies, dtype=np.int64) * span, len(events))
@@ -113,11 +120,14 @@ def main() -> None:
     parser.add_argument("--warm-up-s", type=float, default=8.0)
     parser.add_argument("--skip", type=float, default=1.0, help="seconds of frames left out at the start")
     parser.add_argument("--fast", action="store_true", help="predict --follow --fast")
+    parser.add_argument(
+        "--thin", type=int, default=1, help="keep every N-th event (the recording has 5.4 million per second)"
+    )
     args = parser.parse_args()
     if not RECORDING.is_file():
         raise SystemExit(f"{RECORDING} is missing (set EVSTEREO_SHARED_DATA)")
     print(machine_description())
-    events = repeated(read_evt2(RECORDING), args.seconds)
+    events = repeated(read_evt2(RECORDING), args.seconds, args.thin)
     mode = "fast" if args.fast else "exact"
     print(
         f"{args.model}, {mode} mode, --rate {args.rate:g}, {len(events)} events over {args.seconds:g} s per camera"
