@@ -5,7 +5,9 @@ For each family F and seed: the model is adapted to the events of ``test:F`` (tr
 recordings it is then evaluated on, their ground truth never read by the adaptation), then the
 ground truth of ``test:F`` scores the model before and after, SGBM on its own pixels and hole-filled
 (settings tuned on the training frames of the other families), the median disparity of those
-frames, and the proxy labels on their own pixels. Finished runs are reused (``OUT/F_seedS/``).
+frames, and the proxy labels on their own pixels; a hint-trained model, which adapts self-guided
+(``docs/adapt.md``), is also scored self-guided before and after. Finished runs are reused
+(``OUT/F_seedS/``).
 
     python benchmarks/adapt.py --data DATA --checkpoint small-synthetic --minutes 3 --seeds 0 1 --out OUT
 
@@ -36,6 +38,7 @@ import torch
 from common import export_revision, machine_description
 from evstereo.apps.adapt import AdaptJob, AdaptTarget, adapt
 from evstereo.apps.demo import baseline_tables, evaluate_with_maps, tune_baselines
+from evstereo.apps.self_guided import self_guided_tables
 from evstereo.data import DsecStereo
 from evstereo.events import event_count_images
 from evstereo.experiment.loading import load_trained_model
@@ -82,8 +85,14 @@ def family_baselines(model, config, root: str, family: str, device) -> dict:
     before, maps = evaluate_with_maps(model, test_set, device)
     baselines = tune_baselines(train_set, max_disparity)
     tables = baseline_tables(test_set, baselines, max_disparity, maps)
+    guided = {}
+    if config.model.uses_hints:
+        guided["before_self_guided"] = pooled(
+            self_guided_tables(model, test_set, device, max_disparity)["self_guided"]
+        )
     return {
         "before": pooled(before.table),
+        **guided,
         "sgbm": pooled(tables["sgbm"]),
         "sgbm_filled": pooled(tables["sgbm_filled"]),
         "median": pooled(tables["median"]),
@@ -123,8 +132,13 @@ def adapted(
     model, config, _ = load_trained_model(out / "checkpoints" / "last.pt", device)
     test_set = DsecStereo.from_config(dataclasses.replace(config.data, root=root), f"test:{family}")
     evaluation, _ = evaluate_with_maps(model, test_set, device)
+    guided = {}
+    if config.model.uses_hints:  # it adapted self-guided, as predict --hints proxy runs it
+        tables = self_guided_tables(model, test_set, device, int(config.model.max_disparity))
+        guided["after_self_guided"] = pooled(tables["self_guided"])
     return {
         "after": pooled(evaluation.table),
+        **guided,
         "steps": result.steps,
         "adapt_seconds": result.seconds,
         "proxy_density_train": result.proxy_density,
