@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
@@ -125,4 +123,8 @@ def test_training_samples_get_density_augmentation(tiny_tree):
     torch.testing.assert_close(first["left_mes"], again["left_mes"])  # a function of (seed, epoch, index)
     assert not torch.equal(first["left_mes"], plain[0]["left_mes"])
     torch.testing.assert_close(first["disparity"], plain[0]["disparity"])
-    assert dataclasses.asdict(jittered.config)["event_dropout"] == 0.5
+    # The same settings without augmentation draw nothing: evaluation sees the plain window.
+    unaugmented = DsecStereo(
+        tiny_tree, "ablation_train", augment=False, density_jitter=(0.5, 2.0), event_dropout=0.5, **options
+    )
+    torch.testing.assert_close(unaugmented[0]["left_mes"], evaluation[0]["left_mes"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import warnings
 
 import pytest
 import torch
@@ -168,10 +167,11 @@ def test_the_training_warning_gives_the_planned_figure_and_a_remedy():
     assert "needs about 16.0 GiB per GPU (fp32, 4 pair(s) of 432x576 per pass)" in message
     assert "10.0 GiB usable of this 12.0 GiB GPU" in message and "train.accumulate_steps=2" in message
     roomy = MemoryPlan(432, 576, 16, 4, 40.0, 1000, current, [])
-    assert memory_warning(roomy, "fp32") is None
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        memory_warning(roomy, "bf16")
+    assert memory_warning(roomy, "fp32") is None and memory_warning(roomy, "bf16") is None
+    # Positive control: at bf16 the same 12 GiB GPU gets the warning, naming bf16 (there is no
+    # bf16 remedy in the plan, so none is offered).
+    bf16 = memory_warning(plan, "bf16")
+    assert bf16 is not None and "(bf16, 4 pair(s)" in bf16 and "it would fit with" not in bf16
 
 
 # -- no per-step collective for a budget that is not set ----------------------------------------------
