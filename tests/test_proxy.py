@@ -55,6 +55,9 @@ def test_pixels_without_events_get_no_label():
     left[:, 40:60] = 0
     labels = proxy_labels(left, right, max_disparity=24)
     assert not labels.valid[:, 40:60].any()
+    # Positive control: the textured columns either side, clear of the blank by the matching
+    # window, do get labels (a matcher that labelled nothing would pass the line above).
+    assert labels.valid[:, 10:30].mean() > 0.3 and labels.valid[:, 70:90].mean() > 0.3
 
 
 def test_the_right_view_volume_matches_the_other_way():

@@ -58,9 +58,11 @@ def budget_run(step_seconds, budget_s: float, until_first_fit: bool = False):
     return trainer, first_fit, elapsed, jumps
 
 
-def test_fast_steps_are_measured_over_a_tenth_of_the_budget():
+def test_fast_steps_are_measured_over_a_tenth_of_the_budget(monkeypatch):
     """Steps of 0.5 s, one of them 10 s (a slow moment): measured over its first 20 steps the run
     would plan for half the steps it can make; measured over a tenth of the budget, for three quarters."""
+    from evstereo.training import trainer as trainer_module
+
     budget = 600.0
 
     def step_seconds(k: int) -> float:
@@ -71,12 +73,13 @@ def test_fast_steps_are_measured_over_a_tenth_of_the_budget():
     first_estimate = (10.0 + 19 * 0.5) / 20  # s per step over the first 20 steps
     assert window == pytest.approx(BUDGET_CALIBRATION_SHARE * budget / first_estimate, abs=1)
     possible = fitted_at + (budget - (fitted_at * 0.5 + 9.5)) / 0.5  # the steps that really fit
-    twenty_steps_in = BUDGET_WARMUP_STEPS + 20
-    twenty_step_plan = (
-        twenty_steps_in + (budget - (twenty_steps_in * 0.5 + 9.5)) / first_estimate * BUDGET_SAFETY
-    )
-    assert twenty_step_plan < 0.5 * possible
     assert 0.7 * possible < trainer.total_steps <= BUDGET_SAFETY * possible
+    # The same run with no share of the budget to measure over (the window its 20 steps alone):
+    # the trainer's own plan, fitted after those 20 steps, is under half of what fits.
+    monkeypatch.setattr(trainer_module, "BUDGET_CALIBRATION_SHARE", 0.0)
+    twenty_step, twenty_fitted_at, _, _ = budget_run(step_seconds, budget, until_first_fit=True)
+    assert twenty_fitted_at == BUDGET_WARMUP_STEPS + 20
+    assert twenty_step.total_steps < 0.5 * possible
 
 
 def test_slow_steps_are_measured_over_twenty_steps():

@@ -4,7 +4,11 @@ the figures add up, bad values are refused naming them, and the DSEC config fits
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -120,3 +124,50 @@ def test_the_dsec_config_fits_four_24_gb_cards_in_bf16_and_agrees_with_a_measure
     config = resolve(load_experiment(DSEC))
     planned = estimate(probe_step(config), 96, 192, 1, 1, "bf16", False).activations * GIB
     assert planned == pytest.approx(measured_saved_bytes(config, 1, 96, 192, bf16=True), rel=0.15)
+
+
+# A process of its own measures its peak resident memory (the operating system's figure, not the
+# planner's hooks) after a training forward + loss at each size, smallest first: a peak's growth
+# from one size to the next is what the larger step needs beyond the smaller's.
+PEAK_RSS_SCRIPT = """
+import json, resource, sys
+import torch
+from evstereo.experiment.config import load_experiment, resolve
+from evstereo.losses import compute_loss
+from evstereo.models import create_model, random_batch
+config = resolve(load_experiment(sys.argv[1], ["train.batch_size=2"]))
+torch.manual_seed(0)
+model = create_model(config.model).train()
+peaks = []
+for size in json.loads(sys.argv[2]):
+    batch = random_batch(2, *size, config.model.num_channels, seed=3)
+    loss, _ = compute_loss(model(batch), batch, config.loss, config.model.max_disparity)
+    del loss, batch
+    peaks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+print(json.dumps(peaks))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss is in KiB on Linux only")
+def test_the_planned_growth_from_one_size_to_another_matches_the_peak_resident_memory():
+    """An independent figure: the growth of the process's peak RSS from a 96x144 step to a 192x288
+    one (batch 2, float32) against the planner's growth of the saved activations (within 25 %:
+    the peak also holds the forward's short-lived buffers, and the allocator's rounding)."""
+    sizes = [(48, 48), (96, 144), (192, 288)]  # the first loads the kernels and warms the allocator
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")}
+    done = subprocess.run(
+        [sys.executable, "-c", PEAK_RSS_SCRIPT, str(TINY), json.dumps(sizes)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=True,
+    )
+    peaks = json.loads(done.stdout.strip().splitlines()[-1])
+    measured = peaks[2] - peaks[1]
+    config = small_config()
+    probe = probe_step(config)
+    planned = [estimate(probe, h, w, 2, 1, "fp32", False).activations * GIB for h, w in sizes[1:]]
+    assert measured > 0.2 * GIB  # positive control: a growth well above the process's noise
+    assert planned[1] - planned[0] == pytest.approx(measured, rel=0.25)

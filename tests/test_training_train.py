@@ -326,8 +326,11 @@ def test_a_budget_run_saves_its_fitted_schedule_and_a_resume_goes_on_with_it(
     assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lr(saved), rel=1e-12)
     with pytest.raises(Interrupt):  # the resumed run makes step 82 again, and stops after it
         main(["train", "--resume", str(run)])
-    record = next(r for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "train" and r["step"] == 82)
-    assert record["lr"] == pytest.approx(lr(82), rel=1e-12)
+    # The resumed run's own record of step 82: the last one (the killed run's records past its
+    # save were dropped on resume, so there is exactly one).
+    records = [r for r in read_metrics(run / "metrics.jsonl") if r["kind"] == "train" and r["step"] == 82]
+    assert len(records) == 1
+    assert records[-1]["lr"] == pytest.approx(lr(82), rel=1e-12)
 
 
 def test_unknown_config_key_is_a_clear_error(tiny_tree, tmp_path, capsys):
