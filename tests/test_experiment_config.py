@@ -14,7 +14,6 @@ from conftest import REPO_ROOT
 from evstereo.config import ConfigError, to_dict
 from evstereo.experiment.checkpoint import CheckpointError, save_checkpoint
 from evstereo.experiment.config import (
-    MODEL_WIDTHS,
     ExperimentConfig,
     experiment_from_dict,
     load_experiment,
@@ -24,6 +23,7 @@ from evstereo.experiment.config import (
 from evstereo.experiment.loading import check_model_memory, load_trained_model
 from evstereo.limits import LimitError
 from evstereo.models import EVMGDispNet, ModelConfig, create_model
+from evstereo.models.config import MODEL_WIDTHS
 from evstereo.models.mga import MultiScaleDeformableAttention
 from evstereo.models.ops import ModulatedDeformConv2d
 from evstereo.training.trainer import parameter_groups
@@ -159,6 +159,27 @@ def test_sizes_counts_and_seeds_are_bounded_where_the_config_is_read(data, messa
     with pytest.raises(LimitError) as raised:
         experiment_from_dict(data)
     assert message in str(raised.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (
+            {"fpn_channels": 1_000_000},
+            "model.fpn_channels must be a whole number from 1 to 4,096, got 1000000",
+        ),
+        ({"mga_ffn_channels": 10**9}, "model.mga_ffn_channels must be a whole number from 1 to 4,096"),
+        ({"mga_points": 1000}, "model.mga_points must be a whole number from 0 to 64"),
+        ({"max_disparity": 12 * 10**6}, "model.max_disparity must be a whole number from 1 to 8,192"),
+    ],
+)
+def test_a_model_config_made_in_python_is_bounded_where_it_is_made(changes, message):
+    """The Python API's ``ModelConfig`` (and so ``create_model``) checks the bounds itself, not only
+    the experiment config that holds one."""
+    with pytest.raises(LimitError) as raised:
+        create_model(ModelConfig(preset="small", **changes))
+    assert message in str(raised.value)
+    assert ModelConfig(preset="small", fpn_channels=4096).fpn_channels == 4096  # the bound itself is taken
 
 
 def test_a_received_checkpoint_whose_config_asks_for_a_huge_model_is_refused_before_building_it(tmp_path):

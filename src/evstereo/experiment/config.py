@@ -53,29 +53,11 @@ from typing import Literal
 
 from evstereo.config import ConfigError, from_dict, load_yaml
 from evstereo.data import DataConfig, RepresentationConfig
-from evstereo.limits import MAX_IMAGE_SIDE, MAX_MODEL_REPEATS, MAX_MODEL_WIDTH, MAX_SEED, check_count
+from evstereo.limits import MAX_SEED, check_count
 from evstereo.losses import LossConfig
 from evstereo.models import EVMGDispNet, ModelConfig
+from evstereo.models.config import check_model_bounds
 
-#: The model's widths (channels), bounded by :data:`~evstereo.limits.MAX_MODEL_WIDTH`.
-MODEL_WIDTHS = (
-    "eaa_channels",
-    "eaa_spade_hidden",
-    "feature_channels",
-    "fpn_channels",
-    "mga_ffn_channels",
-    "refinement_channels",
-)
-#: The model's counts of repeated parts, bounded by :data:`~evstereo.limits.MAX_MODEL_REPEATS`.
-MODEL_REPEATS = (
-    "mga_layers",
-    "mga_heads",
-    "mga_points",
-    "aggregation_fusions",
-    "aggregation_deformable_fusions",
-    "deformable_groups",
-    "local_radius",
-)
 #: Settings that are gone, and what replaces them.
 REMOVED_SETTINGS = {
     ("loss", "max_disparity"): "the supervised disparity range is the model's: set model.max_disparity",
@@ -219,23 +201,6 @@ class ExperimentConfig:
             )
         check_count(self.seed, "seed", MAX_SEED, minimum=0)
         check_model_bounds(self.model)
-
-
-def check_model_bounds(model: ModelConfig) -> None:
-    """Refuse a model whose widths, counts or disparity range lie beyond the bounds of
-    :mod:`evstereo.limits`, before anything is allocated (a config's or a received checkpoint's).
-
-    Raises:
-        LimitError: naming the field (``model.fpn_channels``), the value and the bound.
-    """
-    resolved = model.resolved()
-    for name in MODEL_WIDTHS:
-        check_count(getattr(resolved, name), f"model.{name}", MAX_MODEL_WIDTH)
-    for name in MODEL_REPEATS:
-        check_count(getattr(resolved, name), f"model.{name}", MAX_MODEL_REPEATS, minimum=0)
-    for stage, blocks in enumerate(resolved.feature_blocks):
-        check_count(blocks, f"model.feature_blocks[{stage}]", MAX_MODEL_REPEATS)
-    check_count(resolved.max_disparity, "model.max_disparity", MAX_IMAGE_SIDE)
 
 
 def experiment_from_dict(data: dict | None) -> ExperimentConfig:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from evstereo.config import ConfigError
+from evstereo.limits import MAX_IMAGE_SIDE, MAX_MODEL_REPEATS, MAX_MODEL_WIDTH, check_count
 from evstereo.models.disparity import DEFAULT_LOCAL_RADIUS, ESTIMATORS
 
 #: Disparity is estimated at 1/3, 1/6 and 1/12 of the input: the maximum must split evenly.
@@ -212,6 +213,7 @@ def _check(config: ModelConfig) -> None:
         value = getattr(config, name)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise ConfigError(f"{name}: must be a positive integer, got {value!r}")
+    _check_set_bounds(config)
     if config.max_disparity is not None and (
         config.max_disparity < DISPARITY_DIVISOR or config.max_disparity % DISPARITY_DIVISOR
     ):
@@ -290,3 +292,54 @@ def build_config(preset_or_config: str | ModelConfig, **overrides) -> ModelConfi
     else:
         raise TypeError(f"expected a preset name or a ModelConfig, got {type(preset_or_config).__name__}")
     return config.resolved()
+
+
+#: The model's widths (channels), bounded by :data:`~evstereo.limits.MAX_MODEL_WIDTH`.
+MODEL_WIDTHS = (
+    "eaa_channels",
+    "eaa_spade_hidden",
+    "feature_channels",
+    "fpn_channels",
+    "mga_ffn_channels",
+    "refinement_channels",
+)
+#: The model's counts of repeated parts, bounded by :data:`~evstereo.limits.MAX_MODEL_REPEATS`.
+MODEL_REPEATS = (
+    "mga_layers",
+    "mga_heads",
+    "mga_points",
+    "aggregation_fusions",
+    "aggregation_deformable_fusions",
+    "deformable_groups",
+    "local_radius",
+)
+
+
+def check_model_bounds(model: ModelConfig) -> None:
+    """Refuse a model whose widths, counts or disparity range lie beyond the bounds of
+    :mod:`evstereo.limits`, before anything is allocated (a config's or a received checkpoint's).
+
+    Raises:
+        LimitError: naming the field (``model.fpn_channels``), the value and the bound.
+    """
+    resolved = model.resolved()
+    for name in MODEL_WIDTHS:
+        check_count(getattr(resolved, name), f"model.{name}", MAX_MODEL_WIDTH)
+    for name in MODEL_REPEATS:
+        check_count(getattr(resolved, name), f"model.{name}", MAX_MODEL_REPEATS, minimum=0)
+    for stage, blocks in enumerate(resolved.feature_blocks):
+        check_count(blocks, f"model.feature_blocks[{stage}]", MAX_MODEL_REPEATS)
+    check_count(resolved.max_disparity, "model.max_disparity", MAX_IMAGE_SIDE)
+
+
+def _check_set_bounds(config: ModelConfig) -> None:
+    """The bounds of :func:`check_model_bounds` on the fields ``config`` sets (the presets' own are
+    within them): a model config built or received with ``fpn_channels: 1000000`` is refused
+    where it is made, before any layer is allocated."""
+    for names, bound, minimum in ((MODEL_WIDTHS, MAX_MODEL_WIDTH, 1), (MODEL_REPEATS, MAX_MODEL_REPEATS, 0)):
+        for name in names:
+            value = getattr(config, name)
+            if value is not None:
+                check_count(value, f"model.{name}", bound, minimum=minimum)
+    if config.max_disparity is not None:
+        check_count(config.max_disparity, "model.max_disparity", MAX_IMAGE_SIDE)
