@@ -289,6 +289,23 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     )
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
+    _write_doubtful_files(bad, tree)
+
+
+def _write_doubtful_files(bad: Path, tree: Path) -> None:
+    """Inputs a careless user gives: a key given twice, an empty config, calibrations of a lens
+    model the rectification does not implement or with coefficients no lens has."""
+    (bad / "twice.yaml").write_text("optim:\n  lr: 1.0e-3\ntrain:\n  epochs: 2\noptim:\n  lr: 1.0e-4\n")
+    (bad / "empty.yaml").write_text("# my settings, to fill in\n\n")
+    calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
+    for name, key, value in (
+        ("fisheye_calibration", "distortion_model", "equidistant"),
+        ("absurd_k1_calibration", "distortion_coeffs", [1e30, 0.0, 0.0, 0.0]),
+        ("three_coefficient_calibration", "distortion_coeffs", [0.1, 0.0, 0.0]),
+    ):
+        changed = yaml.safe_load(calibration.read_text())
+        changed["intrinsics"]["cam3"][key] = value
+        (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -649,6 +666,20 @@ CASES = [
     case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
+    # -- third round, doubtful input: refused where it cannot be meant
+    case("train-config-key-given-twice", lambda i, o: ["train", i.twice__yaml, "--out", str(o / "run")], lambda i, o: f"{i.twice__yaml}: not valid YAML (the key 'optim' is given twice (first at line 1) at line 5, column 1)"),
+    case("train-set-key-given-twice", lambda i, o: train(i, o, "--set", "optim={lr: 0.1, lr: 0.2}"), "the key 'lr' is given twice"),
+    case("train-empty-config", lambda i, o: ["train", i.empty__yaml, "--out", str(o / "run")], lambda i, o: f"{i.empty__yaml}: the config file is empty (no setting, only blanks or comments): write the settings, or `{{}}` to take every default"),
+    case("plan-empty-config", lambda i, o: ["plan", i.empty__yaml], "the config file is empty"),
+    case("predict-calibration-unknown-distortion-model", lambda i, o: predict(i, o, "--calibration", i.fisheye_calibration__yaml), lambda i, o: f"{i.fisheye_calibration__yaml}: field 'intrinsics.cam3.distortion_model' is 'equidistant'; only 'radtan'"),
+    case("predict-calibration-absurd-k1", lambda i, o: predict(i, o, "--calibration", i.absurd_k1_calibration__yaml), lambda i, o: f"{i.absurd_k1_calibration__yaml}: field 'intrinsics.cam3.distortion_coeffs' holds [1e+30, 0.0, 0.0, 0.0]: a coefficient beyond +-100 is no lens's"),
+    case("adapt-calibration-absurd-k1", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.absurd_k1_calibration__yaml, "--out", str(o / "a")], "a coefficient beyond +-100 is no lens's"),
+    case("predict-calibration-three-coefficients", lambda i, o: predict(i, o, "--calibration", i.three_coefficient_calibration__yaml), "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got 3 value(s)"),
+    # -- third round: numbers with an upper bound where none was
+    case("train-epochs-1e20", lambda i, o: train(i, o, "--set", f"train.epochs={10**20}"), "train.epochs must be a whole number from 1 to 1,000,000,000, got 100000000000000000000"),
+    case("train-max-steps-1e20", lambda i, o: train(i, o, "--set", f"train.max_steps={10**20}"), "train.max_steps must be a whole number from 1 to 1,000,000,000"),
+    case("synth-num-train-sequences-1e8", lambda i, o: synth(i, o, "--set", f"dataset.num_train_sequences={10**8}", "--out", str(o / "d")), "dataset.num_train_sequences must be <= 100,000, got 100000000"),
+    case("synth-seed-1e20", lambda i, o: synth(i, o, "--seed", str(10**20), "--out", str(o / "d")), "--seed must be a whole number from 0 to 4,294,967,295"),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),
 ]  # fmt: skip
 

@@ -7,8 +7,9 @@ rectified pair of event cameras is (0, 3); ``disparity_to_depth.cams_03`` is its
 
 Every number is checked as it is read, naming the file and the field: matrices must hold finite
 numbers, focal lengths (``fx``, ``fy`` of every camera matrix, ``Q[2, 3]``) and the baseline must
-be finite and positive, and resolutions whole numbers from 1 to
-:data:`~evstereo.limits.MAX_IMAGE_SIDE`.
+be finite and positive, resolutions whole numbers from 1 to
+:data:`~evstereo.limits.MAX_IMAGE_SIDE`, the distortion model ``radtan`` (when given) with 4 or 5
+coefficients within :data:`MAX_DISTORTION_COEFFICIENT`.
 """
 
 from __future__ import annotations
@@ -20,12 +21,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from evstereo.config import parse_yaml
+from evstereo.config import parse_yaml, quoted
 from evstereo.errors import EvstereoError, InvalidArgumentError
 from evstereo.io_utils import check_input_file
 from evstereo.limits import MAX_IMAGE_SIDE
 
 CAMERA_PAIRS = {"event": ("cam0", "cam3", "cams_03"), "frame": ("cam1", "cam2", "cams_12")}
+#: The one distortion model the rectification implements (Kalibr's name for OpenCV's plumb bob).
+DISTORTION_MODEL = "radtan"
+#: The largest magnitude a distortion coefficient may have (DSEC's are below 0.1).
+MAX_DISTORTION_COEFFICIENT = 100.0
 
 
 class CalibrationError(EvstereoError, ValueError):
@@ -179,10 +184,36 @@ def _resolution(data: dict, keys: tuple, path: Path) -> tuple[int, int]:
     return height, width
 
 
+def _distortion(data: dict, name: str, path: Path) -> np.ndarray:
+    """The camera's radial-tangential coefficients (k1, k2, p1, p2[, k3]); a ``distortion_model``
+    other than ``radtan`` (the one OpenCV's ``undistortPoints`` applies) is refused, as are
+    coefficients no lens has (a wrong map, not an error message, would follow)."""
+    camera = _get(data, ("intrinsics", name), path)
+    model = camera.get("distortion_model", DISTORTION_MODEL) if isinstance(camera, dict) else DISTORTION_MODEL
+    if model != DISTORTION_MODEL:
+        raise CalibrationError(
+            f"{path}: field 'intrinsics.{name}.distortion_model' is {quoted(model)}; only "
+            f"'{DISTORTION_MODEL}' (radial-tangential, as OpenCV applies it) is implemented"
+        )
+    keys = ("intrinsics", name, "distortion_coeffs")
+    coefficients = _numbers(data, keys, path)
+    if coefficients.shape not in ((4,), (5,)):
+        raise CalibrationError(
+            f"{path}: field {'.'.join(keys)!r} must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], "
+            f"got {coefficients.size} value(s)"
+        )
+    if np.abs(coefficients).max() > MAX_DISTORTION_COEFFICIENT:
+        raise CalibrationError(
+            f"{path}: field {'.'.join(keys)!r} holds {coefficients.tolist()}: a coefficient beyond "
+            f"+-{MAX_DISTORTION_COEFFICIENT:g} is no lens's (real ones are a few tenths)"
+        )
+    return coefficients
+
+
 def _camera(data: dict, name: str, path: Path) -> CameraCalibration:
     index = name[-1]
     rect = f"camRect{index}"
-    distortion = _numbers(data, ("intrinsics", name, "distortion_coeffs"), path)
+    distortion = _distortion(data, name, path)
     height, width = _resolution(data, ("intrinsics", name, "resolution"), path)
     rect_height, rect_width = _resolution(data, ("intrinsics", rect, "resolution"), path)
     return CameraCalibration(

@@ -48,7 +48,32 @@ MAX_QUOTED_CHARS = 120
 MAX_YAML_VALUES = 1_000_000
 
 
-class _PlainDataLoader(yaml.SafeLoader):
+class _UniqueKeysLoader(yaml.SafeLoader):
+    """PyYAML's safe loader refusing a mapping that gives one key twice (PyYAML keeps the last
+    silently, so ``lr: 1e-3`` ... ``lr: 1e-4`` further down would train with the second)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node.start_mark)
+                except TypeError:  # an unhashable key: PyYAML's own error names it
+                    continue
+                if first is not key_node.start_mark:
+                    raise yaml.constructor.ConstructorError(
+                        None,
+                        None,
+                        f"the key {quoted(key)} is given twice (first at line {first.line + 1})",
+                        key_node.start_mark,
+                    )
+        return super().construct_mapping(node, deep=deep)
+
+
+class _PlainDataLoader(_UniqueKeysLoader):
     """PyYAML's safe loader without aliases: ``*name`` is refused where it appears.
 
     An alias repeats a node without repeating its text, so eight nested levels of them turn 1 KB
@@ -64,7 +89,7 @@ class _PlainDataLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
-class _BoundedAliasLoader(yaml.SafeLoader):
+class _BoundedAliasLoader(_UniqueKeysLoader):
     """PyYAML's safe loader, refusing a document whose aliases expand to more than
     :data:`MAX_YAML_VALUES` values, or that contains itself."""
 
@@ -288,14 +313,21 @@ def apply_overrides(config: T, overrides: list[str] | tuple[str, ...]) -> T:
 
 
 def read_yaml(path: str | os.PathLike) -> dict:
-    """The mapping a YAML file holds (``{}`` for an empty file).
+    """The mapping a YAML file holds (``{}`` for a file that says ``{}``).
 
     Raises:
-        ConfigError: naming the file: missing, not YAML, or not a mapping at the top level.
+        ConfigError: naming the file: missing, not YAML, a key given twice, empty (nothing but
+            blanks and comments: a truncated file, or one never filled in; ``{}`` takes every
+            default), or not a mapping at the top level.
     """
     path = check_input_file(path, "config file", ConfigError)
     try:
-        document = parse_yaml(path.read_text()) or {}
+        document = parse_yaml(path.read_text())
+        if document is None:
+            raise ConfigError(
+                f"{path}: the config file is empty (no setting, only blanks or comments): write the "
+                "settings, or `{}` to take every default (the paper's)"
+            )
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
     except UnicodeDecodeError:

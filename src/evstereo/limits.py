@@ -19,8 +19,11 @@ THREADS_PER_CORE = 4
 MAX_FRAMES_PER_SEQUENCE = 1_000_000
 #: The highest frame rate: frame times are whole microseconds, so a higher one repeats them.
 MAX_RATE_HZ = 1e6
-#: The most training steps a schedule may have (``train.max_steps``, ``--extend-to``).
+#: The most training steps a schedule may have (``train.max_steps``, ``--extend-to``), and so epochs
+#: (``train.epochs``: an epoch makes at least one step).
 MAX_STEPS = 10**9
+#: The most sequences per split of a synthetic data set (``dataset.num_train_sequences``, ...).
+MAX_SYNTHETIC_SEQUENCES = 100_000
 #: The most worker processes (``data.num_workers``, ``preprocess --workers``, ``synth --workers``).
 MAX_WORKERS = 64
 #: The largest seed (``seed``, ``synth --seed``): NumPy's legacy seeding takes 32 bits.

@@ -53,7 +53,7 @@ from typing import Literal
 
 from evstereo.config import ConfigError, from_dict, load_yaml
 from evstereo.data import DataConfig, RepresentationConfig
-from evstereo.limits import MAX_SEED, check_count
+from evstereo.limits import MAX_SEED, MAX_STEPS, check_count
 from evstereo.losses import LossConfig
 from evstereo.models import EVMGDispNet, ModelConfig
 from evstereo.models.config import check_model_bounds
@@ -174,6 +174,9 @@ class TrainConfig:
             )
         if self.max_steps is not None and self.max_steps < 1:
             raise ConfigError(f"train.max_steps must be >= 1 or null, got {self.max_steps}")
+        check_count(self.epochs, "train.epochs", MAX_STEPS)
+        if self.max_steps is not None:
+            check_count(self.max_steps, "train.max_steps", MAX_STEPS)
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ConfigError(f"train.time_budget_s must be > 0 or null, got {self.time_budget_s}")
         if self.amp not in ("auto", "bf16", "fp16", "off"):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from evstereo.limits import MAX_FRAMES_PER_SEQUENCE, MAX_IMAGE_SIDE
+from evstereo.limits import MAX_FRAMES_PER_SEQUENCE, MAX_IMAGE_SIDE, MAX_SYNTHETIC_SEQUENCES
 from evstereo.synthetic.checks import (
     SynthConfigError,
     check_finite,
@@ -296,6 +296,9 @@ class DatasetConfig:
         check_finite(self, "dataset.")
         non_negative("dataset.num_train_sequences", self.num_train_sequences)
         non_negative("dataset.num_test_sequences", self.num_test_sequences)
+        for name in ("num_train_sequences", "num_test_sequences"):
+            if getattr(self, name) > MAX_SYNTHETIC_SEQUENCES:
+                fail(f"dataset.{name}", getattr(self, name), f"<= {MAX_SYNTHETIC_SEQUENCES:,}")
         if self.num_train_sequences + self.num_test_sequences < 1:
             fail(
                 "dataset.num_train_sequences + dataset.num_test_sequences",
