@@ -30,6 +30,7 @@ from evstereo.cli import main
 from evstereo.config import save_yaml
 from evstereo.data.cache import cache_key
 from evstereo.data.config import load_data_config
+from evstereo.data.source import SameFileWarning
 from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
 from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
@@ -295,6 +296,9 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
 def _write_doubtful_files(bad: Path, tree: Path) -> None:
     """Inputs a careless user gives: a key given twice, an empty config, calibrations of a lens
     model the rectification does not implement or with coefficients no lens has."""
+    for name, seed in (("short_left", 7), ("short_right", 8)):  # 96 ms, shorter than a 10 Hz period
+        events = random_events(4000, 48, 64, seed=seed, duration_us=96_000)
+        (bad / f"{name}.raw").write_bytes(encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n"))
     (bad / "twice.yaml").write_text("optim:\n  lr: 1.0e-3\ntrain:\n  epochs: 2\noptim:\n  lr: 1.0e-4\n")
     (bad / "empty.yaml").write_text("# my settings, to fill in\n\n")
     calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
@@ -675,6 +679,9 @@ CASES = [
     case("predict-calibration-absurd-k1", lambda i, o: predict(i, o, "--calibration", i.absurd_k1_calibration__yaml), lambda i, o: f"{i.absurd_k1_calibration__yaml}: field 'intrinsics.cam3.distortion_coeffs' holds [1e+30, 0.0, 0.0, 0.0]: a coefficient beyond +-100 is no lens's"),
     case("adapt-calibration-absurd-k1", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.absurd_k1_calibration__yaml, "--out", str(o / "a")], "a coefficient beyond +-100 is no lens's"),
     case("predict-calibration-three-coefficients", lambda i, o: predict(i, o, "--calibration", i.three_coefficient_calibration__yaml), "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got 3 value(s)"),
+    # -- third round: "no frame to predict" says why
+    case("predict-recording-shorter-than-the-rate-period", lambda i, o: predict(i, o, left=i.short_left__raw, right=i.short_right__raw), "both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms after the first shared event, past the end; give --rate above"),
+    case("predict-window-longer-than-the-recording", lambda i, o: predict(i, o, "--rate", "100", "--window", "time", "--window-us", "500000", left=i.short_left__raw, right=i.short_right__raw), "has its 500000 us window inside that range (the window is longer than the recording)"),
     # -- third round: numbers with an upper bound where none was
     case("train-epochs-1e20", lambda i, o: train(i, o, "--set", f"train.epochs={10**20}"), "train.epochs must be a whole number from 1 to 1,000,000,000, got 100000000000000000000"),
     case("train-max-steps-1e20", lambda i, o: train(i, o, "--set", f"train.max_steps={10**20}"), "train.max_steps must be a whole number from 1 to 1,000,000,000"),
@@ -719,3 +726,56 @@ def test_the_table_covers_every_command():
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
     assert commands <= covered and len(CASES) >= 200
+
+
+def test_the_real_gen3_recording_at_the_default_rate_says_why_it_gives_no_frame(
+    shared_data, untrained_checkpoint, tmp_path, capsys
+):
+    """The real 96 ms Gen3 fixture is shorter than the default 10 Hz period: the error says so and
+    what to change, instead of only "no frame to predict"."""
+    raw = shared_data / "real_gen3_vga" / "recording.evt2.raw"
+    copy = tmp_path / "right.raw"  # the same events, not the same file
+    copy.write_bytes(raw.read_bytes())
+    out = tmp_path / "pred"
+    assert run_main(["predict", str(untrained_checkpoint), str(raw), str(copy), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1
+        and "ms both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms" in err[0]
+    )
+    assert "give --rate above 10.4 Hz, or --timestamps" in err[0]
+    assert not out.exists()
+
+
+def test_the_same_file_as_left_and_right_is_warned_in_one_line(inputs, tmp_path, recwarn):
+    """Allowed (a quick look at one camera), but never a stereo pair: one warning line on a real
+    process's stderr, and the run goes on."""
+    out = tmp_path / "pred"
+    argv = [
+        "predict",
+        str(inputs.checkpoint),
+        inputs.left,
+        inputs.left,
+        "--out",
+        str(out),
+        "--max-frames",
+        "1",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")}
+    done = subprocess.run(
+        [sys.executable, "-m", "evstereo", *argv, "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"evstereo predict: warning: {inputs.left}: given as both the left and the right events: the two "
+        "views are identical, so no depth can come of them (give the right camera's file as RIGHT)"
+    ]
+    assert (out / "disparity" / "000000.png").is_file()
+    # Positive control: the real pair warns of nothing.
+    pair = ["predict", str(inputs.checkpoint), inputs.left, inputs.right, "--out", str(tmp_path / "p2")]
+    assert run_main([*pair, "--max-frames", "1", "--quiet"]) == 0
+    assert not [w for w in recwarn if issubclass(w.category, SameFileWarning)]

@@ -14,6 +14,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 
 import evstereo
 import evstereo.commands
@@ -55,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_run", None) is None:
         parser.print_help()
         return 0
+    formatwarning = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning(args.command)
     try:
         return int(args._run(args) or 0)
     except (EvstereoError, OSError) as exc:
@@ -63,6 +66,19 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         _say(f"evstereo {args.command}: interrupted")
         return 130
+    finally:
+        warnings.formatwarning = formatwarning
+
+
+def _one_line_warning(command: str):
+    """``warnings.formatwarning`` for the command line: ``evstereo CMD: warning: MESSAGE``, one
+    line (Python's own adds the file, the line number and the source line that warned)."""
+
+    def format_warning(message, category, filename, lineno, line=None) -> str:
+        text = " ".join(str(message).split())
+        return f"evstereo {command}: warning: {text}\n"
+
+    return format_warning
 
 
 def _say(line: str) -> None:

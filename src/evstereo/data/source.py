@@ -20,6 +20,7 @@ network input are then computed exactly as for a recording.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +54,10 @@ MIN_EVENTS_TO_JUDGE = 100
 SENSOR_SAMPLE_EVENTS = 4096
 #: The network input's keys, in the order :func:`~evstereo.data.representation.network_tensors` gives them.
 NETWORK_INPUTS = ("left_mes", "right_mes", "left_motion", "right_motion")
+
+
+class SameFileWarning(UserWarning):
+    """One file given as both cameras' events (allowed, but never a real stereo pair)."""
 
 
 class StereoEventSource:
@@ -137,6 +142,13 @@ class StereoEventSource:
                 check_regular_file(path)
         if sensor_size is not None:
             sensor_size = check_image_size(*sensor_size, "--sensor-size")
+        if all(path.is_file() for path in paths) and os.path.samefile(*paths):
+            warnings.warn(
+                f"{paths[0]}: given as both the left and the right events: the two views are identical, "
+                "so no depth can come of them (give the right camera's file as RIGHT)",
+                SameFileWarning,
+                stacklevel=2,
+            )
         if paths[0].suffix.lower() != paths[1].suffix.lower():
             raise EventsError(
                 f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}"

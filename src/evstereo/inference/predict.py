@@ -119,6 +119,30 @@ def frame_timestamps(
     return times
 
 
+def no_frame_reason(source: StereoEventSource, rate_hz: float | None, rep: RepresentationConfig) -> str:
+    """Why no frame of the ``rate_hz`` grid can be predicted in the time both cameras recorded:
+    the rate's period is longer than that time, or no frame's window fits inside it."""
+    first, last = source.common_range
+    span_ms = (last - first) / 1e3
+    prefix = f"no frame to predict in the shared time range [{first}, {last}] us ({span_ms:.1f} ms both cameras recorded)"
+    if rate_hz is None:
+        return prefix
+    period_ms = 1e3 / rate_hz
+    count = rate_frames_until(first, last, rate_hz)
+    if count == 0:
+        wanted = 1e6 / max(last - first, 1)
+        return (
+            f"{prefix}: at --rate {rate_hz:g} Hz the first frame comes {period_ms:.1f} ms after the first "
+            f"shared event, past the end; give --rate above {wanted:.3g} Hz, or --timestamps"
+        )
+    window = rep.describe_window(source.height, source.width)
+    return (
+        f"{prefix}: none of the {count} frame(s) at --rate {rate_hz:g} Hz has its {window} inside "
+        "that range (the window is longer than the recording); give a shorter window "
+        "(--window-us or --num-events)"
+    )
+
+
 def check_rate_and_frames(rate_hz: float | None, max_frames: int | None) -> None:
     """Raise ConfigError naming the first impossible value (before any file is read); ``rate_hz``
     None: frames at given timestamps."""
@@ -218,9 +242,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
         times = frame_timestamps(source, options.timestamps, options.rate_hz, predictor.representation)
         times = times[: options.max_frames]
         if not times:
-            raise InvalidArgumentError(
-                f"no frame to predict in the shared time range {source.common_range} us"
-            )
+            raise InvalidArgumentError(no_frame_reason(source, options.rate_hz, predictor.representation))
         predictor.open_hints([HintFrame(RECORDING, t, i) for i, t in enumerate(times)])
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
