@@ -46,13 +46,27 @@ def test_a_failed_swap_puts_every_earlier_result_back(tmp_path):
             (staging / "disparity").mkdir()
             for number in range(5):
                 (staging / "disparity" / f"{number:06d}.png").write_bytes(b"new")
+            (staging / "disparity" / "README").write_text("new")  # not under a name of the command's
             (staging / "timestamps.csv").write_text("new")
-            os.mkfifo(out / "disparity" / "000004.png")  # planted while the results were computed
+            os.mkfifo(out / "disparity" / "README")  # planted while the results were computed
     state = folder_state(out)
-    fifo = out / "disparity" / "000004.png"
+    fifo = out / "disparity" / "README"
     assert {p: v for p, v in state.items() if p != fifo} == before
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
     assert (out / "disparity" / "000001.png").read_bytes() == b"old 1"
+
+
+def test_a_link_planted_under_a_frames_name_during_the_work_is_refused_and_nothing_replaced(tmp_path):
+    out = tmp_path / "out"
+    _earlier_results(out)
+    before = folder_state(out)
+    with pytest.raises(OutputFolderError, match="writes a regular file here, but it is a symbolic link"):
+        with OutputFolder(out, OWNED, True, "evstereo predict") as staging:
+            (staging / "disparity").mkdir()
+            (staging / "disparity" / "000004.png").write_bytes(b"new")
+            (out / "disparity" / "000004.png").symlink_to(tmp_path / "elsewhere.png")
+    link = out / "disparity" / "000004.png"
+    assert {p: v for p, v in folder_state(out).items() if p != link} == before
 
 
 def test_force_never_deletes_through_a_link_and_an_interrupted_run_changes_nothing(tmp_path):

@@ -31,10 +31,12 @@ from evstereo.config import save_yaml
 from evstereo.data.cache import cache_key
 from evstereo.data.config import load_data_config
 from evstereo.data.source import SameFileWarning
+from evstereo.disparity_io import write_disparity_png
 from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
 from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
 from evstereo.training.trainer import resolve
+from evstereo.viz import write_rgb_png
 from test_prophesee import encode_evt2
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
@@ -296,6 +298,21 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
 def _write_doubtful_files(bad: Path, tree: Path) -> None:
     """Inputs a careless user gives: a key given twice, an empty config, calibrations of a lens
     model the rectification does not implement or with coefficients no lens has."""
+    # Output folders for predict --force: a link planted under a frame's name, a user's files
+    # under frames' names (a note, a picture of another kind, a frame of another size).
+    planted = bad / "planted_link_out" / "disparity"
+    planted.mkdir(parents=True)
+    (planted / "000000.png").symlink_to(bad / "victim.txt")
+    for folder in ("users_note_out", "users_picture_out", "odd_size_out"):
+        (bad / folder / "disparity").mkdir(parents=True)
+        (bad / folder / "timestamps.csv").write_text("# index, timestamp_us\n0, 1\n")
+        for number in range(2):
+            write_disparity_png(bad / folder / "disparity" / f"{number:06d}.png", np.zeros((48, 64)))
+    (bad / "users_note_out" / "disparity" / "000005.png").write_text("notes")
+    (bad / "users_picture_out" / "color").mkdir()
+    write_rgb_png(bad / "users_picture_out" / "color" / "000000.png", np.zeros((48, 64, 3), np.uint8))
+    write_disparity_png(bad / "users_picture_out" / "color" / "000001.png", np.zeros((48, 64)))
+    write_disparity_png(bad / "odd_size_out" / "disparity" / "000002.png", np.zeros((10, 12)))
     for name, seed in (("short_left", 7), ("short_right", 8)):  # 96 ms, shorter than a 10 Hz period
         events = random_events(4000, 48, 64, seed=seed, duration_us=96_000)
         (bad / f"{name}.raw").write_bytes(encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n"))
@@ -679,6 +696,11 @@ CASES = [
     case("predict-calibration-absurd-k1", lambda i, o: predict(i, o, "--calibration", i.absurd_k1_calibration__yaml), lambda i, o: f"{i.absurd_k1_calibration__yaml}: field 'intrinsics.cam3.distortion_coeffs' holds [1e+30, 0.0, 0.0, 0.0]: a coefficient beyond +-100 is no lens's"),
     case("adapt-calibration-absurd-k1", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.absurd_k1_calibration__yaml, "--out", str(o / "a")], "a coefficient beyond +-100 is no lens's"),
     case("predict-calibration-three-coefficients", lambda i, o: predict(i, o, "--calibration", i.three_coefficient_calibration__yaml), "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got 3 value(s)"),
+    # -- third round: predict --force judges its files before the work, by what they hold
+    case("predict-force-link-planted-as-a-frame", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "planted_link_out"), "--force"], lambda i, o: f"{i.bad / 'planted_link_out' / 'disparity' / '000000.png'}: evstereo predict writes a regular file here, but it is a symbolic link; nothing was written"),
+    case("predict-force-keeps-a-note-named-like-a-frame", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "users_note_out"), "--force"], lambda i, o: f"{i.bad / 'users_note_out' / 'disparity' / '000005.png'}: not a file evstereo predict wrote (not a 16-bit greyscale PNG), though it has the name of one: it is kept and nothing was written"),
+    case("predict-force-keeps-a-picture-of-another-kind", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "users_picture_out"), "--force"], lambda i, o: f"{i.bad / 'users_picture_out' / 'color' / '000001.png'}: not a file evstereo predict wrote (not an 8-bit colour PNG)"),
+    case("predict-force-keeps-a-frame-of-another-size", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "odd_size_out"), "--force"], lambda i, o: f"{i.bad / 'odd_size_out' / 'disparity' / '000002.png'}: not a file evstereo predict wrote (a 10x12 frame, where the others are 48x64)"),
     # -- third round: "no frame to predict" says why
     case("predict-recording-shorter-than-the-rate-period", lambda i, o: predict(i, o, left=i.short_left__raw, right=i.short_right__raw), "both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms after the first shared event, past the end; give --rate above"),
     case("predict-window-longer-than-the-recording", lambda i, o: predict(i, o, "--rate", "100", "--window", "time", "--window-us", "500000", left=i.short_left__raw, right=i.short_right__raw), "has its 500000 us window inside that range (the window is longer than the recording)"),
@@ -779,3 +801,25 @@ def test_the_same_file_as_left_and_right_is_warned_in_one_line(inputs, tmp_path,
     pair = ["predict", str(inputs.checkpoint), inputs.left, inputs.right, "--out", str(tmp_path / "p2")]
     assert run_main([*pair, "--max-frames", "1", "--quiet"]) == 0
     assert not [w for w in recwarn if issubclass(w.category, SameFileWarning)]
+
+
+def test_a_run_given_a_relative_data_root_resumes_from_another_working_folder(
+    tiny_tree, tmp_path, monkeypatch, capsys
+):
+    """``config.yaml`` keeps ``data.root`` absolute (and, on its first line, what was typed), so
+    ``train --resume`` works wherever it is run from."""
+    run = tmp_path / "run"
+    monkeypatch.chdir(tiny_tree.parent)
+    argv = ["train", TINY, "--set", f"data.root={tiny_tree.name}", "--set", "train.max_steps=2"]
+    assert run_main([*argv, "--set", "data.val_split=", "--out", str(run)]) == 0
+    text = (run / "config.yaml").read_text()
+    assert text.splitlines()[0] == f"# data.root as given: {tiny_tree.name} (in {tiny_tree.parent})"
+    assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    capsys.readouterr()
+    assert run_main(["train", "--resume", str(run), "--extend-to", "3"]) == 0, capsys.readouterr().err
+    text = (run / "config.yaml").read_text()
+    assert text.splitlines()[0] == f"# data.root as given: {tiny_tree.name} (in {tiny_tree.parent})"
+    assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)

@@ -4,7 +4,10 @@ Commands that write a folder of results (``predict``, ``evaluate``) follow one p
 
 * before any work, the folder must be absent or empty, or ``force`` be given; it must be writable;
   the places its results go (``disparity/``, ``timestamps.csv``, ...) must be absent, real folders
-  and regular files: a link there, or a file where a folder goes, is refused by name;
+  and regular files: a link there, or a file where a folder goes, is refused by name; so is, with
+  ``force``, any entry matching the command's own names (``disparity/000005.png``) that is a link
+  or not a regular file, or that the command's ``judge`` says it did not write (a user's text
+  file under a PNG's name): it is kept, and nothing is done;
 * from the moment the results are staged until they are in place the folder is locked (an
   ``flock`` on the folder itself, so no lock file is left in it): a second command writing into
   the same folder meanwhile is refused, naming the folder;
@@ -22,7 +25,7 @@ import errno
 import fcntl
 import os
 import stat
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from evstereo.errors import EvstereoError
@@ -41,8 +44,13 @@ def _lstat_mode(path: Path) -> int | None:
         return None
 
 
+#: Tells which of the files matching a command's names it did not write: ``{path: why}``.
+FileJudge = Callable[[list[Path]], dict[Path, str]]
+
+
 class OutputFolder:
-    """The output folder ``target`` of ``command``, whose own files match the globs ``owned``.
+    """The output folder ``target`` of ``command``, whose own files match the globs ``owned`` and,
+    with a ``judge``, are what the command writes (judged by their contents, not their names).
 
     Use::
 
@@ -58,9 +66,17 @@ class OutputFolder:
         OSError: ``target`` cannot be written (it is a file, or its folder is read-only).
     """
 
-    def __init__(self, target: str | os.PathLike, owned: Sequence[str], force: bool, command: str):
+    def __init__(
+        self,
+        target: str | os.PathLike,
+        owned: Sequence[str],
+        force: bool,
+        command: str,
+        judge: FileJudge | None = None,
+    ):
         self.target = check_output_path(target, "folder").absolute()
         self.owned = tuple(owned)
+        self.judge = judge
         self.force = force
         self.command = command
         self._staging: StagingFolder | None = None
@@ -87,6 +103,23 @@ class OutputFolder:
                 self._expect(path, stat.S_ISDIR, "a folder")
             if not any(c in name for c in "*?["):
                 self._expect(path / name, stat.S_ISREG, "a regular file")
+        self._check_matches()
+
+    def _check_matches(self) -> None:
+        """Every entry under one of the command's names is a regular file it wrote (see the module doc)."""
+        matches = sorted({path for pattern in self.owned for path in self.target.glob(pattern)})
+        for path in matches:
+            self._expect(path, stat.S_ISREG, "a regular file")
+        foreign = self.judge(matches) if self.judge is not None and matches else {}
+        if foreign:
+            path = min(foreign)
+            raise OutputFolderError(
+                errno.EEXIST,
+                f"not a file {self.command} wrote ({foreign[path]}), though it has the name of one: it is "
+                f"kept and nothing was written; move it away, or choose another output folder"
+                + (f" ({len(foreign) - 1} more such file(s))" if len(foreign) > 1 else ""),
+                str(path),
+            )
 
     def _visible_entries(self):
         prefix = StagingFolder.prefix(self.target)

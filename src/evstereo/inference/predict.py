@@ -52,6 +52,7 @@ from evstereo.data.hint_files import HintFrame
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
+from evstereo.inference.own_files import foreign_predict_files
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
     RECORDING,
@@ -234,7 +235,9 @@ def write_timestamps(folder: Path, timestamps: list[int]) -> None:
 
 def predict_recording(options: PredictOptions) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``options.out_dir`` (see the module doc)."""
-    output = OutputFolder(options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict")
+    output = OutputFolder(
+        options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict", judge=foreign_predict_files
+    )
     options.views.check(options.predictor.calibration, options.out_dir)
     predictor = Predictor(options.predictor)
     source = predictor.open_recording(options.left, options.right)

@@ -26,7 +26,7 @@ import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 
-from evstereo.config import ConfigError, diff, load_yaml, save_yaml, to_dict
+from evstereo.config import ConfigError, diff, dump_yaml, load_yaml, to_dict
 from evstereo.data import DsecStereo, expand_mes_batch, make_loader
 from evstereo.errors import EvstereoError
 from evstereo.experiment.checkpoint import (
@@ -140,10 +140,32 @@ def parameter_groups(model: EVMGDispNet, optim: OptimConfig) -> list[dict]:
     return groups
 
 
+#: The first line of a run's ``config.yaml`` that keeps ``data.root`` as the user gave it.
+ROOT_AS_GIVEN = "# data.root as given: "
+
+
 def _with_data_root(config: ExperimentConfig, data_root: str | os.PathLike | None) -> ExperimentConfig:
-    if data_root is None:
+    """``config`` with ``data.root`` replaced by ``data_root`` (when given) and made absolute, so
+    that a run saved with it resumes, evaluates and predicts from any working folder."""
+    root = config.data.root if data_root is None else os.fspath(data_root)
+    if root:
+        root = os.path.abspath(os.path.expanduser(root))
+    if root == config.data.root:
         return config
-    return dataclasses.replace(config, data=dataclasses.replace(config.data, root=os.fspath(data_root)))
+    return dataclasses.replace(config, data=dataclasses.replace(config.data, root=root))
+
+
+def root_record(given: str | os.PathLike | None, saved_root: str, config_file: Path) -> str:
+    """The line of ``config.yaml`` that keeps the ``data.root`` the user typed (with the folder it
+    was relative to) when it differs from the absolute one saved; an earlier such line is kept
+    when nothing new was typed. Empty when there is nothing to record."""
+    if given is not None and os.fspath(given) and os.fspath(given) != saved_root:
+        return f"{ROOT_AS_GIVEN}{os.fspath(given)} (in {os.getcwd()})\n"
+    try:
+        first = config_file.read_text().splitlines()[0] if config_file.is_file() else ""
+    except (OSError, UnicodeDecodeError, IndexError):
+        first = ""
+    return first + "\n" if first.startswith(ROOT_AS_GIVEN) else ""
 
 
 def _check_run_folder(paths: RunDirectory, resume: bool) -> None:
@@ -225,11 +247,13 @@ def train(
     ``resume``, a run that stopped before its first checkpoint starts again from step 0.
     Under ``torchrun`` every process calls this; the process group is set up here.
     """
+    given_root = data_root if data_root is not None else (config.data.root if config is not None else None)
     config = prepare_run(config, run_dir, resume, data_root, extend_to)
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
         trainer = _Trainer(config, paths, info, extended=extend_to is not None, initialise=not resume)
+        trainer.root_as_given = given_root
         try:
             with together(info):  # a refusal on the main process ends every process, with its message
                 if info.is_main:
@@ -291,6 +315,7 @@ class _Trainer:
         initialise: bool = True,
     ):
         self.config, self.paths, self.info = config, paths, info
+        self.root_as_given: str | os.PathLike | None = None  # data.root as the user typed it
         self.extended = extended  # train.max_steps was moved later on this resume
         self.device = info.device
         train_cfg = config.train
@@ -505,7 +530,9 @@ class _Trainer:
         with together(self.info):
             if self.info.is_main:
                 self.paths.open()
-                save_yaml(self.config, self.paths.config)  # on resume too: data.root may have moved
+                # On resume too: data.root may have moved. Absolute, with what was typed beside it.
+                record = root_record(self.root_as_given, self.config.data.root, self.paths.config)
+                atomic_write_text(self.paths.config, record + dump_yaml(to_dict(self.config)))
                 if resume and not has_checkpoint:  # stopped before its first checkpoint: from step 0
                     atomic_write_text(self.paths.metrics, "")
             if has_checkpoint:
