@@ -658,6 +658,7 @@ CASES = [
     case("info-raw-huge-geometry", lambda i, o: ["info", i.huge_geometry__raw], lambda i, o: f"{i.huge_geometry__raw}: header field 'geometry' must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
     case("predict-raw-huge-geometry", lambda i, o: predict(i, o, left=i.huge_geometry__raw, right=i.clean__raw), "header field 'geometry' must be two whole numbers of pixels from 1 to 8192"),
     case("info-raw-text-geometry", lambda i, o: ["info", i.text_geometry__raw], lambda i, o: f"{i.text_geometry__raw}: header field 'format' gives {{'height': 'abc', 'width': '64'}}"),
+    case("predict-raw-negative-geometry", lambda i, o: predict(i, o, left=i.negative_geometry__raw, right=i.clean__raw), lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
     case("info-raw-negative-geometry", lambda i, o: ["info", i.negative_geometry__raw], lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
     case("predict-rectify-map-declares-32768-squared", lambda i, o: predict(i, o, "--rectify-maps", i.huge_map__h5, i.huge_map__h5), lambda i, o: f"{i.huge_map__h5}: rectify_map declares 32768x32768 pixels"),
     case("predict-rectify-map-is-a-group", lambda i, o: predict(i, o, "--rectify-maps", i.group_map__h5, i.group_map__h5), lambda i, o: f"{i.group_map__h5}: a readable HDF5 file, but its '/rectify_map' is a group, not a dataset"),
