@@ -814,7 +814,7 @@ def test_a_run_given_a_relative_data_root_resumes_from_another_working_folder(
     argv = ["train", TINY, "--set", f"data.root={tiny_tree.name}", "--set", "train.max_steps=2"]
     assert run_main([*argv, "--set", "data.val_split=", "--out", str(run)]) == 0
     text = (run / "config.yaml").read_text()
-    assert text.splitlines()[0] == f"# data.root as given: {tiny_tree.name} (in {tiny_tree.parent})"
+    assert text.splitlines()[0] == f'# data.root as given: "{tiny_tree.name}" (in "{tiny_tree.parent}")'
     assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -822,5 +822,5 @@ def test_a_run_given_a_relative_data_root_resumes_from_another_working_folder(
     capsys.readouterr()
     assert run_main(["train", "--resume", str(run), "--extend-to", "3"]) == 0, capsys.readouterr().err
     text = (run / "config.yaml").read_text()
-    assert text.splitlines()[0] == f"# data.root as given: {tiny_tree.name} (in {tiny_tree.parent})"
+    assert text.splitlines()[0] == f'# data.root as given: "{tiny_tree.name}" (in "{tiny_tree.parent}")'
     assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)

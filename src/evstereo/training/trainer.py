@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import enum
 import gc
+import json
 import logging
 import math
 import os
@@ -160,7 +161,8 @@ def root_record(given: str | os.PathLike | None, saved_root: str, config_file: P
     was relative to) when it differs from the absolute one saved; an earlier such line is kept
     when nothing new was typed. Empty when there is nothing to record."""
     if given is not None and os.fspath(given) and os.fspath(given) != saved_root:
-        return f"{ROOT_AS_GIVEN}{os.fspath(given)} (in {os.getcwd()})\n"
+        # JSON strings: a newline in a path cannot end the comment and start YAML of its own.
+        return f"{ROOT_AS_GIVEN}{json.dumps(os.fspath(given))} (in {json.dumps(os.getcwd())})\n"
     try:
         first = config_file.read_text().splitlines()[0] if config_file.is_file() else ""
     except (OSError, UnicodeDecodeError, IndexError):
