@@ -313,6 +313,7 @@ def _write_doubtful_files(bad: Path, tree: Path) -> None:
     write_rgb_png(bad / "users_picture_out" / "color" / "000000.png", np.zeros((48, 64, 3), np.uint8))
     write_disparity_png(bad / "users_picture_out" / "color" / "000001.png", np.zeros((48, 64)))
     write_disparity_png(bad / "odd_size_out" / "disparity" / "000002.png", np.zeros((10, 12)))
+    write_npz(bad / "good_right.npz", random_events(4000, 48, 64, seed=9))
     for name, seed in (("short_left", 7), ("short_right", 8)):  # 96 ms, shorter than a 10 Hz period
         events = random_events(4000, 48, 64, seed=seed, duration_us=96_000)
         (bad / f"{name}.raw").write_bytes(encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n"))
@@ -705,6 +706,9 @@ CASES = [
     # -- third round: "no frame to predict" says why
     case("predict-recording-shorter-than-the-rate-period", lambda i, o: predict(i, o, left=i.short_left__raw, right=i.short_right__raw), "both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms after the first shared event, past the end; give --rate above"),
     case("predict-window-longer-than-the-recording", lambda i, o: predict(i, o, "--rate", "100", "--window", "time", "--window-us", "500000", left=i.short_left__raw, right=i.short_right__raw), "has its 500000 us window inside that range (the window is longer than the recording)"),
+    # -- third round: a sensor size asked for that is not the file's own
+    case("predict-sensor-size-overrides-an-npz", lambda i, o: predict(i, o, "--sensor-size", "40", "60", left=i.good__npz, right=i.good_right__npz), lambda i, o: f"{i.good__npz}: the file says its sensor is 48x64 (its 'height'/'width' entries), but 40x60 was asked for"),
+    case("predict-sensor-size-overrides-a-raw-header", lambda i, o: predict(i, o, "--sensor-size", "480", "640", left=i.short_left__raw, right=i.short_right__raw), lambda i, o: f"{i.short_left__raw}: the file says its sensor is 48x64 (its header's geometry), but 480x640 was asked for"),
     # -- third round: numbers with an upper bound where none was
     case("train-epochs-1e20", lambda i, o: train(i, o, "--set", f"train.epochs={10**20}"), "train.epochs must be a whole number from 1 to 1,000,000,000, got 100000000000000000000"),
     case("train-max-steps-1e20", lambda i, o: train(i, o, "--set", f"train.max_steps={10**20}"), "train.max_steps must be a whole number from 1 to 1,000,000,000"),

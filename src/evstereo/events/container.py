@@ -6,6 +6,7 @@ went up) and 0 = OFF, exactly as DSEC and Prophesee store it. Representations ma
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 
@@ -272,3 +273,15 @@ def _outside_mask(x: np.ndarray, y: np.ndarray, height: int, width: int) -> np.n
     if int(x.min()) >= 0 and int(y.min()) >= 0 and int(x.max()) < width and int(y.max()) < height:
         return None
     return (x < 0) | (y < 0) | (x >= width) | (y >= height)
+
+
+def check_own_sensor_size(
+    path: str | os.PathLike, own: tuple[int, int], asked: tuple[int, int], where: str
+) -> None:
+    """Refuse a sensor size asked for (``--sensor-size``, or the rectify maps') that is not the one
+    the file declares: its events would be cut to, or scattered in, a sensor of another size."""
+    if tuple(own) != tuple(asked):
+        raise EventsError(
+            f"{path}: the file says its sensor is {own[0]}x{own[1]} ({where}), but {asked[0]}x{asked[1]} "
+            "was asked for (--sensor-size, or the rectify maps' size): give the file's own size, or none"
+        )

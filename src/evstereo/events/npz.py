@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evstereo.events.container import Events, EventsError
+from evstereo.events.container import Events, EventsError, check_own_sensor_size
 from evstereo.events.dsec_h5 import EventFileError, check_regular_file
 from evstereo.io_utils import atomic_output
 from evstereo.limits import MAX_IMAGE_SIDE, available_memory_bytes
@@ -59,6 +59,9 @@ def read_npz(path: str | os.PathLike, height: int | None = None, width: int | No
                     raise EventsError(f"{path}: no 'height'/'width' entries; pass the sensor size explicitly")
                 height = _size(data, "height", path) if height is None else height
                 width = _size(data, "width", path) if width is None else width
+            elif "height" in data.files and "width" in data.files:
+                own = (_size(data, "height", path), _size(data, "width", path))
+                check_own_sensor_size(path, own, (height, width), "its 'height'/'width' entries")
             arrays = [data[k] for k in NPZ_KEYS]
     except (EventsError, FileNotFoundError):
         raise

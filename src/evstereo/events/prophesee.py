@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from evstereo.errors import EvstereoError
-from evstereo.events.container import Events
+from evstereo.events.container import Events, check_own_sensor_size
 from evstereo.events.dsec_h5 import check_regular_file
 from evstereo.limits import LimitError, check_image_size
 
@@ -161,6 +161,8 @@ def read_evt2(
         raise RawFormatError(f"{path}: empty file (0 bytes): no EVT 2.0 header, no events")
     header = read_raw_header(path)
     _check_format(path, header)
+    if height and width and header.height and header.width:
+        check_own_sensor_size(path, (header.height, header.width), (height, width), "its header's geometry")
     height = height or header.height or GEN3_VGA[0]
     width = width or header.width or GEN3_VGA[1]
     data_bytes = path.stat().st_size - header.size_bytes
@@ -245,6 +247,10 @@ class Evt2Follower:
                 "line unfinished): start following once the camera has written it"
             )
         _check_format(self.path, header)
+        if height and width and header.height and header.width:
+            check_own_sensor_size(
+                self.path, (header.height, header.width), (height, width), "its header's geometry"
+            )
         self.height = height or header.height or GEN3_VGA[0]
         self.width = width or header.width or GEN3_VGA[1]
         self._offset = header.size_bytes
