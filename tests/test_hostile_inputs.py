@@ -30,10 +30,13 @@ from evstereo.cli import main
 from evstereo.config import save_yaml
 from evstereo.data.cache import cache_key
 from evstereo.data.config import load_data_config
+from evstereo.data.source import SameFileWarning
+from evstereo.disparity_io import write_disparity_png
 from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
 from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
 from evstereo.training.trainer import resolve
+from evstereo.viz import write_rgb_png
 from test_prophesee import encode_evt2
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
@@ -289,6 +292,42 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     )
     (bad / "shared_inductor_cache").mkdir()
     (bad / "shared_inductor_cache").chmod(0o777)
+    _write_doubtful_files(bad, tree)
+
+
+def _write_doubtful_files(bad: Path, tree: Path) -> None:
+    """Inputs a careless user gives: a key given twice, an empty config, calibrations of a lens
+    model the rectification does not implement or with coefficients no lens has."""
+    # Output folders for predict --force: a link planted under a frame's name, a user's files
+    # under frames' names (a note, a picture of another kind, a frame of another size).
+    planted = bad / "planted_link_out" / "disparity"
+    planted.mkdir(parents=True)
+    (planted / "000000.png").symlink_to(bad / "victim.txt")
+    for folder in ("users_note_out", "users_picture_out", "odd_size_out"):
+        (bad / folder / "disparity").mkdir(parents=True)
+        (bad / folder / "timestamps.csv").write_text("# index, timestamp_us\n0, 1\n")
+        for number in range(2):
+            write_disparity_png(bad / folder / "disparity" / f"{number:06d}.png", np.zeros((48, 64)))
+    (bad / "users_note_out" / "disparity" / "000005.png").write_text("notes")
+    (bad / "users_picture_out" / "color").mkdir()
+    write_rgb_png(bad / "users_picture_out" / "color" / "000000.png", np.zeros((48, 64, 3), np.uint8))
+    write_disparity_png(bad / "users_picture_out" / "color" / "000001.png", np.zeros((48, 64)))
+    write_disparity_png(bad / "odd_size_out" / "disparity" / "000002.png", np.zeros((10, 12)))
+    write_npz(bad / "good_right.npz", random_events(4000, 48, 64, seed=9))
+    for name, seed in (("short_left", 7), ("short_right", 8)):  # 96 ms, shorter than a 10 Hz period
+        events = random_events(4000, 48, 64, seed=seed, duration_us=96_000)
+        (bad / f"{name}.raw").write_bytes(encode_evt2(events, b"% evt 2.0\n% geometry 64x48\n% end\n"))
+    (bad / "twice.yaml").write_text("optim:\n  lr: 1.0e-3\ntrain:\n  epochs: 2\noptim:\n  lr: 1.0e-4\n")
+    (bad / "empty.yaml").write_text("# my settings, to fill in\n\n")
+    calibration = tree / "test" / "synth_planes_test_00" / "calibration" / "cam_to_cam.yaml"
+    for name, key, value in (
+        ("fisheye_calibration", "distortion_model", "equidistant"),
+        ("absurd_k1_calibration", "distortion_coeffs", [1e30, 0.0, 0.0, 0.0]),
+        ("three_coefficient_calibration", "distortion_coeffs", [0.1, 0.0, 0.0]),
+    ):
+        changed = yaml.safe_load(calibration.read_text())
+        changed["intrinsics"]["cam3"][key] = value
+        (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -620,6 +659,7 @@ CASES = [
     case("info-raw-huge-geometry", lambda i, o: ["info", i.huge_geometry__raw], lambda i, o: f"{i.huge_geometry__raw}: header field 'geometry' must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
     case("predict-raw-huge-geometry", lambda i, o: predict(i, o, left=i.huge_geometry__raw, right=i.clean__raw), "header field 'geometry' must be two whole numbers of pixels from 1 to 8192"),
     case("info-raw-text-geometry", lambda i, o: ["info", i.text_geometry__raw], lambda i, o: f"{i.text_geometry__raw}: header field 'format' gives {{'height': 'abc', 'width': '64'}}"),
+    case("predict-raw-negative-geometry", lambda i, o: predict(i, o, left=i.negative_geometry__raw, right=i.clean__raw), lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
     case("info-raw-negative-geometry", lambda i, o: ["info", i.negative_geometry__raw], lambda i, o: f"{i.negative_geometry__raw}: header field 'geometry' is '-64x48', expected WIDTHxHEIGHT"),
     case("predict-rectify-map-declares-32768-squared", lambda i, o: predict(i, o, "--rectify-maps", i.huge_map__h5, i.huge_map__h5), lambda i, o: f"{i.huge_map__h5}: rectify_map declares 32768x32768 pixels"),
     case("predict-rectify-map-is-a-group", lambda i, o: predict(i, o, "--rectify-maps", i.group_map__h5, i.group_map__h5), lambda i, o: f"{i.group_map__h5}: a readable HDF5 file, but its '/rectify_map' is a group, not a dataset"),
@@ -649,6 +689,31 @@ CASES = [
     case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),
+    # -- third round, doubtful input: refused where it cannot be meant
+    case("train-config-key-given-twice", lambda i, o: ["train", i.twice__yaml, "--out", str(o / "run")], lambda i, o: f"{i.twice__yaml}: not valid YAML (the key 'optim' is given twice (first at line 1) at line 5, column 1)"),
+    case("train-set-key-given-twice", lambda i, o: train(i, o, "--set", "optim={lr: 0.1, lr: 0.2}"), "the key 'lr' is given twice"),
+    case("train-empty-config", lambda i, o: ["train", i.empty__yaml, "--out", str(o / "run")], lambda i, o: f"{i.empty__yaml}: the config file is empty (no setting, only blanks or comments): write the settings, or `{{}}` to take every default"),
+    case("plan-empty-config", lambda i, o: ["plan", i.empty__yaml], "the config file is empty"),
+    case("predict-calibration-unknown-distortion-model", lambda i, o: predict(i, o, "--calibration", i.fisheye_calibration__yaml), lambda i, o: f"{i.fisheye_calibration__yaml}: field 'intrinsics.cam3.distortion_model' is 'equidistant'; only 'radtan'"),
+    case("predict-calibration-absurd-k1", lambda i, o: predict(i, o, "--calibration", i.absurd_k1_calibration__yaml), lambda i, o: f"{i.absurd_k1_calibration__yaml}: field 'intrinsics.cam3.distortion_coeffs' holds [1e+30, 0.0, 0.0, 0.0]: a coefficient beyond +-100 is no lens's"),
+    case("adapt-calibration-absurd-k1", lambda i, o: ["adapt", str(i.checkpoint), i.left, i.right, "--calibration", i.absurd_k1_calibration__yaml, "--out", str(o / "a")], "a coefficient beyond +-100 is no lens's"),
+    case("predict-calibration-three-coefficients", lambda i, o: predict(i, o, "--calibration", i.three_coefficient_calibration__yaml), "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got 3 value(s)"),
+    # -- third round: predict --force judges its files before the work, by what they hold
+    case("predict-force-link-planted-as-a-frame", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "planted_link_out"), "--force"], lambda i, o: f"{i.bad / 'planted_link_out' / 'disparity' / '000000.png'}: evstereo predict writes a regular file here, but it is a symbolic link; nothing was written"),
+    case("predict-force-keeps-a-note-named-like-a-frame", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "users_note_out"), "--force"], lambda i, o: f"{i.bad / 'users_note_out' / 'disparity' / '000005.png'}: not a file evstereo predict wrote (not a 16-bit greyscale PNG), though it has the name of one: it is kept and nothing was written"),
+    case("predict-force-keeps-a-picture-of-another-kind", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "users_picture_out"), "--force"], lambda i, o: f"{i.bad / 'users_picture_out' / 'color' / '000001.png'}: not a file evstereo predict wrote (not an 8-bit colour PNG)"),
+    case("predict-force-keeps-a-frame-of-another-size", lambda i, o: ["predict", str(i.checkpoint), i.left, i.right, "--out", str(i.bad / "odd_size_out"), "--force"], lambda i, o: f"{i.bad / 'odd_size_out' / 'disparity' / '000002.png'}: not a file evstereo predict wrote (a 10x12 frame, where the others are 48x64)"),
+    # -- third round: "no frame to predict" says why
+    case("predict-recording-shorter-than-the-rate-period", lambda i, o: predict(i, o, left=i.short_left__raw, right=i.short_right__raw), "both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms after the first shared event, past the end; give --rate above"),
+    case("predict-window-longer-than-the-recording", lambda i, o: predict(i, o, "--rate", "100", "--window", "time", "--window-us", "500000", left=i.short_left__raw, right=i.short_right__raw), "has its 500000 us window inside that range (the window is longer than the recording)"),
+    # -- third round: a sensor size asked for that is not the file's own
+    case("predict-sensor-size-overrides-an-npz", lambda i, o: predict(i, o, "--sensor-size", "40", "60", left=i.good__npz, right=i.good_right__npz), lambda i, o: f"{i.good__npz}: the file says its sensor is 48x64 (its 'height'/'width' entries), but 40x60 was asked for"),
+    case("predict-sensor-size-overrides-a-raw-header", lambda i, o: predict(i, o, "--sensor-size", "480", "640", left=i.short_left__raw, right=i.short_right__raw), lambda i, o: f"{i.short_left__raw}: the file says its sensor is 48x64 (its header's geometry), but 480x640 was asked for"),
+    # -- third round: numbers with an upper bound where none was
+    case("train-epochs-1e20", lambda i, o: train(i, o, "--set", f"train.epochs={10**20}"), "train.epochs must be a whole number from 1 to 1,000,000,000, got 100000000000000000000"),
+    case("train-max-steps-1e20", lambda i, o: train(i, o, "--set", f"train.max_steps={10**20}"), "train.max_steps must be a whole number from 1 to 1,000,000,000"),
+    case("synth-num-train-sequences-1e8", lambda i, o: synth(i, o, "--set", f"dataset.num_train_sequences={10**8}", "--out", str(o / "d")), "dataset.num_train_sequences must be <= 100,000, got 100000000"),
+    case("synth-seed-1e20", lambda i, o: synth(i, o, "--seed", str(10**20), "--out", str(o / "d")), "--seed must be a whole number from 0 to 4,294,967,295"),
     case("demo-infinite-lr", lambda i, o: ["demo", "--preset", "tiny", "--set", "optim.lr=.inf", "--out", str(o / "demo")], "optim.lr: must be a finite number"),
 ]  # fmt: skip
 
@@ -688,3 +753,78 @@ def test_the_table_covers_every_command():
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
     assert commands <= covered and len(CASES) >= 200
+
+
+def test_the_real_gen3_recording_at_the_default_rate_says_why_it_gives_no_frame(
+    shared_data, untrained_checkpoint, tmp_path, capsys
+):
+    """The real 96 ms Gen3 fixture is shorter than the default 10 Hz period: the error says so and
+    what to change, instead of only "no frame to predict"."""
+    raw = shared_data / "real_gen3_vga" / "recording.evt2.raw"
+    copy = tmp_path / "right.raw"  # the same events, not the same file
+    copy.write_bytes(raw.read_bytes())
+    out = tmp_path / "pred"
+    assert run_main(["predict", str(untrained_checkpoint), str(raw), str(copy), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1
+        and "ms both cameras recorded): at --rate 10 Hz the first frame comes 100.0 ms" in err[0]
+    )
+    assert "give --rate above 10.4 Hz, or --timestamps" in err[0]
+    assert not out.exists()
+
+
+def test_the_same_file_as_left_and_right_is_warned_in_one_line(inputs, tmp_path, recwarn):
+    """Allowed (a quick look at one camera), but never a stereo pair: one warning line on a real
+    process's stderr, and the run goes on."""
+    out = tmp_path / "pred"
+    argv = [
+        "predict",
+        str(inputs.checkpoint),
+        inputs.left,
+        inputs.left,
+        "--out",
+        str(out),
+        "--max-frames",
+        "1",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")}
+    done = subprocess.run(
+        [sys.executable, "-m", "evstereo", *argv, "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"evstereo predict: warning: {inputs.left}: given as both the left and the right events: the two "
+        "views are identical, so no depth can come of them (give the right camera's file as RIGHT)"
+    ]
+    assert (out / "disparity" / "000000.png").is_file()
+    # Positive control: the real pair warns of nothing.
+    pair = ["predict", str(inputs.checkpoint), inputs.left, inputs.right, "--out", str(tmp_path / "p2")]
+    assert run_main([*pair, "--max-frames", "1", "--quiet"]) == 0
+    assert not [w for w in recwarn if issubclass(w.category, SameFileWarning)]
+
+
+def test_a_run_given_a_relative_data_root_resumes_from_another_working_folder(
+    tiny_tree, tmp_path, monkeypatch, capsys
+):
+    """``config.yaml`` keeps ``data.root`` absolute (and, on its first line, what was typed), so
+    ``train --resume`` works wherever it is run from."""
+    run = tmp_path / "run"
+    monkeypatch.chdir(tiny_tree.parent)
+    argv = ["train", TINY, "--set", f"data.root={tiny_tree.name}", "--set", "train.max_steps=2"]
+    assert run_main([*argv, "--set", "data.val_split=", "--out", str(run)]) == 0
+    text = (run / "config.yaml").read_text()
+    assert text.splitlines()[0] == f'# data.root as given: "{tiny_tree.name}" (in "{tiny_tree.parent}")'
+    assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    capsys.readouterr()
+    assert run_main(["train", "--resume", str(run), "--extend-to", "3"]) == 0, capsys.readouterr().err
+    text = (run / "config.yaml").read_text()
+    assert text.splitlines()[0] == f'# data.root as given: "{tiny_tree.name}" (in "{tiny_tree.parent}")'
+    assert yaml.safe_load(text)["data"]["root"] == str(tiny_tree)
