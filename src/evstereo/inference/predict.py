@@ -52,6 +52,7 @@ from evstereo.data.hint_files import HintFrame
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
+from evstereo.inference.own_files import foreign_predict_files
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
     RECORDING,
@@ -117,6 +118,30 @@ def frame_timestamps(
     if rep is not None:
         times = [t for t in times if source.window_inside(t, rep)]
     return times
+
+
+def no_frame_reason(source: StereoEventSource, rate_hz: float | None, rep: RepresentationConfig) -> str:
+    """Why no frame of the ``rate_hz`` grid can be predicted in the time both cameras recorded:
+    the rate's period is longer than that time, or no frame's window fits inside it."""
+    first, last = source.common_range
+    span_ms = (last - first) / 1e3
+    prefix = f"no frame to predict in the shared time range [{first}, {last}] us ({span_ms:.1f} ms both cameras recorded)"
+    if rate_hz is None:
+        return prefix
+    period_ms = 1e3 / rate_hz
+    count = rate_frames_until(first, last, rate_hz)
+    if count == 0:
+        wanted = 1e6 / max(last - first, 1)
+        return (
+            f"{prefix}: at --rate {rate_hz:g} Hz the first frame comes {period_ms:.1f} ms after the first "
+            f"shared event, past the end; give --rate above {wanted:.3g} Hz, or --timestamps"
+        )
+    window = rep.describe_window(source.height, source.width)
+    return (
+        f"{prefix}: none of the {count} frame(s) at --rate {rate_hz:g} Hz has its {window} inside "
+        "that range (the window is longer than the recording); give a shorter window "
+        "(--window-us or --num-events)"
+    )
 
 
 def check_rate_and_frames(rate_hz: float | None, max_frames: int | None) -> None:
@@ -210,7 +235,9 @@ def write_timestamps(folder: Path, timestamps: list[int]) -> None:
 
 def predict_recording(options: PredictOptions) -> PredictionSummary:
     """Predict disparity maps for a stereo recording and write them to ``options.out_dir`` (see the module doc)."""
-    output = OutputFolder(options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict")
+    output = OutputFolder(
+        options.out_dir, PREDICT_OUTPUTS, options.force, "evstereo predict", judge=foreign_predict_files
+    )
     options.views.check(options.predictor.calibration, options.out_dir)
     predictor = Predictor(options.predictor)
     source = predictor.open_recording(options.left, options.right)
@@ -218,9 +245,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
         times = frame_timestamps(source, options.timestamps, options.rate_hz, predictor.representation)
         times = times[: options.max_frames]
         if not times:
-            raise InvalidArgumentError(
-                f"no frame to predict in the shared time range {source.common_range} us"
-            )
+            raise InvalidArgumentError(no_frame_reason(source, options.rate_hz, predictor.representation))
         predictor.open_hints([HintFrame(RECORDING, t, i) for i, t in enumerate(times)])
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.
