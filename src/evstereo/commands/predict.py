@@ -118,7 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fast",
         action="store_true",
-        help="the fast mode: the network at half the frame's height and width, about 3x faster, "
+        help="the fast mode: the network at half the frame's height and width, about 2.6x faster, "
         "at a measured cost in accuracy (docs/performance.md)",
     )
     add_hint_options(parser)
