@@ -558,7 +558,7 @@ CASES = [
     case("export-dynamic", lambda i, o: ["export", str(i.checkpoint), "--onnx", str(o / "m.onnx"), "--dynamic"], "--dynamic is not supported"),
     case("export-unknown-model-name", lambda i, o: ["export", "paper-dsec", "--weights", str(o / "w.pt")], "not a file, nor a shipped model: small-synthetic"),
     case("export-no-target", lambda i, o: ["export", str(i.checkpoint)], "one of the arguments --onnx --weights is required"),
-    case("export-weights-with-a-size", lambda i, o: ["export", str(i.checkpoint), "--weights", str(o / "w.pt"), "--height", "48"], "--height, --width and --dynamic are ONNX options"),
+    case("export-weights-with-a-size", lambda i, o: ["export", str(i.checkpoint), "--weights", str(o / "w.pt"), "--height", "48"], "--height, --width, --fast and --dynamic are ONNX options"),
     case("export-weights-code-in-checkpoint", lambda i, o: ["export", i.evil__pt, "--weights", str(o / "w.pt")], "refused: it holds the Python object"),
     case("evaluate-unknown-model-name", lambda i, o: evaluate(i, o, checkpoint="small"), "checkpoint not found: small (not a file, nor a shipped model"),
     # -- second round (issue 24): links, FIFOs and devices around the output; the lock file

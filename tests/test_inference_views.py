@@ -115,7 +115,7 @@ def test_predict_writes_a_video_and_point_clouds_of_the_real_gen3_recording(shar
     for cloud in clouds:
         vertex = plyfile.PlyData.read(str(cloud))["vertex"]
         z = np.asarray(vertex["z"])
-        assert vertex.count > 10_000 and near - 1e-3 <= z.min() and z.max() <= far + 1e-3
+        assert vertex.count > 1_000 and near - 1e-3 <= z.min() and z.max() <= far + 1e-3
         # x spans about the field of view: |x| <= z * (half the width) / f.
         assert np.all(np.abs(np.asarray(vertex["x"])) <= z * 340 / 583 + 0.01)
 

@@ -10,7 +10,7 @@ loaded. Wherever a command takes a checkpoint it takes a shipped model's name in
 ('small-synthetic',)
 >>> model = load_pretrained("small-synthetic")
 >>> model.config.preset, model.training
-('small', False)
+('small_guided', False)
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import enum
 import gc
+import inspect
 import json
 import logging
 import math
@@ -773,11 +774,14 @@ class _Trainer:
 def wrap_ddp(model: torch.nn.Module, info: DistInfo, synced_batchnorm: bool) -> torch.nn.Module:
     """``model`` in DistributedDataParallel with several processes (else as it is). Under synced
     batch normalisation the running statistics are the same on every process already, so DDP does
-    not broadcast the buffers before every forward (``broadcast_buffers=False``)."""
+    not sync the buffers before every forward (``forward_sync_buffers=False`` where this torch has
+    it, which deprecates ``broadcast_buffers``; both still sync them once at the start)."""
     if not info.enabled:
         return model
     device_ids = [info.device.index] if info.device.type == "cuda" else None
-    return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=not synced_batchnorm)
+    parameters = inspect.signature(DistributedDataParallel.__init__).parameters
+    name = "forward_sync_buffers" if "forward_sync_buffers" in parameters else "broadcast_buffers"
+    return DistributedDataParallel(model, device_ids=device_ids, **{name: not synced_batchnorm})
 
 
 def seed_rank(seed: int, info: DistInfo) -> None:
