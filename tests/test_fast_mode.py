@@ -33,6 +33,11 @@ from test_inference_predictor import sequence_files
 RATE_HZ = 40.0
 
 
+def two_frames_of(checkpoint, events) -> list[str]:
+    """``predict`` of the first two frames at :data:`RATE_HZ` of the two cameras' ``events``."""
+    return ["predict", str(checkpoint), *map(str, events), "--rate", str(RATE_HZ), "--max-frames", "2"]
+
+
 def test_internal_size_halves_the_frame():
     assert FAST_SCALE == 0.5
     assert internal_size(480, 640) == (240, 320)
@@ -116,15 +121,7 @@ def test_predict_fast_runs_the_network_on_the_internal_grid(untrained_checkpoint
 
 def test_predict_and_the_stream_take_fast(untrained_checkpoint, tiny_tree, tmp_path):
     events, maps, calibration = sequence_files(tiny_tree)
-    common = [
-        "predict",
-        str(untrained_checkpoint),
-        *map(str, events),
-        "--rate",
-        str(RATE_HZ),
-        "--max-frames",
-        "2",
-    ]
+    common = two_frames_of(untrained_checkpoint, events)
     assert main([*common, "--out", str(tmp_path / "fast"), "--fast"]) == 0
     pngs = sorted((tmp_path / "fast" / "disparity").glob("*.png"))
     assert len(pngs) == 2 and read_disparity_png(pngs[0]).shape == (48, 64)
@@ -173,15 +170,7 @@ def test_an_onnx_graph_of_the_fast_mode_runs_only_in_the_fast_mode(
     graph = OnnxDisparityModel(path)
     assert graph.fast_scale == FAST_SCALE and graph.expected_shape("left_mes") == (1, 10, 24, 32)
     events, _, _ = sequence_files(tiny_tree)
-    common = [
-        "predict",
-        str(untrained_checkpoint),
-        *map(str, events),
-        "--rate",
-        str(RATE_HZ),
-        "--max-frames",
-        "2",
-    ]
+    common = two_frames_of(untrained_checkpoint, events)
     assert main([*common, "--out", str(tmp_path / "torch"), "--fast"]) == 0
     assert main([*common, "--out", str(tmp_path / "onnx"), "--fast", "--onnx", str(path)]) == 0
     for png in sorted((tmp_path / "torch" / "disparity").glob("*.png")):

@@ -108,6 +108,28 @@ def _cell(coordinate, size):
     return np.int64(low), pixel - low
 
 
+@numba.njit(cache=True, nogil=True, fastmath=FAST_SUMS, inline="always")
+def _add_sample(plane, start, height, width, x_norm, y_norm, weight, acc):
+    """Add ``weight`` times the bilinear sample at normalised ``(x_norm, y_norm)`` of the level of
+    ``height x width`` rows starting at row ``start`` of ``plane`` (S, Dh) to ``acc`` (Dh,); zeros
+    outside the level."""
+    x0, fx = _cell(x_norm, width)
+    y0, fy = _cell(y_norm, height)
+    for dy in range(2):
+        y = y0 + dy
+        if y < 0 or y >= height:
+            continue
+        wy = weight * (fy if dy else _ONE - fy)
+        for dx in range(2):
+            x = x0 + dx
+            if x < 0 or x >= width:
+                continue
+            corner = wy * (fx if dx else _ONE - fx)
+            row = start + y * width + x
+            for c in range(acc.shape[0]):
+                acc[c] += corner * plane[row, c]
+
+
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=FAST_SUMS)
 def _forward_kernel(planes, level_shapes, level_starts, locations, weights, out):
     n, q, heads, levels, points = weights.shape
@@ -123,22 +145,16 @@ def _forward_kernel(planes, level_shapes, level_starts, locations, weights, out)
                 width = level_shapes[level, 1]
                 start = level_starts[level]
                 for point in range(points):
-                    weight = weights[b, query, m, level, point]
-                    x0, fx = _cell(locations[b, query, m, level, point, 0], width)
-                    y0, fy = _cell(locations[b, query, m, level, point, 1], height)
-                    for dy in range(2):
-                        y = y0 + dy
-                        if y < 0 or y >= height:
-                            continue
-                        wy = weight * (fy if dy else _ONE - fy)
-                        for dx in range(2):
-                            x = x0 + dx
-                            if x < 0 or x >= width:
-                                continue
-                            corner = wy * (fx if dx else _ONE - fx)
-                            row = start + y * width + x
-                            for c in range(head_dim):
-                                acc[c] += corner * planes[b, m, row, c]
+                    _add_sample(
+                        planes[b, m],
+                        start,
+                        height,
+                        width,
+                        locations[b, query, m, level, point, 0],
+                        locations[b, query, m, level, point, 1],
+                        weights[b, query, m, level, point],
+                        acc,
+                    )
             out[b, query, m, :] = acc
 
 
@@ -186,21 +202,7 @@ def _forward_from_logits_kernel(
                     y_norm = _location(
                         references[query, 1], offsets[b, query, samples + first + k], inverse_sizes[1, level]
                     )
-                    x0, fx = _cell(x_norm, width)
-                    y0, fy = _cell(y_norm, height)
-                    for dy in range(2):
-                        y = y0 + dy
-                        if y < 0 or y >= height:
-                            continue
-                        wy = weight * (fy if dy else _ONE - fy)
-                        for dx in range(2):
-                            x = x0 + dx
-                            if x < 0 or x >= width:
-                                continue
-                            corner = wy * (fx if dx else _ONE - fx)
-                            row = start + y * width + x
-                            for c in range(head_dim):
-                                acc[c] += corner * planes[b, m, row, c]
+                    _add_sample(planes[b, m], start, height, width, x_norm, y_norm, weight, acc)
             out[b, query, m, :] = acc
 
 
