@@ -272,7 +272,7 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
             changed["intrinsics"][camera]["resolution"] = resolution
         (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
     # DSEC files whose layout holds the wrong kind of thing.
-    for name in ("nan_t_offset.h5", "p_is_a_group.h5", "float_x.h5"):
+    for name in ("nan_t_offset.h5", "p_is_a_group.h5", "float_x.h5", "polarity_7.h5"):
         (bad / name).write_bytes(source.read_bytes())
     with h5py.File(bad / "nan_t_offset.h5", "r+") as f:
         del f["t_offset"]
@@ -280,6 +280,8 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
     with h5py.File(bad / "p_is_a_group.h5", "r+") as f:
         del f["events/p"]
         f.create_group("events/p")
+    with h5py.File(bad / "polarity_7.h5", "r+") as f:
+        f["events/p"][5] = 7
     with h5py.File(bad / "float_x.h5", "r+") as f:
         x = f["events/x"][:]
         del f["events/x"]
@@ -686,6 +688,8 @@ CASES = [
     case("predict-nan-t-offset", lambda i, o: predict(i, o, left=i.nan_t_offset__h5), lambda i, o: f"{i.nan_t_offset__h5}: 't_offset' is nan"),
     case("info-p-is-a-group", lambda i, o: ["info", i.p_is_a_group__h5], lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
     case("predict-p-is-a-group", lambda i, o: predict(i, o, right=i.p_is_a_group__h5), lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
+    case("info-polarity-7", lambda i, o: ["info", i.polarity_7__h5], lambda i, o: f"{i.polarity_7__h5}: field 'events/p' holds 7 at event 5; a polarity is 0 (OFF) and 1 (ON)"),
+    case("predict-polarity-7", lambda i, o: predict(i, o, left=i.polarity_7__h5), lambda i, o: f"{i.polarity_7__h5}: polarity must be 0/1 or -1/+1"),
     case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),

@@ -3,7 +3,7 @@ import pytest
 
 from conftest import random_events
 from evstereo.events import Events, EventsError, read_events, read_npz, summarize_event_file, write_npz
-from evstereo.events.dsec_h5 import EventFileError, write_dsec_events
+from evstereo.events.dsec_h5 import DsecEventReader, EventFileError, write_dsec_events
 
 
 def test_npz_round_trip(tmp_path):
@@ -37,6 +37,13 @@ def test_summary_of_each_format(tmp_path):
         assert summary.num_events == 3 and summary.duration_us == 2000
         assert (summary.width, summary.height) == (640, 480)
         assert abs(summary.rate_mev_s - 3 / 2000) < 1e-12
+        assert summary.on_fraction == pytest.approx(2 / 3)
+
+
+def test_a_dsec_summary_counts_on_events_across_chunks(tmp_path):
+    events = random_events(1000, 30, 40, seed=5)
+    with DsecEventReader(write_dsec_events(tmp_path / "events.h5", events), 30, 40) as reader:
+        assert reader.check_every_event(chunk_size=7) == pytest.approx(events.p.mean())
 
 
 def test_unknown_suffix_and_missing_file(tmp_path):

@@ -302,11 +302,20 @@ class DsecEventReader:
         last = int(self._read(f, "events/t", slice(self._num_events - 1, self._num_events))[0])
         return first + self._t_offset, last + self._t_offset
 
-    def check_sorted(self, chunk_size: int = 1 << 22) -> None:
-        """Read every timestamp, ``chunk_size`` at a time, and raise :class:`EventFileError` at the
-        first one that goes back in time (a reader assumes sorted timestamps and does not check them all)."""
+    def check_every_event(self, chunk_size: int = 1 << 22) -> float:
+        """Read every timestamp and polarity, ``chunk_size`` at a time, and return the fraction of
+        ON events (0.0 for an empty file).
+
+        A reader assumes sorted timestamps and checks only the events it reads, so this is the check
+        of a whole file.
+
+        Raises:
+            EventFileError: at the first timestamp that goes back in time, or the first polarity
+                that is not 0 or 1.
+        """
         f = self._open()
         previous = None
+        on = 0
         for start in range(0, self._num_events, chunk_size):
             t = self._read(f, "events/t", slice(start, start + chunk_size)).astype(np.int64)
             joined = t if previous is None else np.concatenate([[previous], t])
@@ -318,6 +327,21 @@ class DsecEventReader:
                     f"t[{i - 1}] = {int(joined[back[0]])} (relative us); the file's time span cannot be trusted"
                 )
             previous = int(t[-1])
+            on += self._count_on(f, start, start + chunk_size)
+        return on / self._num_events if self._num_events else 0.0
+
+    def _count_on(self, f: h5py.File, start: int, stop: int) -> int:
+        """ON events among ``start:stop``; polarity 0/1, or -1/+1 as the event readers accept."""
+        p = self._read(f, "events/p", slice(start, stop)).astype(np.int64)
+        signed = len(p) and p.min() < 0
+        bad = np.flatnonzero((p != -1) & (p != 1) if signed else (p < 0) | (p > 1))
+        if len(bad):
+            i = int(bad[0])
+            raise EventFileError(
+                f"{self.path}: field 'events/p' holds {p[i]} at event {start + i}; a polarity is 0 (OFF) "
+                "and 1 (ON), or -1 and +1"
+            )
+        return int(np.count_nonzero(p > 0))
 
     # -- slicing -------------------------------------------------------------------------------
     def index_at(self, t_us: int) -> int:

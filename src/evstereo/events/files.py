@@ -107,16 +107,16 @@ def summarize_event_file(path: str | os.PathLike) -> EventFileSummary:
 
     Raises:
         EventFileError / EventsError: naming the file, for a damaged file or timestamps out of order
-            (DSEC files are read in chunks to check that; ``.raw`` files are sorted with a warning).
+            (DSEC files are read whole, in chunks, to check that and their polarities; ``.raw`` files are sorted with a warning).
     """
     path = Path(path)
     kind = _kind(path)
     if kind.startswith("DSEC"):
         with DsecEventReader(path) as reader:
-            reader.check_sorted()
+            on_fraction = reader.check_every_event() if len(reader) else None
             first, last = reader.time_range()
             return EventFileSummary(
-                str(path), kind, len(reader), first, last, reader.height, reader.width, None
+                str(path), kind, len(reader), first, last, reader.height, reader.width, on_fraction
             )
     events = read_events(path)
     first = int(events.t[0]) if len(events) else 0
