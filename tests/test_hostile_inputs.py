@@ -26,13 +26,14 @@ import torch
 import yaml
 
 from conftest import REPO_ROOT, folder_state, random_events, swap_neighbours_in_one_millisecond
+from evstereo.calibration import StereoCalibration
 from evstereo.cli import main
 from evstereo.config import save_yaml
 from evstereo.data.cache import cache_key
 from evstereo.data.config import load_data_config
 from evstereo.data.source import SameFileWarning
 from evstereo.disparity_io import write_disparity_png
-from evstereo.events import identity_rectify_map, write_npz, write_rectify_map
+from evstereo.events import identity_rectify_map, rectify_map_from_calibration, write_npz, write_rectify_map
 from evstereo.events.dsec_h5 import INDEX_SAMPLES
 from evstereo.experiment.config import load_experiment
 from evstereo.training.trainer import resolve
@@ -330,6 +331,18 @@ def _write_doubtful_files(bad: Path, tree: Path) -> None:
         changed = yaml.safe_load(calibration.read_text())
         changed["intrinsics"]["cam3"][key] = value
         (bad / f"{name}.yaml").write_text(yaml.safe_dump(changed))
+    # A rig whose left camera sits 3 rows off, with the two maps its calibration gives.
+    shifted = yaml.safe_load(calibration.read_text())
+    shifted["intrinsics"]["cam0"]["camera_matrix"][3] += 3.0
+    (bad / "shifted_calibration.yaml").write_text(yaml.safe_dump(shifted))
+    rig = StereoCalibration.from_dsec_yaml(bad / "shifted_calibration.yaml")
+    write_rectify_map(bad / "shifted_left_map.h5", rectify_map_from_calibration(rig.left))
+    write_rectify_map(bad / "shifted_right_map.h5", rectify_map_from_calibration(rig.right))
+    events = tree / "test" / "synth_planes_test_00" / "events"
+    for camera, other in (("left", "right"), ("right", "left")):
+        (bad / "swapped_maps" / camera).mkdir(parents=True)
+        shutil.copy(events / camera / "events.h5", bad / "swapped_maps" / camera / "events.h5")
+        shutil.copy(bad / f"shifted_{other}_map.h5", bad / "swapped_maps" / camera / "rectify_map.h5")
 
 
 def _write_linked_folders(bad: Path, tree: Path, users_pngs: Path) -> None:
@@ -690,6 +703,8 @@ CASES = [
     case("predict-p-is-a-group", lambda i, o: predict(i, o, right=i.p_is_a_group__h5), lambda i, o: f"{i.p_is_a_group__h5}: 'events/p' is a group, not a dataset"),
     case("info-polarity-7", lambda i, o: ["info", i.polarity_7__h5], lambda i, o: f"{i.polarity_7__h5}: field 'events/p' holds 7 at event 5; a polarity is 0 (OFF) and 1 (ON)"),
     case("predict-polarity-7", lambda i, o: predict(i, o, left=i.polarity_7__h5), lambda i, o: f"{i.polarity_7__h5}: polarity must be 0/1 or -1/+1"),
+    case("predict-rectify-maps-swapped", lambda i, o: predict(i, o, "--calibration", i.shifted_calibration__yaml, "--rectify-maps", i.shifted_right_map__h5, i.shifted_left_map__h5), lambda i, o: f"{i.shifted_right_map__h5} and {i.shifted_left_map__h5} are swapped: by {i.shifted_calibration__yaml} the first is the right camera's rectify map (median 0.00 px from it, 3.00 px from the left's)"),
+    case("adapt-rectify-maps-swapped-beside-the-events", lambda i, o: ["adapt", str(i.checkpoint), str(i.bad / "swapped_maps" / "left" / "events.h5"), str(i.bad / "swapped_maps" / "right" / "events.h5"), "--calibration", i.shifted_calibration__yaml, "--out", str(o / "a")], "the first is the right camera's rectify map"),
     case("info-float-x", lambda i, o: ["info", i.float_x__h5], lambda i, o: f"{i.float_x__h5}: 'events/x' holds float32 of shape"),
     # compiler caches another user could write
     case("predict-compile-into-a-shared-cache", lambda i, o: predict(i, o, "--compile"), lambda i, o: f"TORCHINDUCTOR_CACHE_DIR={i.bad / 'shared_inductor_cache'}: is writable by others (mode 777)", env={"TORCHINDUCTOR_CACHE_DIR": "{bad}/shared_inductor_cache"}),

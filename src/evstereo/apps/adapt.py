@@ -55,6 +55,7 @@ from evstereo.experiment.config import ExperimentConfig
 from evstereo.experiment.device import resolve_device
 from evstereo.experiment.loading import load_trained_model
 from evstereo.hint_keys import HINT_KEYS
+from evstereo.inference.camera_order import warn_if_cameras_look_swapped
 from evstereo.io_utils import atomic_write_text, check_input_file
 from evstereo.locking import FolderLock
 from evstereo.losses import LossConfig
@@ -253,7 +254,9 @@ def _recordings(target: AdaptTarget, config: ExperimentConfig, rate_hz: float) -
             check_input_file(path, what, AdaptError)
     calibration = StereoCalibration.from_dsec_yaml(target.calibration) if target.calibration else None
     source = StereoEventSource.from_files(target.left, target.right, calibration=calibration)
-    return [unlabelled_pair(source, f"{Path(target.left).name} + {Path(target.right).name}", rate_hz, rep)]
+    recording = unlabelled_pair(source, f"{Path(target.left).name} + {Path(target.right).name}", rate_hz, rep)
+    warn_if_cameras_look_swapped(source, recording.timestamps, rep)
+    return [recording]
 
 
 def _frames(

@@ -40,6 +40,7 @@ from evstereo.events import (
     load_rectify_map,
     mes_and_motion,
     open_event_source,
+    rectified_points,
     rectify_map_from_calibration,
 )
 from evstereo.events.dsec_h5 import check_regular_file
@@ -52,8 +53,16 @@ MAX_OUTSIDE_FRACTION = 0.5
 MIN_EVENTS_TO_JUDGE = 100
 #: Events of a lazily read file whose drops (outside the sensor size) are counted when it is opened.
 SENSOR_SAMPLE_EVENTS = 4096
+#: Rectify maps are compared with the calibration's at every this many pixels in both directions ...
+MAP_CHECK_STEP = 16
+#: ... and fit it when their median distance is at most this (pixels).
+MAP_CALIBRATION_TOLERANCE_PX = 1.0
 #: The network input's keys, in the order :func:`~evstereo.data.representation.network_tensors` gives them.
 NETWORK_INPUTS = ("left_mes", "right_mes", "left_motion", "right_motion")
+
+
+class MapCalibrationWarning(UserWarning):
+    """Rectify maps that do not fit the calibration given beside them."""
 
 
 class SameFileWarning(UserWarning):
@@ -323,16 +332,64 @@ def choose_rectification(
     calibration: StereoCalibration | None,
 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
     """The two rectify maps float32 (H, W, 2) for the event files ``paths`` (None: events taken as
-    rectified) and where they came from, in the order of :meth:`StereoEventSource.from_files`."""
+    rectified) and where they came from, in the order of :meth:`StereoEventSource.from_files`.
+    Maps read from files are checked against ``calibration`` (:func:`check_maps_fit_calibration`)."""
     if rectify_maps is not None:
-        return (load_rectify_map(rectify_maps[0]), load_rectify_map(rectify_maps[1])), "given rectify maps"
-    beside = _beside_maps(paths)
-    if beside is not None:
-        return (
-            load_rectify_map(beside[0]),
-            load_rectify_map(beside[1]),
-        ), f"{RECTIFY_MAP_FILE} beside each {EVENTS_FILE}"
-    return rectification_from_calibration(calibration)
+        files, how = tuple(Path(m) for m in rectify_maps), "given rectify maps"
+    else:
+        files, how = _beside_maps(paths), f"{RECTIFY_MAP_FILE} beside each {EVENTS_FILE}"
+    if files is None:
+        return rectification_from_calibration(calibration)
+    maps = (load_rectify_map(files[0]), load_rectify_map(files[1]))
+    check_maps_fit_calibration(maps, files, calibration)
+    return maps, how
+
+
+def check_maps_fit_calibration(
+    maps: tuple[np.ndarray, np.ndarray],
+    files: tuple[Path, Path],
+    calibration: StereoCalibration | None,
+) -> None:
+    """Compare the left and right rectify maps float32 (H, W, 2) read from ``files`` with those the
+    calibration computes, on a grid of :data:`MAP_CHECK_STEP` pixels; nothing to compare without a
+    calibration, or for a calibration of another sensor size (:func:`check_calibration_fits` refuses
+    that).
+
+    Raises:
+        CalibrationError: the maps are swapped (each fits the other camera of the calibration).
+
+    Warns:
+        MapCalibrationWarning: a map more than :data:`MAP_CALIBRATION_TOLERANCE_PX` (median) from
+            the calibration's: the events are rectified by the maps, the depth comes from the
+            calibration.
+    """
+    if calibration is None:
+        return
+    cameras = (calibration.left, calibration.right)
+    if any(m.shape[:2] != (c.height, c.width) for m, c in zip(maps, cameras)):
+        return
+    ys, xs = (
+        axis.ravel()
+        for axis in np.mgrid[0 : maps[0].shape[0] : MAP_CHECK_STEP, 0 : maps[0].shape[1] : MAP_CHECK_STEP]
+    )
+    computed = [rectified_points(camera, xs, ys) for camera in cameras]
+    distance = [[float(np.median(np.linalg.norm(m[ys, xs] - c, axis=1))) for c in computed] for m in maps]
+    fits = MAP_CALIBRATION_TOLERANCE_PX
+    if distance[0][0] <= fits and distance[1][1] <= fits:
+        return
+    if distance[0][1] <= fits and distance[1][0] <= fits:
+        raise CalibrationError(
+            f"{files[0]} and {files[1]} are swapped: by {calibration.source} the first is the right "
+            f"camera's rectify map (median {distance[0][1]:.2f} px from it, {distance[0][0]:.2f} px from "
+            "the left's); give the left camera's map first"
+        )
+    warnings.warn(
+        f"{files[0]}, {files[1]}: the rectify maps lie a median {distance[0][0]:.2f} px (left) and "
+        f"{distance[1][1]:.2f} px (right) from those of {calibration.source}; the events are rectified "
+        "with the maps and the depth comes from the calibration, so give the maps of that calibration",
+        MapCalibrationWarning,
+        stacklevel=2,
+    )
 
 
 def rectification_from_calibration(

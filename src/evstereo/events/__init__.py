@@ -16,6 +16,7 @@ from evstereo.events.prophesee import Evt2Follower, RawFormatError, read_evt2, r
 from evstereo.events.rectify import (
     identity_rectify_map,
     load_rectify_map,
+    rectified_points,
     rectify_events,
     rectify_map_from_calibration,
     write_rectify_map,
@@ -64,6 +65,7 @@ __all__ = [
     "read_raw_header",
     "rectify_events",
     "rectify_map_from_calibration",
+    "rectified_points",
     "summarize_event_file",
     "write_dsec_events",
     "write_npz",

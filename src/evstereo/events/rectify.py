@@ -83,7 +83,13 @@ def identity_rectify_map(height: int, width: int) -> np.ndarray:
 def rectify_map_from_calibration(camera: CameraCalibration) -> np.ndarray:
     """Rectify map of one camera computed with OpenCV's ``undistortPoints``: float32 (H, W, 2)."""
     ys, xs = np.mgrid[0 : camera.height, 0 : camera.width]
-    points = np.stack([xs.ravel(), ys.ravel()], axis=-1).astype(np.float64)[:, None, :]
+    return rectified_points(camera, xs.ravel(), ys.ravel()).reshape(camera.height, camera.width, 2)
+
+
+def rectified_points(camera: CameraCalibration, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Rectified positions float32 (N, 2) of the raw pixels ``(xs, ys)`` (N,), as in
+    :func:`rectify_map_from_calibration`."""
+    points = np.stack([xs, ys], axis=-1).astype(np.float64)[:, None, :]
     rectified = cv2.undistortPoints(
         points,
         camera.camera_matrix,
@@ -91,7 +97,7 @@ def rectify_map_from_calibration(camera: CameraCalibration) -> np.ndarray:
         R=camera.rect_rotation,
         P=camera.rect_camera_matrix,
     )
-    return rectified.reshape(camera.height, camera.width, 2).astype(np.float32)
+    return rectified.reshape(-1, 2).astype(np.float32)
 
 
 def rectify_events(

@@ -52,6 +52,7 @@ from evstereo.data.hint_files import HintFrame
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import write_disparity_png
 from evstereo.errors import InvalidArgumentError
+from evstereo.inference.camera_order import warn_if_cameras_look_swapped
 from evstereo.inference.own_files import foreign_predict_files
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
@@ -246,6 +247,7 @@ def predict_recording(options: PredictOptions) -> PredictionSummary:
         times = times[: options.max_frames]
         if not times:
             raise InvalidArgumentError(no_frame_reason(source, options.rate_hz, predictor.representation))
+        warn_if_cameras_look_swapped(source, times, predictor.representation)
         predictor.open_hints([HintFrame(RECORDING, t, i) for i, t in enumerate(times)])
         # Frame k's files are written in a thread while frame k + 1 is computed (PNG encoding and
         # file writes release the GIL); at most one frame waits, and a failed write raises here.

@@ -35,6 +35,7 @@ from evstereo.data.hints import HintRequest, check_hint_maps
 from evstereo.data.recording_files import benchmark_of_file, open_benchmark_recording
 from evstereo.data.source import (
     StereoEventSource,
+    check_maps_fit_calibration,
     choose_rectification,
     rectification_from_calibration,
     sensor_size_of,
@@ -450,7 +451,10 @@ class Predictor:
                 self.options.sensor_size,
             )
         paths = self.options.rectify_maps
-        maps = None if paths is None else (load_rectify_map(paths[0]), load_rectify_map(paths[1]))
+        maps = None
+        if paths is not None:
+            maps = (load_rectify_map(paths[0]), load_rectify_map(paths[1]))
+            check_maps_fit_calibration(maps, tuple(Path(p) for p in paths), self.calibration)
         return Rectification.given_or_calibrated(maps, self.calibration, self.options.sensor_size)
 
     def open_recording(

@@ -26,6 +26,7 @@ from evstereo.data.rectification import RectifyLookup
 from evstereo.data.source import StereoEventSource, check_calibration_fits
 from evstereo.errors import InvalidArgumentError
 from evstereo.events import Events, EventsError, InMemoryEventSource, identity_rectify_map
+from evstereo.inference.camera_order import warn_if_cameras_look_swapped
 from evstereo.inference.predictor import (
     DEFAULT_RATE_HZ,
     Predictor,
@@ -283,6 +284,8 @@ class StereoStream:
             if not source.window_inside(timestamp, self.representation):
                 continue
             index = self._frames_made + len(frames)
+            if index == 0:
+                warn_if_cameras_look_swapped(source, [timestamp], self.representation)
             prediction = self.predictor.predict(source, timestamp, f"stream frame at {timestamp} us", index)
             frames.append(
                 StreamFrame(
