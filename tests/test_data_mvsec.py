@@ -139,6 +139,12 @@ def _rewrite(path, field, value):
             r"camchain-imucam-indoor_flying.yaml: field 'cam1.projection_matrix\[0\]\[3\]' \(the baseline\)",
         ),
         ("dsec file", r"no dataset 'davis/left/events'"),
+        (
+            "map bomb",
+            r"indoor_flying_calib.zip: indoor_flying_left_x_map.txt: inflates to more than 64 MiB, more than "
+            r"any calibration file \(nothing more was read\)",
+        ),
+        ("yaml bomb", r"camchain-imucam-indoor_flying.yaml: not valid YAML \(.*1,000,000 values"),
     ],
 )
 def test_bad_input_is_named(tmp_path, case, expected):
@@ -155,12 +161,18 @@ def test_bad_input_is_named(tmp_path, case, expected):
             times = f["davis/left/depth_image_rect_ts"][()]
             times[3] = times[1]
             f["davis/left/depth_image_rect_ts"][...] = times
-    elif case == "no baseline":
+    elif case in ("no baseline", "map bomb", "yaml bomb"):
         calib = folder / "indoor_flying_calib.zip"
         members = {n: zipfile.ZipFile(calib).read(n) for n in zipfile.ZipFile(calib).namelist()}
         name = "camchain-imucam-indoor_flying.yaml"
-        members[name] = members[name].replace(b"- -2.2600000000000002", b"- 0.0")
-        with zipfile.ZipFile(calib, "w") as archive:
+        if case == "no baseline":
+            members[name] = members[name].replace(b"- -2.2600000000000002", b"- 0.0")
+        elif case == "map bomb":  # 65 MiB of blanks that deflate to a few kB
+            members["indoor_flying_left_x_map.txt"] = b" " * (65 * 2**20)
+        else:
+            levels = "".join(f"l{i + 1}: &l{i + 1} [{', '.join([f'*l{i}'] * 10)}]\n" for i in range(7))
+            members[name] = ("l0: &l0 [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]\n" + levels).encode()
+        with zipfile.ZipFile(calib, "w", zipfile.ZIP_DEFLATED) as archive:
             for member, content in members.items():
                 archive.writestr(member, content)
     elif case == "dsec file":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,24 @@ def test_predict_with_proxy_hints_and_a_hint_folder(guided_checkpoint, tiny_tree
     folder = disparities(tmp_path / "folder")
     assert np.array_equal(folder[0], plain[0]) and np.array_equal(folder[2], plain[2])
     assert not np.array_equal(folder[1], plain[1])
+
+
+def test_predict_with_lidar_points(guided_checkpoint, tiny_tree, tmp_path):
+    """``--lidar`` alone (no ``--hints``) on a model that reads hints: the points change the frames."""
+    calibration = tmp_path / "calibration" / "cam_to_cam.yaml"
+    calibration.parent.mkdir()
+    shutil.copy(tiny_tree / "test" / SEQUENCE / "calibration" / "cam_to_cam.yaml", calibration)
+    (calibration.parent / "cam_to_lidar.yaml").write_text(f"T_lidar_camRect1: {np.eye(4).tolist()}\n")
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 20), np.linspace(-0.7, 0.7, 15)), -1).reshape(-1, 2)
+    points = tmp_path / "points.npy"
+    np.save(points, np.concatenate([grid, np.full((len(grid), 1), 2.0)], 1))
+    args = ["predict", str(guided_checkpoint), *recording(tiny_tree)]
+    args[args.index("--calibration") + 1] = str(calibration)  # the same calibration, with a LiDAR beside it
+    assert main([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert main([*args, "--out", str(tmp_path / "lidar"), "--lidar", str(points)]) == 0
+    plain, lidar = disparities(tmp_path / "plain"), disparities(tmp_path / "lidar")
+    assert len(plain) == len(lidar) == 3
+    assert all(not np.array_equal(a, b) for a, b in zip(plain, lidar))
 
 
 def test_the_stream_takes_a_hint_source_per_frame(guided_checkpoint, tiny_tree):

@@ -34,8 +34,11 @@ import torch
 import yaml
 
 from evstereo.calibration import StereoCalibration
+from evstereo.config import parse_yaml, yaml_problem
 from evstereo.data.hints import HintError, HintMaps, HintRequest, check_hint_maps
 from evstereo.disparity_io import DisparityFileError, read_disparity_png
+from evstereo.io_utils import check_input_file
+from evstereo.limits import MAX_CALIBRATION_BYTES
 
 logger = logging.getLogger(__name__)
 
@@ -185,7 +188,7 @@ def lidar_transform(calibration_file: str | os.PathLike) -> np.ndarray:
             f"with T_lidar_camRect1) beside {camera_file.name}"
         )
     lidar_from_rect1 = _matrix(lidar_file, ("T_lidar_camRect1",), 4)
-    cameras = yaml.safe_load(camera_file.read_text())
+    cameras = _yaml_document(camera_file)
     cam1_from_cam0 = _matrix(camera_file, ("extrinsics", "T_10"), 4, cameras)
     rect0 = np.eye(4)
     rect0[:3, :3] = _matrix(camera_file, ("extrinsics", "R_rect0"), 3, cameras)
@@ -203,13 +206,19 @@ def lidar_transform(calibration_file: str | os.PathLike) -> np.ndarray:
     return rect0 @ np.linalg.inv(cam1_from_cam0) @ rect1.T @ np.linalg.inv(lidar_from_rect1)
 
 
+def _yaml_document(path: Path):
+    """A calibration file's YAML, its aliases bounded as every calibration's (:func:`parse_yaml`)."""
+    check_input_file(path, "calibration file", HintError, MAX_CALIBRATION_BYTES)
+    try:
+        return parse_yaml(path.read_text(), aliases=True)
+    except yaml.YAMLError as error:
+        raise HintError(f"{path}: not valid YAML ({yaml_problem(error)})") from None
+    except (UnicodeDecodeError, RecursionError) as error:
+        raise HintError(f"{path}: not valid YAML ({type(error).__name__})") from None
+
+
 def _matrix(path: Path, keys: tuple[str, ...], size: int, data: dict | None = None) -> np.ndarray:
-    if data is None:
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (yaml.YAMLError, UnicodeDecodeError) as error:
-            raise HintError(f"{path}: not valid YAML ({type(error).__name__})") from None
-    node = data
+    node = _yaml_document(path) if data is None else data
     for i, key in enumerate(keys):
         if not isinstance(node, dict) or key not in node:
             raise HintError(f"{path}: missing field {'.'.join(keys[: i + 1])!r}")

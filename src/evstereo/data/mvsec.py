@@ -44,6 +44,7 @@ import h5py
 import numpy as np
 import yaml
 
+from evstereo.config import parse_yaml, yaml_problem
 from evstereo.data.benchmark import StereoBenchmark
 from evstereo.data.config import DataConfig, RepresentationConfig
 from evstereo.data.depth_gt import check_focal_baseline, depth_from_disparity, disparity_from_depth
@@ -52,8 +53,8 @@ from evstereo.data.rectification import RectifyLookup
 from evstereo.data.representation import FrameRepresentation
 from evstereo.data.source import StereoEventSource
 from evstereo.events import Events, EventsError
-from evstereo.io_utils import atomic_output, atomic_write_bytes
-from evstereo.limits import MAX_IMAGE_SIDE
+from evstereo.io_utils import atomic_output, atomic_write_bytes, check_input_file
+from evstereo.limits import MAX_CALIBRATION_BYTES, MAX_IMAGE_SIDE
 
 #: The DAVIS 346 sensor (H, W).
 SENSOR_SIZE = (260, 346)
@@ -223,14 +224,21 @@ class MvsecCalibration:
         self.path = path
         if not path.exists():
             raise DatasetError(f"{path}: calibration of scene {scene!r} not found")
-        files = _calibration_files(path)
         yaml_name = CALIB_YAML.format(scene=scene)
+        map_names = [
+            MAP_FILE.format(scene=scene, camera=camera, axis=axis)
+            for camera in CAMERAS
+            for axis in ("x", "y")
+        ]
+        files = _calibration_files(path, [yaml_name, *map_names])
         if yaml_name not in files:
             raise DatasetError(f"{path}: holds no {yaml_name}")
         where = f"{path}: {yaml_name}"
         try:
-            chain = yaml.safe_load(files[yaml_name])
+            chain = parse_yaml(files[yaml_name].decode(), aliases=True)
         except yaml.YAMLError as exc:
+            raise DatasetError(f"{where}: not valid YAML ({yaml_problem(exc)})") from None
+        except (UnicodeDecodeError, RecursionError) as exc:
             raise DatasetError(f"{where}: not valid YAML ({type(exc).__name__})") from None
         projection = _field(chain, ("cam1", "projection_matrix"), where)
         try:
@@ -272,16 +280,43 @@ class MvsecCalibration:
         return np.stack(axes, axis=2).astype(np.float32)
 
 
-def _calibration_files(path: Path) -> dict:
-    """File name -> its bytes, for a calibration zip or folder."""
+def _calibration_files(path: Path, names: list[str]) -> dict[str, bytes]:
+    """The bytes of the files ``names`` that a calibration zip or folder holds (those it lacks are
+    left out), each read only up to :data:`~evstereo.limits.MAX_CALIBRATION_BYTES`.
+
+    Raises:
+        DatasetError: a file larger than that (a zip member is measured as it inflates, not by
+            its declared size), one that is not a regular file, or an unreadable zip.
+    """
     if path.is_dir():
-        return {p.name: p.read_bytes() for p in path.iterdir() if p.is_file()}
+        found = [name for name in names if (path / name).exists()]
+        return {
+            name: check_input_file(
+                path / name, "calibration file", DatasetError, MAX_CALIBRATION_BYTES
+            ).read_bytes()
+            for name in found
+        }
+    check_input_file(path, "calibration zip", DatasetError)
     try:
         archive = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError) as exc:
         raise DatasetError(f"{path}: not a readable zip file ({exc})") from None
     with archive:
-        return {Path(name).name: archive.read(name) for name in archive.namelist()}
+        members = {Path(name).name: name for name in archive.namelist()}
+        files = {}
+        for name in (n for n in names if n in members):
+            try:
+                with archive.open(members[name]) as member:
+                    data = member.read(MAX_CALIBRATION_BYTES + 1)
+            except (zipfile.BadZipFile, OSError, RuntimeError) as exc:
+                raise DatasetError(f"{path}: {name}: cannot be read from the zip ({exc})") from None
+            if len(data) > MAX_CALIBRATION_BYTES:
+                raise DatasetError(
+                    f"{path}: {name}: inflates to more than {MAX_CALIBRATION_BYTES // 2**20} MiB, more "
+                    "than any calibration file (nothing more was read)"
+                )
+            files[name] = data
+        return files
 
 
 def _field(data, keys: tuple, where: str):

@@ -356,7 +356,7 @@ class Predictor:
         self.takes_hints = network.takes_hints if options.onnx_model is not None else config.model.uses_hints
         if options.hints is not None or options.lidar is not None:
             self._check_takes_hints()
-            if os.fspath(options.hints) == "proxy":
+            if options.hints is not None and os.fspath(options.hints) == "proxy":
                 self.hint_source = ProxyHints(int(self.max_disparity))
 
     @classmethod
