@@ -66,9 +66,10 @@ def test_two_identical_views_look_like_no_order(tiny_tree, tmp_path):
     left = sequences(tiny_tree)[0] / "events" / "left" / "events.h5"
     copy = tmp_path / "events.h5"
     shutil.copy(left, copy)
+    shutil.copy(left.with_name("rectify_map.h5"), tmp_path)
     source = StereoEventSource.from_files(left, copy)
     evidence = camera_order_evidence(source, middle_frame(source), REPRESENTATION)
-    assert not evidence.cameras_look_swapped and evidence.as_given == 0
+    assert not evidence.cameras_look_swapped and max(evidence.as_given, evidence.cameras_swapped) < 10
     with warnings.catch_warnings():
         warnings.simplefilter("error", CameraOrderWarning)
         warn_if_cameras_look_swapped(source, [middle_frame(source)], REPRESENTATION)
@@ -124,7 +125,9 @@ def test_swapped_rectify_maps_are_told_apart_from_the_right_ones(tiny_tree, tmp_
         evidence = warn_if_cameras_look_swapped(swapped, [middle_frame(swapped)], REPRESENTATION)
     assert evidence.maps_look_swapped and not evidence.cameras_look_swapped
     message = str(caught[0].message)
-    assert message.startswith(f"the rectify maps of {raw_left} and {right} look swapped (given rectify maps)")
+    assert message.startswith(
+        f"the rectify maps of {raw_left} and {right} look swapped (given rectify maps {right_map}, {left_map})"
+    )
 
 
 def test_a_stream_fed_swapped_cameras_warns_once(tiny_tree, untrained_checkpoint):

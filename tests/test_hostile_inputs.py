@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 import shutil
 import stat
 import subprocess
@@ -43,6 +44,8 @@ from test_prophesee import encode_evt2
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 NO_CUDA = pytest.mark.skipif(torch.cuda.is_available(), reason="asks for CUDA where there is none")
 AS_ROOT = pytest.mark.skipif(os.geteuid() != 0, reason="making a device node (mknod) needs root")
+#: What a progress bar (tqdm) or a command's progress note leaves on stderr.
+PROGRESS_LINE = re.compile(r"^(\w[\w ]*: *\d+%\||predicting \d+ frames? over )")
 #: The millisecond bucket of ms_to_idx that the damaged-bucket file gets wrong.
 BAD_BUCKET_MS = 37
 
@@ -88,6 +91,8 @@ class Inputs:
 
 def _write_bad_files(bad: Path, tree: Path, checkpoint: Path) -> None:
     source = tree / "test" / "synth_planes_test_00" / "events" / "left" / "events.h5"
+    # The bad DSEC files lie together, given with a good camera of the tree: one map beside them all.
+    write_rectify_map(bad / "rectify_map.h5", identity_rectify_map(48, 64))
     (bad / "empty.npz").write_bytes(b"")
     (bad / "empty.raw").write_bytes(b"")
     (bad / "random.npz").write_bytes(np.random.default_rng(0).bytes(4096))
@@ -258,6 +263,28 @@ def _write_third_round_files(bad: Path, tree: Path, checkpoint: Path, source: Pa
         f.create_dataset("rectify_map", shape=(32768, 32768, 2), dtype="f4", chunks=(64, 64, 2))
     with h5py.File(bad / "group_map.h5", "w") as f:
         f.create_group("rectify_map")
+    with h5py.File(bad / "no_map_inside.h5", "w") as f:
+        f.create_dataset("map", data=identity_rectify_map(48, 64))
+    # A DSEC recording with a map beside one camera only, and one whose map is a FIFO.
+    events = tree / "test" / "synth_planes_test_00" / "events"
+    for folder, beside in (("one_map", None), ("fifo_map", "fifo")):
+        for camera in ("left", "right"):
+            (bad / folder / camera).mkdir(parents=True)
+            shutil.copy(events / camera / "events.h5", bad / folder / camera / "events.h5")
+        shutil.copy(events / "left" / "rectify_map.h5", bad / folder / "left" / "rectify_map.h5")
+        if beside == "fifo":
+            os.mkfifo(bad / folder / "right" / "rectify_map.h5")
+    # A data tree whose ground truth holds a FIFO where a PNG should be: it would block the reader.
+    shutil.copytree(tree, bad / "fifo_tree")
+    fifo_png = bad / "fifo_tree" / "test" / "synth_planes_test_00" / "disparity" / "event" / "000002.png"
+    fifo_png.unlink()
+    os.mkfifo(fifo_png)
+    (bad / "negative_x.h5").write_bytes((events / "left" / "events.h5").read_bytes())
+    with h5py.File(bad / "negative_x.h5", "r+") as f:
+        x = f["events/x"][:].astype(np.int16)
+        x[3] = -3
+        del f["events/x"]
+        f["events/x"] = x
     # Paths to read that are FIFOs, devices or folders: every path argument is checked first.
     os.mkfifo(bad / "fifo.txt")
     os.mkfifo(bad / "fifo.onnx")
@@ -632,7 +659,14 @@ CASES = [
     case("predict-calibration-binary", lambda i, o: predict(i, o, "--calibration", i.binary__yaml), lambda i, o: f"{i.binary__yaml}: not valid YAML"),
     case("predict-rectify-maps-nan", lambda i, o: predict(i, o, "--rectify-maps", i.nan_map__h5, i.nan_map__h5), lambda i, o: f"{i.nan_map__h5}: rectify_map holds 6144 values that are NaN or infinite"),
     case("predict-rectify-maps-scaled", lambda i, o: predict(i, o, "--rectify-maps", i.scaled_map__h5, i.scaled_map__h5), "raw pixels outside the 48x64 rectified image"),
-    case("predict-rectify-maps-too-small", lambda i, o: predict(i, o, "--rectify-maps", i.small_map__h5, i.small_map__h5, "--max-frames", "1"), "events fall outside the 24x32 image"),
+    case("predict-rectify-maps-too-small", lambda i, o: predict(i, o, "--rectify-maps", i.small_map__h5, i.small_map__h5, "--max-frames", "1"), lambda i, o: f"{i.left} (its sensor size taken from the given rectify maps {i.small_map__h5}, {i.small_map__h5}): 2188 of 3661 events fall outside the 24x32 image"),
+    case("predict-map-file-without-a-rectify-map", lambda i, o: predict(i, o, "--rectify-maps", i.no_map_inside__h5, i.no_map_inside__h5), lambda i, o: f"{i.no_map_inside__h5}: a readable HDF5 file, but its '/rectify_map' is missing"),
+    case("predict-a-map-beside-one-camera-only", lambda i, o: predict(i, o, left=str(i.bad / "one_map" / "left" / "events.h5"), right=str(i.bad / "one_map" / "right" / "events.h5")), lambda i, o: f"{i.bad / 'one_map' / 'left' / 'rectify_map.h5'} lies beside one camera's events, but {i.bad / 'one_map' / 'right' / 'rectify_map.h5'} is missing"),
+    case("predict-a-fifo-as-the-map-beside-the-events", lambda i, o: predict(i, o, left=str(i.bad / "fifo_map" / "left" / "events.h5"), right=str(i.bad / "fifo_map" / "right" / "events.h5")), lambda i, o: f"{i.bad / 'fifo_map' / 'right' / 'rectify_map.h5'}: is a FIFO (named pipe), not a regular file: cannot be read as the rectify map"),
+    case("evaluate-a-fifo-among-the-ground-truth", lambda i, o: ["evaluate", str(i.checkpoint), "--data", str(i.bad / "fifo_tree"), "--split", "test", "--out", str(o / "e")], lambda i, o: f"{i.bad / 'fifo_tree' / 'test' / 'synth_planes_test_00' / 'disparity' / 'event' / '000002.png'}: is a FIFO (named pipe), not a regular file: cannot be read as the ground-truth PNG"),
+    case("train-a-fifo-among-the-ground-truth", lambda i, o: ["train", TINY, "--set", f"data.root={i.bad / 'fifo_tree'}", "--set", "data.train_split=test", "--set", "data.val_split=", "--out", str(o / "run")], "is a FIFO (named pipe), not a regular file: cannot be read as the ground-truth PNG"),
+    case("info-negative-x", lambda i, o: ["info", i.negative_x__h5], lambda i, o: f"{i.negative_x__h5}: field 'events/x' holds -3 at event 3; a pixel coordinate is never negative"),
+    case("predict-negative-x", lambda i, o: predict(i, o, left=i.negative_x__h5), lambda i, o: f"{i.negative_x__h5}: field 'x' holds -3 at index 3; a pixel coordinate is never negative"),
     # checkpoints that are not torch's, or would run a shell command
     case("evaluate-plain-pickle", lambda i, o: evaluate(i, o, checkpoint=i.plain_pickle__pt), lambda i, o: f"{i.plain_pickle__pt}: not a torch checkpoint"),
     case("evaluate-shell-command-in-checkpoint", lambda i, o: evaluate(i, o, checkpoint=i.system__pt), lambda i, o: f"{i.system__pt}: refused: would run code (posix.system)"),
@@ -746,8 +780,11 @@ def run_main(argv: list[str]) -> int:
 
 @pytest.mark.parametrize("bad", CASES)
 def test_bad_input_fails_with_one_clear_line_and_changes_nothing(
-    bad: Case, inputs: Inputs, tmp_path, capsys, monkeypatch
+    bad: Case, inputs: Inputs, tmp_path, capsys, monkeypatch, recwarn
 ):
+    """One error line and nothing else on stderr but a progress bar already under way (a fault
+    found during the work): no warning beside it (pytest catches warnings in the process, so
+    they are read from ``recwarn``), no traceback."""
     for name, value in bad.env.items():
         monkeypatch.setenv(name, value.format(bad=inputs.bad))
     watched = (tmp_path, inputs.bad, inputs.tree)
@@ -760,6 +797,9 @@ def test_bad_input_fails_with_one_clear_line_and_changes_nothing(
     error_lines = [line for line in err.splitlines() if "error:" in line]
     assert len(error_lines) == 1, err
     assert expected in error_lines[0], error_lines[0]
+    others = [line for line in err.splitlines() if line.strip() and line != error_lines[0]]
+    assert all(PROGRESS_LINE.match(line) for line in others), others
+    assert [str(w.message) for w in recwarn] == []
     assert [folder_state(folder) for folder in watched] == before
     assert not (inputs.bad / "created_by_evil_pt").exists()
     assert not (inputs.bad / "created_by_system_pt").exists()

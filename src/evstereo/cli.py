@@ -28,8 +28,16 @@ def _command_modules() -> dict:
     return {name.replace("_", "-"): importlib.import_module(f"evstereo.commands.{name}") for name in names}
 
 
+class _OneLineErrorParser(argparse.ArgumentParser):
+    """Command-line mistakes in one line, ``evstereo CMD: error: ...``, pointing at ``--help``
+    (argparse prints the whole usage first, ten lines for ``predict``)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _OneLineErrorParser(
         prog="evstereo",
         description="Stereo disparity from event cameras: EV-MGDispNet on DSEC and on synthetic events.",
     )

@@ -35,6 +35,9 @@ MAX_PAD_MULTIPLE = 1024
 MAX_MODEL_WIDTH = 4096
 #: The most of a model's repeated parts: layers, blocks, heads, sampling points, fusion stages.
 MAX_MODEL_REPEATS = 64
+#: The largest table of timestamps read whole (``--timestamps-file``, DSEC's ``timestamps.txt`` and
+#: test csvs): about 3 million timestamps of 20 digits.
+MAX_TIMESTAMPS_FILE_BYTES = 64 * 2**20
 #: The largest calibration file read whole (YAML, or one of MVSEC's text rectify maps: 1.5 MB at
 #: 260x346).
 MAX_CALIBRATION_BYTES = 64 * 2**20

@@ -19,7 +19,7 @@ from evstereo.inference.predict import PredictOptions, predict_recording
 from evstereo.inference.predictor import DEFAULT_RATE_HZ, PRECISIONS, PredictorOptions
 from evstereo.inference.views import POINT_COLOURS, ViewOptions
 from evstereo.io_utils import check_input_file
-from evstereo.limits import check_thread_count
+from evstereo.limits import MAX_TIMESTAMPS_FILE_BYTES, check_thread_count
 from evstereo.models.disparity import ESTIMATORS
 from evstereo.video import DEFAULT_CODEC, VIDEO_CODECS
 
@@ -220,9 +220,6 @@ def read_timestamps_file(path: Path) -> list[int]:
         raise CommandError(f"{path}: lists no timestamps")
     return timestamps
 
-
-#: The largest ``--timestamps-file`` read (about 3 million timestamps of 20 digits).
-MAX_TIMESTAMPS_FILE_BYTES = 64 * 2**20
 
 #: The config section ``predict --set`` may change: the checkpoint's event representation.
 REPRESENTATION_KEYS = "data.representation."

@@ -38,6 +38,8 @@ from evstereo.data.representation import FrameRepresentation
 from evstereo.data.source import StereoEventSource
 from evstereo.disparity_io import DisparityFileError, read_disparity_png
 from evstereo.events import DsecEventReader, EventFileError, Events, EventsError, load_rectify_map
+from evstereo.io_utils import InputFileError, check_input_file
+from evstereo.limits import MAX_TIMESTAMPS_FILE_BYTES
 
 LATE_TOLERANCE_US = 100_000
 # What reading a damaged event file raises: the core's EventFileError (an OSError), EventsError for
@@ -223,7 +225,12 @@ class DsecSequence:
         raise self._error(candidates[0], f"test timestamps csv not found (nor {candidates[1]})")
 
     def _check_png(self, path: Path) -> None:
-        """The PNG header says 16-bit grayscale of the sequence's size (reads 26 bytes)."""
+        """The PNG header says 16-bit grayscale of the sequence's size (reads 26 bytes of a regular
+        file: a FIFO would block the read forever)."""
+        try:
+            check_input_file(path, "ground-truth PNG")
+        except InputFileError as exc:
+            raise self._error(path, str(exc)) from None
         try:
             with open(path, "rb") as f:
                 header = f.read(26)
@@ -311,8 +318,10 @@ def _read_csv(path: Path, sequence: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_integer_rows(path: Path, sequence: str, columns: int) -> np.ndarray:
-    if not path.is_file():
-        raise SequenceError.about(sequence, path, "file not found")
+    try:
+        check_input_file(path, "timestamps file", max_bytes=MAX_TIMESTAMPS_FILE_BYTES)
+    except InputFileError as exc:
+        raise SequenceError.about(sequence, path, str(exc)) from None
     rows = []
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         text = line.split("#", 1)[0].strip()

@@ -163,16 +163,10 @@ class StereoEventSource:
                 f"left and right files are of different kinds: {paths[0].name}, {paths[1].name}"
             )
         maps, how = choose_rectification(paths, rectify_maps, calibration)
+        size_from = "--sensor-size" if sensor_size is not None else f"the {how}"
         sensor_size = sensor_size_of(sensor_size, maps)
         height, width = sensor_size if sensor_size is not None else (None, None)
-        left, right = (open_event_source(path, height, width) for path in paths)
-        for source in (left, right):
-            # A file read whole counted its drops then; a lazy one is judged by its first events.
-            sample = getattr(source, "events", None)
-            if sample is None:
-                sample = source.read_indices(0, SENSOR_SAMPLE_EVENTS)
-            total = len(sample) + sample.dropped_outside
-            _check_inside_sensor(source.name, total, sample.dropped_outside, sample)
+        left, right = (_opened_within_sensor(path, height, width, size_from) for path in paths)
         lookups = (
             (None, None)
             if maps is None
@@ -310,6 +304,24 @@ def check_calibration_fits(calibration: StereoCalibration | None, source: Stereo
             )
 
 
+def _opened_within_sensor(path: Path, height: int | None, width: int | None, size_from: str) -> EventSource:
+    """The event source of ``path`` on a ``height`` x ``width`` sensor (None: the file's own size),
+    refused when most of its events lie beyond it. A file read whole is judged by all its events, a
+    lazy one by its first :data:`SENSOR_SAMPLE_EVENTS`; the reader's warning of dropped events is
+    given only when the source is not refused (an error alone says it all)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        source = open_event_source(path, height, width)
+        sample = getattr(source, "events", None)
+        if sample is None:
+            sample = source.read_indices(0, SENSOR_SAMPLE_EVENTS)
+    what = source.name if height is None else f"{source.name} (its sensor size taken from {size_from})"
+    _check_inside_sensor(what, len(sample) + sample.dropped_outside, sample.dropped_outside, sample)
+    for warning in caught:
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    return source
+
+
 def _check_inside_sensor(what: str, total: int, outside: int, image: Events, rectification: str = "") -> None:
     if total >= MIN_EVENTS_TO_JUDGE and outside > MAX_OUTSIDE_FRACTION * total:
         how = f" (rectification: {rectification})" if rectification else ""
@@ -320,10 +332,26 @@ def _check_inside_sensor(what: str, total: int, outside: int, image: Events, rec
 
 
 def _beside_maps(paths: tuple[Path, Path]) -> tuple[Path, Path] | None:
+    """The ``rectify_map.h5`` beside each DSEC ``events.h5`` of ``paths``, or None when there is
+    none beside either (or the files are not DSEC's).
+
+    Raises:
+        EventFileError / EventsError: a map beside one camera's events only (the other camera would
+            not be rectified), or one that is not a regular file.
+    """
+    if not all(p.suffix.lower() in (".h5", ".hdf5") for p in paths):
+        return None
     beside = tuple(rectify_map_beside(p) for p in paths)
-    if all(p.suffix.lower() in (".h5", ".hdf5") and b.is_file() for p, b in zip(paths, beside)):
-        return beside
-    return None
+    present = [b for b in beside if os.path.lexists(b)]
+    for path in present:
+        check_regular_file(path, "rectify map")
+    if len(present) == 1:
+        missing = beside[1] if present[0] == beside[0] else beside[0]
+        raise EventsError(
+            f"{present[0]} lies beside one camera's events, but {missing} is missing: the other camera "
+            "would not be rectified; give both maps (or --rectify-maps)"
+        )
+    return beside if present else None
 
 
 def choose_rectification(
@@ -335,7 +363,8 @@ def choose_rectification(
     rectified) and where they came from, in the order of :meth:`StereoEventSource.from_files`.
     Maps read from files are checked against ``calibration`` (:func:`check_maps_fit_calibration`)."""
     if rectify_maps is not None:
-        files, how = tuple(Path(m) for m in rectify_maps), "given rectify maps"
+        files = tuple(Path(m) for m in rectify_maps)
+        how = f"given rectify maps {files[0]}, {files[1]}"
     else:
         files, how = _beside_maps(paths), f"{RECTIFY_MAP_FILE} beside each {EVENTS_FILE}"
     if files is None:

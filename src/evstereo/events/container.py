@@ -17,6 +17,8 @@ from evstereo.errors import EvstereoError, InvalidArgumentError
 COORD_DTYPE = np.uint16
 TIME_DTYPE = np.int64
 POLARITY_DTYPE = np.uint8
+#: What :meth:`Events.from_arrays` may do with events beyond the sensor.
+ON_OUTSIDE = ("raise", "drop", "drop_quietly")
 
 
 class EventsError(EvstereoError, ValueError):
@@ -67,15 +69,17 @@ class Events:
             x, y, t, p: array-likes of equal length N. ``x, y`` must hold integers; ``t`` integer
                 microseconds, sorted; ``p`` in {0, 1} or {-1, +1} (then -1 is stored as 0).
             height, width: sensor size.
-            on_outside: ``"raise"`` or ``"drop"``: what to do with coordinates outside the sensor.
-                Dropped events are counted in ``dropped_outside`` and reported with a warning.
+            on_outside: what to do with coordinates beyond the sensor: ``"raise"``, ``"drop"``
+                (count them in ``dropped_outside`` and warn), or ``"drop_quietly"`` (count them only:
+                for a reader that warned once already). A negative coordinate is always refused:
+                no sensor has one.
             source: named in error messages (a file name, say).
 
         Raises:
             EventsError: naming ``source``, the field and the first offending index.
         """
-        if on_outside not in ("raise", "drop"):
-            raise InvalidArgumentError(f"on_outside must be 'raise' or 'drop', got {on_outside!r}")
+        if on_outside not in ON_OUTSIDE:
+            raise InvalidArgumentError(f"on_outside must be one of {ON_OUTSIDE}, got {on_outside!r}")
         if height <= 0 or width <= 0:
             raise EventsError(f"{source}: sensor size must be positive, got {height}x{width}")
         arrays = {name: np.asarray(a) for name, a in zip("xytp", (x, y, t, p))}
@@ -101,6 +105,7 @@ class Events:
         p_arr = _polarity_to_uint8(arrays["p"], source)
 
         x_raw, y_raw = arrays["x"], arrays["y"]
+        _check_not_negative(x_raw, y_raw, source)
         outside = _outside_mask(x_raw, y_raw, height, width)
         dropped = 0
         if outside is not None:
@@ -114,10 +119,11 @@ class Events:
             keep = ~outside
             x_raw, y_raw, t_arr, p_arr = x_raw[keep], y_raw[keep], t_arr[keep], p_arr[keep]
             dropped = count
-            warnings.warn(
-                f"{source}: dropped {count} events outside the {height}x{width} sensor",
-                stacklevel=2,
-            )
+            if on_outside == "drop":
+                warnings.warn(
+                    f"{source}: dropped {count} events outside the {height}x{width} sensor",
+                    stacklevel=2,
+                )
         return cls.unchecked(
             _as_dtype(x_raw, COORD_DTYPE),
             _as_dtype(y_raw, COORD_DTYPE),
@@ -264,6 +270,16 @@ def _polarity_to_uint8(p: np.ndarray, source: str) -> np.ndarray:
         return (p > 0).astype(POLARITY_DTYPE)
     bad = int(np.flatnonzero(~np.isin(p, (0, 1)))[0])
     raise EventsError(f"{source}: polarity must be 0/1 or -1/+1; p[{bad}]={int(p[bad])}")
+
+
+def _check_not_negative(x: np.ndarray, y: np.ndarray, source: str) -> None:
+    for name, values in (("x", x), ("y", y)):
+        if values.dtype.kind == "i" and len(values) and int(values.min()) < 0:
+            first = int(np.argmax(values < 0))
+            raise EventsError(
+                f"{source}: field {name!r} holds {int(values[first])} at index {first}; a pixel "
+                "coordinate is never negative"
+            )
 
 
 def _outside_mask(x: np.ndarray, y: np.ndarray, height: int, width: int) -> np.ndarray | None:

@@ -145,6 +145,7 @@ class DsecEventReader:
         self._ms_to_idx: np.ndarray | None = None
         self._t_offset = 0
         self._num_events = 0
+        self._on_outside = "drop"
 
     # -- file handling -------------------------------------------------------------------------
     def _open(self) -> h5py.File:
@@ -303,15 +304,15 @@ class DsecEventReader:
         return first + self._t_offset, last + self._t_offset
 
     def check_every_event(self, chunk_size: int = 1 << 22) -> float:
-        """Read every timestamp and polarity, ``chunk_size`` at a time, and return the fraction of
-        ON events (0.0 for an empty file).
+        """Read every timestamp and polarity (and signed coordinate), ``chunk_size`` at a time, and
+        return the fraction of ON events (0.0 for an empty file).
 
         A reader assumes sorted timestamps and checks only the events it reads, so this is the check
         of a whole file.
 
         Raises:
-            EventFileError: at the first timestamp that goes back in time, or the first polarity
-                that is not 0 or 1.
+            EventFileError: at the first timestamp that goes back in time, the first polarity that
+                is not 0 or 1, or the first negative coordinate.
         """
         f = self._open()
         previous = None
@@ -328,7 +329,21 @@ class DsecEventReader:
                 )
             previous = int(t[-1])
             on += self._count_on(f, start, start + chunk_size)
+            self._check_not_negative(f, start, start + chunk_size)
         return on / self._num_events if self._num_events else 0.0
+
+    def _check_not_negative(self, f: h5py.File, start: int, stop: int) -> None:
+        """Refuse a negative coordinate among ``start:stop`` (read only from signed datasets)."""
+        for key in ("events/x", "events/y"):
+            if f[key].dtype.kind != "i":
+                continue
+            values = self._read(f, key, slice(start, stop))
+            if len(values) and int(values.min()) < 0:
+                i = int(np.argmax(values < 0))
+                raise EventFileError(
+                    f"{self.path}: field {key!r} holds {int(values[i])} at event {start + i}; a pixel "
+                    "coordinate is never negative"
+                )
 
     def _count_on(self, f: h5py.File, start: int, stop: int) -> int:
         """ON events among ``start:stop``; polarity 0/1, or -1/+1 as the event readers accept."""
@@ -400,9 +415,12 @@ class DsecEventReader:
         t = self._read(f, "events/t", window).astype(np.int64)
         t += self._t_offset
         p = self._read(f, "events/p", window)
-        return Events.from_arrays(
-            x, y, t, p, self.height, self.width, on_outside="drop", source=str(self.path)
+        events = Events.from_arrays(
+            x, y, t, p, self.height, self.width, on_outside=self._on_outside, source=str(self.path)
         )
+        if events.dropped_outside:
+            self._on_outside = "drop_quietly"  # one warning per file, not one per window
+        return events
 
     def read_window(self, t0_us: int, t1_us: int) -> Events:
         """Events with ``t0_us <= t < t1_us`` (sequence clock); empty when outside the recording."""

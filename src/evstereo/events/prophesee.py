@@ -257,6 +257,7 @@ class Evt2Follower:
         self._time_high = -1
         self._last_t: int | None = None
         self._identity = _file_identity(self.path)
+        self._on_outside = "drop"
 
     def read_new(self) -> Events:
         """The events of the words written since the previous call (none: empty ``Events``).
@@ -285,8 +286,10 @@ class Evt2Follower:
         (x, y, t, p), time_high = _decode_chunk(words, self._time_high, self.path, self._offset)
         last_t = _check_time_order(t, self._last_t, words, self.path, self._offset)
         events = Events.from_arrays(
-            x, y, t, p, self.height, self.width, on_outside="drop", source=str(self.path)
+            x, y, t, p, self.height, self.width, on_outside=self._on_outside, source=str(self.path)
         )
+        if events.dropped_outside:
+            self._on_outside = "drop_quietly"  # one warning per file, not one per packet
         self._offset += 4 * len(words)
         self._time_high = time_high
         self._last_t = last_t
