@@ -3,12 +3,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import importlib.util
-import io
+import os
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import REPO_ROOT
 from evstereo.cli import main
 from evstereo.disparity_io import read_disparity_png
 from evstereo.events import read_events
@@ -84,23 +85,39 @@ def test_export_mode_selects_the_gather_formulation(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def exported(untrained_checkpoint, tmp_path_factory) -> tuple[Path, str]:
-    """The tiny config's untrained checkpoint exported for the tiny preset's 48x64 sensor, and what
-    ``evstereo export`` printed (about 90 s on one thread: the tests that use it are slow)."""
+def exported(untrained_checkpoint, tmp_path_factory) -> tuple[Path, str, str]:
+    """The tiny config's untrained checkpoint exported for the tiny preset's 48x64 sensor by a real
+    ``python -m evstereo export`` process, and what it printed on stdout and on stderr (about 90 s on
+    one thread: the tests that use it are slow)."""
     if MISSING:
         pytest.skip(f"{', '.join(MISSING)} not installed (pip install evstereo[onnx])")
     path = tmp_path_factory.mktemp("onnx") / "tiny.onnx"
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        args = ["export", str(untrained_checkpoint), "--onnx", str(path), "--height", "48", "--width", "64"]
-        assert main(args) == 0
-    return path, printed.getvalue()
+    args = ["export", str(untrained_checkpoint), "--onnx", str(path), "--height", "48", "--width", "64"]
+    done = subprocess.run(
+        [sys.executable, "-m", "evstereo", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")},
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+    return path, done.stdout, done.stderr
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_a_valid_export_prints_only_its_result(exported):
+    """torch's exporter logs that it skips torchvision's operators and warns about its own
+    deprecated pytree class on every export: neither may reach the user."""
+    path, printed, errors = exported
+    assert errors.splitlines() == []
+    assert printed.splitlines() == [printed.strip()] and printed.startswith(f"{path}: inputs 48x64;")
 
 
 @needs_onnx
 @pytest.mark.slow
 def test_exported_graph_runs_in_onnxruntime_like_the_pytorch_model(exported, untrained_checkpoint):
-    path, printed = exported
+    path, printed, _ = exported
     reported = float(re.search(r"matches PyTorch to (\S+) px", printed).group(1))
     assert 0 <= reported <= TOLERANCE_PX
     onnx_model = OnnxDisparityModel(path)

@@ -11,8 +11,11 @@ to ``OUT``.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +50,12 @@ TOLERANCE_PX = 1e-3
 #: A lower bound of the memory an export takes per input pixel (the eager run, the trace and
 #: onnxruntime's run each hold the activations), bytes: sizes that cannot fit are refused up front.
 EXPORT_BYTES_PER_PIXEL = 4096
+#: The logger of torch's table of ONNX functions: on every export it says, once per operator, that it
+#: skips torchvision's operators when torchvision is not installed (the package never uses them).
+REGISTRY_LOGGER = "torch.onnx._internal.exporter._registration"
+TORCHVISION_SKIP = "torchvision is not installed. Skipping torchvision::"
+#: torch's exporter tests its own trees with the class it deprecated (a FutureWarning, torch 2.13).
+LEAF_SPEC_DEPRECATION = r"`isinstance\(treespec, LeafSpec\)` is deprecated"
 
 
 class ExportVerificationError(EvstereoError, ValueError):
@@ -128,9 +137,32 @@ def verification_input(
     return batch
 
 
+class _SkippedTorchvisionOperator(logging.Filter):
+    """Drops the registry's record that it skips one of torchvision's operators; lets the rest pass."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(TORCHVISION_SKIP)
+
+
+@contextlib.contextmanager
+def quiet_exporter():
+    """While the block runs, drop the two messages torch's exporter prints on every export and that
+    say nothing about the user's model: the torchvision operators it skips and its own deprecated
+    ``LeafSpec``. Every other log record and warning passes as before."""
+    registry = logging.getLogger(REGISTRY_LOGGER)
+    skipped = _SkippedTorchvisionOperator()
+    registry.addFilter(skipped)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=LEAF_SPEC_DEPRECATION, category=FutureWarning)
+            yield
+    finally:
+        registry.removeFilter(skipped)
+
+
 def write_onnx(graph: DisparityGraph, inputs: tuple[torch.Tensor, ...], path: Path) -> None:
     """Export ``graph`` traced on ``inputs`` (its tensors in ``graph.input_names`` order) to ``path``."""
-    with torch.no_grad(), export_mode():
+    with torch.no_grad(), export_mode(), quiet_exporter():
         program = torch.onnx.export(
             graph,
             inputs,
@@ -139,7 +171,7 @@ def write_onnx(graph: DisparityGraph, inputs: tuple[torch.Tensor, ...], path: Pa
             dynamo=True,
             verbose=False,
         )
-    program.save(os.fspath(path))
+        program.save(os.fspath(path))
 
 
 def export_checkpoint(
