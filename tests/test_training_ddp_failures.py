@@ -5,6 +5,7 @@ RNG states back."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -12,7 +13,9 @@ import pytest
 import torch
 
 from conftest import REPO_ROOT
+from evstereo.config import ConfigError
 from evstereo.locking import FolderLock
+from evstereo.training.distributed import said_by_main, same_on_every_rank
 
 TINY = str(REPO_ROOT / "configs" / "tiny.yaml")
 WORKER = str(REPO_ROOT / "tests" / "ddp_worker.py")
@@ -20,12 +23,19 @@ TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--np
 
 
 def run_two(args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO_ROOT / "src")}
     return subprocess.run([*TORCHRUN, *args], capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def overrides(tiny_tree, *values: str) -> list[str]:
     return [f"data.root={tiny_tree}", "train.batch_size=2", "data.val_split=", *values]
+
+
+def our_lines(stderr: str) -> list[str]:
+    """The lines of ``evstereo CMD: ...`` messages in the shared stderr of two processes (split at
+    each message, not at line ends, in case two writes ran into each other); torchrun's are left out."""
+    firsts = (part.split("\n", 1)[0] for part in stderr.split("evstereo ")[1:])
+    return ["evstereo " + first for first in firsts if re.match(r"[a-z-]+: ", first)]
 
 
 @pytest.mark.slow
@@ -44,7 +54,7 @@ def test_a_time_budget_ends_both_processes_together_with_the_same_weights(tiny_t
 
 
 @pytest.mark.slow
-def test_a_refusal_on_the_main_process_ends_every_process_with_its_message(tiny_tree, tmp_path):
+def test_a_refusal_on_the_main_process_ends_every_process_with_its_message_said_once(tiny_tree, tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     with FolderLock(run, "the test"):
@@ -53,11 +63,22 @@ def test_a_refusal_on_the_main_process_ends_every_process_with_its_message(tiny_
             args + [item for value in overrides(tiny_tree) for item in ("--set", value)], timeout=300
         )
     assert done.returncode != 0
-    # The two processes share one standard error: split at each message, not at line ends.
-    lines = ["evstereo train:" + part.split("\n", 1)[0] for part in done.stderr.split("evstereo train:")[1:]]
-    assert len(lines) == 2, done.stderr[-4000:]
-    assert any("process 0 of 2 failed: FolderInUseError" in line for line in lines)
-    assert all(str(run) in line for line in lines)
+    # Rank 0 says its refusal; rank 1, which learnt it as "process 0 of 2 failed: ...", stays silent.
+    lines = our_lines(done.stderr)
+    assert len(lines) == 1, done.stderr[-4000:]
+    assert lines[0].startswith(f"evstereo train: error: {run} is in use by another"), lines
+
+
+@pytest.mark.slow
+def test_a_config_refused_under_torchrun_is_said_once_and_ends_both_processes(tiny_tree, tmp_path):
+    run = tmp_path / "run"
+    args = ["-m", "evstereo", "train", TINY, "--out", str(run), "--set", "optim.lr=.inf"]
+    done = run_two([*args, "--set", f"data.root={tiny_tree}"], timeout=120)
+    assert done.returncode != 0
+    assert our_lines(done.stderr) == [
+        f"evstereo train: error: {TINY}: optim.lr: must be a finite number, got inf"
+    ]
+    assert not run.exists()
 
 
 @pytest.mark.slow
@@ -68,3 +89,23 @@ def test_each_process_restores_its_own_rng_states(tmp_path):
     for draw in draws:
         torch.testing.assert_close(draw["restored"], draw["expected"], rtol=0, atol=0)
     assert not torch.allclose(draws[0]["expected"], draws[1]["expected"])
+
+
+@pytest.mark.parametrize(
+    ("rank", "group_rank", "silent"),
+    [("1", "0", True), ("0", "0", False), ("3", "1", False)],
+    ids=["another-rank-of-the-main-node", "the-main-process", "a-rank-of-another-node"],
+)
+def test_a_refusal_before_the_process_group_is_left_to_the_main_process_of_its_node(
+    monkeypatch, rank, group_rank, silent
+):
+    """Ranks on rank 0's node read the same arguments and files as rank 0; another node may not."""
+    monkeypatch.setenv("WORLD_SIZE", "4")
+    monkeypatch.setenv("RANK", rank)
+    monkeypatch.setenv("GROUP_RANK", group_rank)
+    with pytest.raises(ConfigError) as raised, same_on_every_rank():
+        raise ConfigError("configs/tiny.yaml: optim.lr: must be a finite number, got inf")
+    wrapped = ValueError("what a command raised from it")
+    wrapped.__cause__ = raised.value
+    assert said_by_main(raised.value) is said_by_main(wrapped) is silent
+    assert not said_by_main(ConfigError("an error of this process alone"))

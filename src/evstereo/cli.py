@@ -5,7 +5,9 @@ Modules are found by name, so adding a file to ``evstereo/commands/`` adds a sub
 
 The error boundary: an :class:`~evstereo.errors.EvstereoError` (the package refusing its input) or
 an ``OSError`` (a file that cannot be read or written) becomes one line on stderr and exit code 2;
-any other exception is a defect and keeps its traceback.
+any other exception is a defect and keeps its traceback. Under ``torchrun`` a process other than the
+main one exits with code 2 without a word when the main process says the same error
+(:func:`~evstereo.training.distributed.said_by_main`), so that a refusal is said once.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import warnings
 import evstereo
 import evstereo.commands
 from evstereo.errors import EvstereoError
+from evstereo.training.distributed import said_by_main
 
 
 def _command_modules() -> dict:
@@ -61,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (EvstereoError, OSError) as exc:
-        _say(f"evstereo {args.command}: error: {error_message(exc)}")
+        if not said_by_main(exc):
+            _say(f"evstereo {args.command}: error: {error_message(exc)}")
         return 2
     except KeyboardInterrupt:
         _say(f"evstereo {args.command}: interrupted")

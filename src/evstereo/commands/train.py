@@ -15,9 +15,9 @@ import argparse
 from pathlib import Path
 
 from evstereo.commands import CommandError, add_dataset_option, add_override_option
-from evstereo.experiment.config import load_experiment
+from evstereo.experiment.config import ExperimentConfig, load_experiment
 from evstereo.limits import MAX_STEPS, check_count
-from evstereo.training.distributed import PeerFailed
+from evstereo.training.distributed import PeerFailed, same_on_every_rank
 from evstereo.training.run_dir import tensorboard_installed
 from evstereo.training.trainer import TrainingDiverged, train
 
@@ -50,7 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def checked_arguments(args: argparse.Namespace) -> tuple[ExperimentConfig | None, Path]:
+    """The config (None for a plain ``--resume``) and the run folder the arguments name; raises
+    CommandError / ConfigError for arguments that do not fit together or a config it refuses."""
     if args.config is None and args.resume is None:
         raise CommandError("give a CONFIG for a new run or --resume RUN_DIR")
     if args.extend_to is not None:
@@ -70,6 +72,12 @@ def run(args: argparse.Namespace) -> int:
         run_dir = args.resume
     else:
         run_dir = args.out or Path("runs") / config.name
+    return config, run_dir
+
+
+def run(args: argparse.Namespace) -> int:
+    with same_on_every_rank():
+        config, run_dir = checked_arguments(args)
     try:
         result = train(
             config,

@@ -2,6 +2,9 @@
 
 ``torchrun`` sets ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK``; without them everything runs in one
 process. The backend is NCCL when the device is CUDA, gloo otherwise (CPU DDP, used by the tests).
+
+Under ``torchrun`` a refusal is said once, by the main process (rank 0): an error that rank 0 also
+says is marked (:func:`said_by_main`) and the command line of another rank exits without a word.
 """
 
 from __future__ import annotations
@@ -74,8 +77,45 @@ def any_true(flag: bool, info: DistInfo) -> bool:
     return bool(value.item() > 0)
 
 
+#: The attribute that marks an error the main process says too (see :func:`said_by_main`).
+_SAID_BY_MAIN = "_evstereo_said_by_main"
+
+
 class PeerFailed(EvstereoError, RuntimeError):
     """Another process of the run failed; the message is that process's error."""
+
+
+def launched_rank() -> tuple[int, int]:
+    """``(rank, world size)`` of this process as ``torchrun`` set them; ``(0, 1)`` outside one."""
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("WORLD_SIZE", "1"))
+
+
+def said_by_main(error: BaseException) -> bool:
+    """True on a process other than the main one when the main process reports ``error`` too:
+    ``error``, or an error it was raised from (``raise ... from``), is marked as shared with it."""
+    rank, world_size = launched_rank()
+    if world_size <= 1 or rank == 0:
+        return False
+    seen: BaseException | None = error
+    while seen is not None:
+        if getattr(seen, _SAID_BY_MAIN, False):
+            return True
+        seen = seen.__cause__
+    return False
+
+
+@contextlib.contextmanager
+def same_on_every_rank():
+    """Checks of the command line and the config before the process group exists: every process
+    makes them alike on the same arguments and files, so a refusal there is said by the main one.
+    Processes on another node than the main one (``GROUP_RANK`` not 0) may see other files: their
+    refusals stay their own."""
+    try:
+        yield
+    except Exception as exc:
+        if os.environ.get("GROUP_RANK", "0") == "0":
+            setattr(exc, _SAID_BY_MAIN, True)
+        raise
 
 
 def share_failure(error: BaseException | None, info: DistInfo) -> None:
@@ -87,11 +127,16 @@ def share_failure(error: BaseException | None, info: DistInfo) -> None:
         return
     messages: list = [None] * info.world_size
     dist.all_gather_object(messages, None if error is None else f"{type(error).__name__}: {error}")
-    if error is not None:
-        raise error
     failed = next(((rank, m) for rank, m in enumerate(messages) if m is not None), None)
+    if error is not None:
+        # The main process says its own error, or the first failed rank's as PeerFailed.
+        if info.is_main or messages[info.rank] == failed[1]:
+            setattr(error, _SAID_BY_MAIN, True)
+        raise error
     if failed is not None:
-        raise PeerFailed(f"process {failed[0]} of {info.world_size} failed: {failed[1]}")
+        peer_failed = PeerFailed(f"process {failed[0]} of {info.world_size} failed: {failed[1]}")
+        setattr(peer_failed, _SAID_BY_MAIN, not info.is_main)
+        raise peer_failed
 
 
 @contextlib.contextmanager

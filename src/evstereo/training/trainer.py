@@ -58,6 +58,7 @@ from evstereo.training.distributed import (
     gather_objects,
     init_distributed,
     mean_over_ranks,
+    same_on_every_rank,
     shutdown_distributed,
     together,
 )
@@ -251,7 +252,8 @@ def train(
     Under ``torchrun`` every process calls this; the process group is set up here.
     """
     given_root = data_root if data_root is not None else (config.data.root if config is not None else None)
-    config = prepare_run(config, run_dir, resume, data_root, extend_to)
+    with same_on_every_rank():
+        config = prepare_run(config, run_dir, resume, data_root, extend_to)
     info = init_distributed(config.train.device)
     try:
         paths = RunDirectory(run_dir, writer=info.is_main)
