@@ -169,6 +169,10 @@ def test_the_planned_growth_from_one_size_to_another_matches_the_peak_resident_m
     config = small_config()
     probe = probe_step(config)
     planned = [estimate(probe, h, w, 2, 1, "fp32", False).activations * GIB for h, w in sizes[1:]]
-    if measured <= 0.2 * GIB:  # the positive control: a growth well above the process's noise
+    growth = planned[1] - planned[0]
+    # Below 0.2 GiB the peak is lost in the process's noise: only when the plan agrees that the
+    # growth is that small can the comparison not be made (a plan of more than the measured growth
+    # allows is a failure, not a skip).
+    if measured <= 0.2 * GIB and growth <= 0.2 * GIB * 1.25:
         pytest.skip(f"the peak RSS grew by {measured / GIB:.2f} GiB only: not measurable in this process")
-    assert planned[1] - planned[0] == pytest.approx(measured, rel=0.25)
+    assert growth == pytest.approx(measured, rel=0.25)
