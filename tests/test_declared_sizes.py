@@ -104,7 +104,10 @@ def test_a_stream_refuses_a_huge_sensor_before_allocating_its_maps(untrained_che
     )
     assert peak < PEAK_BOUND_BYTES, f"{peak / 2**20:.0f} MiB allocated before the refusal"
     assert isinstance(raised, EvstereoError), raised
-    assert "sensor-size must be two whole numbers of pixels from 1 to 8192, got 9000 9000" in str(raised)
+    assert (
+        "sensor_size (--sensor-size) must be two whole numbers of pixels from 1 to 8192, got 9000 9000"
+        in str(raised)
+    )
 
 
 def test_a_stream_refuses_a_rate_beyond_one_frame_per_microsecond_before_its_first_packet(

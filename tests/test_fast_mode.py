@@ -87,9 +87,9 @@ def test_a_grid_map_is_spread_over_the_pixels_it_holds():
 
 
 def test_the_fast_mode_refuses_hints_and_compile(untrained_checkpoint):
-    with pytest.raises(ConfigError, match=r"--fast runs without hints"):
+    with pytest.raises(ConfigError, match=r"fast \(--fast\) runs without hints"):
         PredictorOptions(untrained_checkpoint, hints="proxy", fast=True)
-    with pytest.raises(ConfigError, match=r"--fast and --compile"):
+    with pytest.raises(ConfigError, match=r"fast \(--fast\) and compiled \(--compile\)"):
         PredictorOptions(untrained_checkpoint, compiled=True, fast=True)
 
 

@@ -541,7 +541,7 @@ CASES = [
     case("predict-zero-rate", lambda i, o: predict(i, o, "--rate", "0"), "got 0.0"),
     case("predict-nan-rate", lambda i, o: predict(i, o, "--rate", "nan"), "got nan"),
     case("predict-text-rate", lambda i, o: predict(i, o, "--rate", "fast"), "invalid float value: 'fast'"),
-    case("predict-zero-sensor", lambda i, o: predict(i, o, "--sensor-size", "0", "0"), "--sensor-size must be two positive numbers (height width), got 0 0"),
+    case("predict-zero-sensor", lambda i, o: predict(i, o, "--sensor-size", "0", "0"), "sensor_size (--sensor-size) must be two positive numbers (height width), got 0 0"),
     case("predict-zero-events", lambda i, o: predict(i, o, "--num-events", "0"), "representation.num_events must be >= 1, got 0"),
     case("predict-negative-window", lambda i, o: predict(i, o, "--window", "time", "--window-us", "-5"), "representation.window_us must be >= 1, got -5"),
     case("predict-zero-frames", lambda i, o: predict(i, o, "--max-frames", "0"), "--max-frames must be >= 1, got 0"),
@@ -615,7 +615,7 @@ CASES = [
     case("predict-npz-header-claims-2-40", lambda i, o: predict(i, o, left=i.huge_header__npz, right=i.good__npz), "claims shape (1099511627776,)"),
     case("info-npz-huge-height", lambda i, o: ["info", i.huge_height__npz], "'height' is 1000000, expected 1 to"),
     # sizes and threads
-    case("predict-huge-sensor", lambda i, o: predict(i, o, "--sensor-size", "100000", "100000"), "--sensor-size must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
+    case("predict-huge-sensor", lambda i, o: predict(i, o, "--sensor-size", "100000", "100000"), "sensor_size (--sensor-size) must be two whole numbers of pixels from 1 to 8192, got 100000 100000"),
     case("predict-huge-threads", lambda i, o: predict(i, o, "--threads", "100000"), "--threads must be from 1 to"),
     case("train-huge-threads-variable", lambda i, o: train(i, o), "EVSTEREO_NUM_THREADS must be from 1 to", env={"EVSTEREO_NUM_THREADS": "100000"}),
     case("train-1e20-threads-variable", lambda i, o: train(i, o), "EVSTEREO_NUM_THREADS must be from 1 to", env={"EVSTEREO_NUM_THREADS": str(10**20)}),

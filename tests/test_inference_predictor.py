@@ -138,8 +138,14 @@ def test_bad_set_items_are_refused_naming_them(
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"sensor_size": (0, 64)}, r"--sensor-size must be two positive numbers \(height width\), got 0 64"),
-        ({"sensor_size": (48,)}, r"--sensor-size must be two positive numbers \(height width\), got 48"),
+        (
+            {"sensor_size": (0, 64)},
+            r"sensor_size \(--sensor-size\) must be two positive numbers \(height width\), got 0 64",
+        ),
+        (
+            {"sensor_size": (48,)},
+            r"sensor_size \(--sensor-size\) must be two positive numbers \(height width\), got 48",
+        ),
         ({"precision": "fp16"}, r"precision must be one of fp32, bf16, got 'fp16'"),
         ({"onnx_model": "m.onnx", "precision": "bf16"}, r"an ONNX model runs on the CPU in float32"),
     ],

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from evstereo.config import parse_yaml, quoted
+from evstereo.config import parse_yaml, quoted, yaml_problem
 from evstereo.errors import EvstereoError, InvalidArgumentError
 from evstereo.io_utils import check_input_file
 from evstereo.limits import MAX_IMAGE_SIDE
@@ -111,8 +111,12 @@ class StereoCalibration:
         path = check_input_file(path, "calibration file", CalibrationError)
         try:
             data = parse_yaml(path.read_text(), aliases=True)
-        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:
-            raise CalibrationError(f"{path}: not valid YAML ({type(exc).__name__})") from None
+        except yaml.YAMLError as exc:  # a key given twice, an alias bomb: said as for a config file
+            raise CalibrationError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
+        except UnicodeDecodeError:
+            raise CalibrationError(f"{path}: not valid YAML: not UTF-8 text (a binary file?)") from None
+        except RecursionError:
+            raise CalibrationError(f"{path}: not valid YAML: nested too deeply") from None
         if not isinstance(data, dict):
             raise CalibrationError(f"{path}: not a DSEC cam_to_cam.yaml (no fields at the top level)")
         left_name, right_name, q_name = CAMERA_PAIRS[cameras]

@@ -195,7 +195,7 @@ def from_dict(cls: type[T], data: dict | None, where: str = "") -> T:
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
-            f"unknown config key {_join(where, unknown[0])!r}; known keys: {', '.join(sorted(fields))}"
+            f"unknown config key {quoted(_join(where, unknown[0]))}; known keys: {', '.join(sorted(fields))}"
         )
     values = {name: _convert(hints[name], value, _join(where, name)) for name, value in data.items()}
     return cls(**values)
@@ -294,12 +294,13 @@ def apply_overrides(config: T, overrides: list[str] | tuple[str, ...]) -> T:
         for i, part in enumerate(parts[:-1]):
             if not isinstance(node.get(part), dict):
                 raise ConfigError(
-                    f"unknown config key {'.'.join(parts[: i + 1])!r} in override {quoted(item)}"
+                    f"unknown config key {quoted('.'.join(parts[: i + 1]))} in override {quoted(item)}"
                 )
             node = node[part]
         if parts[-1] not in node:
             raise ConfigError(
-                f"unknown config key {key!r} in override {quoted(item)}; known keys here: {', '.join(sorted(node))}"
+                f"unknown config key {quoted(key)} in override {quoted(item)}; known keys here: "
+                f"{', '.join(sorted(node))}"
             )
         try:
             node[parts[-1]] = parse_yaml(raw) if raw.strip() else ""

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from evstereo.config import quoted
 from evstereo.data.config import HintConfig
 from evstereo.data.hint_files import HintFolder, HintFrame
 from evstereo.data.hints import (
@@ -211,7 +212,9 @@ def hint_source_from_spec(spec: str, max_disparity: int, seed: int = 0):
                 f"--hints {spec}: expected gt:DENSITY[:NOISE] with DENSITY in (0, 1] and NOISE in [0, 100] px"
             )
         return SimulatedLidar(density, noise, 0.0, float(max_disparity), seed)
-    raise HintError(f"--hints {spec!r}: expected one of {', '.join(HINT_SPECS)} or a folder of hint files")
+    raise HintError(
+        f"--hints {quoted(spec)}: expected one of {', '.join(HINT_SPECS)} or a folder of hint files"
+    )
 
 
 def dataset_hint_source(spec: str | None, dataset, max_disparity: int, seed: int = 0):
@@ -234,7 +237,7 @@ def dataset_hint_source(spec: str | None, dataset, max_disparity: int, seed: int
         return hint_source_from_spec(spec, max_disparity, seed)
     if not os.path.isdir(spec):
         raise HintError(
-            f"--hints {spec!r}: expected one of {', '.join(HINT_SPECS)} or a folder of hint files"
+            f"--hints {quoted(spec)}: expected one of {', '.join(HINT_SPECS)} or a folder of hint files"
         )
     frames = [
         HintFrame(s.name, int(t), int(i))

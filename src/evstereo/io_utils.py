@@ -335,4 +335,21 @@ def check_output_path(path: str | os.PathLike, kind: str = "folder") -> Path:
         )
     if not os.access(existing, os.W_OK | os.X_OK):
         raise PermissionError(errno.EACCES, f"cannot write {path}: folder not writable", str(existing))
+    _try_creating_in(existing, path)
     return path
+
+
+def _try_creating_in(folder: Path, path: Path) -> None:
+    """Create and remove an empty file in ``folder``, raising an OSError that names ``path`` (what
+    the user asked for) when that fails: ``os.access`` says yes to root everywhere, yet ``/proc``,
+    a read-only mount or a full inode table refuse new entries, and the failure would otherwise
+    come after the work, naming a temporary file the user never chose."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".evstereo-write-check-", dir=folder)
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else type(exc).__name__
+        raise OSError(
+            exc.errno, f"cannot be written: creating an entry in {folder} fails ({reason})", str(path)
+        ) from None
+    os.close(fd)
+    os.unlink(probe)

@@ -42,7 +42,16 @@ import torch
 from tqdm import tqdm
 
 from evstereo.calibration import StereoCalibration
-from evstereo.config import ConfigError, apply_overrides, dump_yaml, from_dict, parse_yaml, save_yaml, to_dict
+from evstereo.config import (
+    ConfigError,
+    apply_overrides,
+    dump_yaml,
+    from_dict,
+    parse_yaml,
+    quoted,
+    save_yaml,
+    to_dict,
+)
 from evstereo.data import StereoEventSource
 from evstereo.data.datasets import AUTO, get_benchmark
 from evstereo.data.representation import FrameRepresentation, network_tensors
@@ -212,7 +221,7 @@ def split_overrides(overrides: tuple[str, ...]) -> tuple[list[str], list[str]]:
             data_items.append(item)
         else:
             raise AdaptError(
-                f"--set {item!r}: adapt takes adapt.KEY=VALUE (its settings) and data.KEY=VALUE "
+                f"--set {quoted(item)}: adapt takes adapt.KEY=VALUE (its settings) and data.KEY=VALUE "
                 "(the checkpoint's data config); the model cannot change"
             )
     return adapt_items, data_items

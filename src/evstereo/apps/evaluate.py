@@ -14,9 +14,9 @@ from pathlib import Path
 
 from evstereo.apps.html_report import write_html_report
 from evstereo.apps.report import consistency_summary, disparity_summary, evaluation_markdown
-from evstereo.config import apply_overrides
+from evstereo.config import ConfigError, apply_overrides, quoted
 from evstereo.data import DsecStereo
-from evstereo.data.config import data_relative
+from evstereo.data.config import DataConfig, data_relative
 from evstereo.data.datasets import AUTO, resolve_benchmark
 from evstereo.data.errors import DatasetError
 from evstereo.errors import InvalidArgumentError
@@ -81,6 +81,25 @@ class EvaluationInputs:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data_overrides", tuple(self.data_overrides))
+        check_data_overrides(self.data_overrides)
+
+
+def check_data_overrides(overrides: tuple[str, ...]) -> None:
+    """Refuse an override of anything but the data config (``model.*``, ``train.*``, ``seed``, ...):
+    evaluate measures the checkpoint's model as it was trained.
+
+    Raises:
+        ConfigError: naming the override and what evaluate accepts.
+    """
+    data_keys = {field.name for field in dataclasses.fields(DataConfig)}
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        if key.startswith("data.") or key.split(".", 1)[0] in data_keys:
+            continue
+        raise ConfigError(
+            f"--set {quoted(item)}: evaluate changes only the checkpoint's data config (data.KEY=VALUE, "
+            "e.g. data.representation.num_events=1000000); the model is the checkpoint's, as it was trained"
+        )
 
 
 def evaluate_checkpoint(

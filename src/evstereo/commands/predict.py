@@ -255,10 +255,10 @@ def representation_changes(args: argparse.Namespace) -> dict:
         key, equals, raw = item.partition("=")
         key = key.strip()
         if not equals:
-            raise ConfigError(f"--set {item!r} must look like key=value")
+            raise ConfigError(f"--set {quoted(item)} must look like key=value")
         if not key.startswith(REPRESENTATION_KEYS) or key == REPRESENTATION_KEYS:
             raise ConfigError(
-                f"--set {item!r}: predict changes only the checkpoint's event representation, "
+                f"--set {quoted(item)}: predict changes only the checkpoint's event representation, "
                 f"keys {REPRESENTATION_KEYS}* (e.g. {REPRESENTATION_KEYS}num_events=100000)"
             )
         try:

@@ -150,7 +150,7 @@ class StereoEventSource:
             if path.exists():  # a folder, a FIFO or a device is named as such (absent: by the reader)
                 check_regular_file(path)
         if sensor_size is not None:
-            sensor_size = check_image_size(*sensor_size, "--sensor-size")
+            sensor_size = check_image_size(*sensor_size, "sensor_size (--sensor-size)")
         if all(path.is_file() for path in paths) and os.path.samefile(*paths):
             warnings.warn(
                 f"{paths[0]}: given as both the left and the right events: the two views are identical, "

@@ -283,5 +283,5 @@ def check_own_sensor_size(
     if tuple(own) != tuple(asked):
         raise EventsError(
             f"{path}: the file says its sensor is {own[0]}x{own[1]} ({where}), but {asked[0]}x{asked[1]} "
-            "was asked for (--sensor-size, or the rectify maps' size): give the file's own size, or none"
+            "was asked for (sensor_size / --sensor-size, or the rectify maps' size): give the file's own size, or none"
         )

@@ -94,8 +94,8 @@ def check_npz_sizes(path: Path) -> None:
     available = available_memory_bytes()
     if available is not None and declared > available:
         raise EventsError(
-            f"{path}: its arrays declare {declared / 2**30:,.1f} GiB, and {available / 2**30:,.1f} GiB "
-            "of memory are available (nothing was inflated)"
+            f"{path}: its arrays declare {declared:,} bytes, and {available:,} bytes of memory are "
+            "available (MemAvailable; nothing was inflated)"
         )
 
 

@@ -35,6 +35,8 @@ from evstereo.errors import EvstereoError
 from evstereo.io_utils import atomic_output
 
 CHECKPOINT_FORMAT = 2
+#: The bytes a zip archive with members starts with (its first local file header).
+ZIP_MEMBER_SIGNATURE = b"PK\x03\x04"
 _UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL (\S+)")
 #: torch 2.13's wording for a global of a module it never allows (os, posix, subprocess, ...).
 _BLOCKED_GLOBAL = re.compile(r"unsupported GLOBAL (\S+) whose module \S+ is blocked")
@@ -208,6 +210,13 @@ def safe_load(path: str | os.PathLike):
             f"{path}: is not a regular file (a folder, a FIFO or a device), not a checkpoint"
         )
     if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; a bare pickle is not one
+        with open(path, "rb") as f:
+            starts_as_zip = f.read(len(ZIP_MEMBER_SIGNATURE)) == ZIP_MEMBER_SIGNATURE
+        if starts_as_zip:  # cut short (a copy that stopped, a full disk) or overwritten at its end
+            raise CheckpointError(
+                f"{path}: a damaged or truncated checkpoint (it starts as the zip archive torch.save writes, "
+                f"but the archive cannot be read: {path.stat().st_size:,} bytes, no end of archive)"
+            )
         raise CheckpointError(
             f"{path}: not a torch checkpoint (torch.save writes a zip archive; this file is not one)"
         )

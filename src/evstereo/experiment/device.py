@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import torch
 
+from evstereo.config import quoted
 from evstereo.errors import EvstereoError
 from evstereo.limits import MAX_WORKERS
 
@@ -30,19 +31,21 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     try:
         device = torch.device(name)
     except (RuntimeError, TypeError, ValueError):
-        raise DeviceError(f"unknown device {name!r}: expected auto, cpu, cuda or cuda:N") from None
+        raise DeviceError(f"unknown device {quoted(name)}: expected auto, cpu, cuda or cuda:N") from None
     if device.type not in ("cpu", "cuda"):
-        raise DeviceError(f"device {name!r}: evstereo runs on auto, cpu, cuda or cuda:N")
+        raise DeviceError(f"device {quoted(name)}: evstereo runs on auto, cpu, cuda or cuda:N")
     if device.type == "cuda":
         if not torch.cuda.is_available():
             why = (
                 "this torch build has no CUDA support" if torch.version.cuda is None else "no GPU is visible"
             )
-            raise DeviceError(f"device {name!r} asked for, but CUDA is not available ({why})")
+            raise DeviceError(f"device {quoted(name)} asked for, but CUDA is not available ({why})")
         if device.index is None:
             device = torch.device("cuda", local_rank)
         if device.index >= torch.cuda.device_count():
-            raise DeviceError(f"device {name!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+            raise DeviceError(
+                f"device {quoted(name)}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
     return device
 
 

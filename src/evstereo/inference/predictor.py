@@ -207,25 +207,32 @@ class PredictorOptions:
             size = tuple(self.sensor_size)
             if len(size) != 2 or min(size) < 1:
                 raise ConfigError(
-                    f"--sensor-size must be two positive numbers (height width), got {' '.join(map(str, size))}"
+                    "sensor_size (--sensor-size) must be two positive numbers (height width), got "
+                    + " ".join(map(str, size))
                 )
-            object.__setattr__(self, "sensor_size", check_image_size(*size, "--sensor-size"))
+            object.__setattr__(self, "sensor_size", check_image_size(*size, "sensor_size (--sensor-size)"))
         check_precision(self.precision)
         if self.onnx_model is not None and (
             self.device != "cpu" or self.inference is not None or self.precision != "fp32" or self.compiled
         ):
             raise ConfigError(
-                "an ONNX model runs on the CPU in float32 with the inference it was exported with: "
-                "no --device, --inference, --precision or --compile"
+                "an ONNX model runs on the CPU in float32 with the inference it was exported with: no "
+                "device (--device), inference (--inference), precision (--precision) or compiled (--compile)"
             )
         if self.hints is not None and self.lidar is not None:
-            raise ConfigError("give one hint source: --hints or --lidar, not both")
+            raise ConfigError("give one hint source: hints (--hints) or lidar (--lidar), not both")
         if self.lidar is not None and self.calibration is None:
-            raise ConfigError(f"--lidar {self.lidar}: LiDAR points need the rig's --calibration")
+            raise ConfigError(
+                f"lidar (--lidar) {self.lidar}: LiDAR points need the rig's calibration (--calibration)"
+            )
         if self.fast and (self.hints is not None or self.lidar is not None):
-            raise ConfigError("--fast runs without hints: give no --hints / --lidar with it")
+            raise ConfigError(
+                "fast (--fast) runs without hints: give no hints (--hints) or lidar (--lidar) with it"
+            )
         if self.fast and self.compiled:
-            raise ConfigError("--fast and --compile: torch.compile has not been measured in the fast mode")
+            raise ConfigError(
+                "fast (--fast) and compiled (--compile): torch.compile has not been measured in the fast mode"
+            )
 
     def check_input_files(self) -> None:
         """Refuse a file the options name (besides the checkpoint) that is absent or not a regular

@@ -35,7 +35,7 @@ from evstereo.config import dump_yaml, from_dict, parse_yaml, to_dict
 from evstereo.data import layout
 from evstereo.data.layout import CAMERAS
 from evstereo.errors import EvstereoError
-from evstereo.io_utils import atomic_write_text
+from evstereo.io_utils import atomic_write_text, check_output_path
 from evstereo.limits import MAX_SEED, MAX_WORKERS, check_count
 from evstereo.locking import StagingFolder
 from evstereo.parent_watch import exit_when_parent_dies
@@ -313,8 +313,10 @@ def generate(
     if workers is not None:
         check_count(workers, "--workers", MAX_WORKERS)
     check_count(int(seed), "--seed", MAX_SEED, minimum=0)
-    out_dir = Path(out_dir).absolute()
+    given = Path(out_dir)
+    out_dir = given.absolute()
     _check_output_dir(out_dir, force)
+    check_output_path(given, "folder")  # named as given: not the staging folder made beside it
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     jobs = sequence_jobs(config)
     num_workers = min(workers or _available_cpus(), len(jobs))
