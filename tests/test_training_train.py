@@ -123,7 +123,10 @@ def test_a_finished_run_extends_to_a_later_step_with_a_warm_restart(tiny_tree, t
     ]
     assert main(train_args(tiny_tree, run, *settings)) == 0
     assert main(["train", "--resume", str(run), "--extend-to", "4"]) == 2
-    assert "the run's schedule already reaches step 4; give a later step" in capsys.readouterr().err
+    assert (
+        "--extend-to 4: the run's schedule already reaches step 4 (train.max_steps=4; it stopped at step 4); "
+        "give a later step, or resume without --extend-to"
+    ) in capsys.readouterr().err
     assert "max_steps: 4" in (run / "config.yaml").read_text()  # the refused extension wrote nothing
 
     used = {}  # step about to run -> the learning rate it runs with
@@ -182,6 +185,51 @@ def test_an_unfinished_run_is_never_extended_to_a_step_before_its_planned_end(
     )
     assert (run / "config.yaml").read_text() == config_before  # the refusal wrote nothing
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 2
+
+
+def test_an_extension_of_a_budget_run_is_measured_against_the_end_its_budget_fitted(
+    tiny_tree, tmp_path, capsys, monkeypatch
+):
+    """A run with a time budget and no ``max_steps`` plans the steps its budget fits (saved in
+    last.pt), not its epochs' steps: an ``--extend-to`` up to that end is refused naming it."""
+    run = tmp_path / "run"
+    settings = [
+        "--set",
+        "train.epochs=1000",
+        "--set",
+        "train.time_budget_s=30",
+        "--set",
+        "train.val_every_epochs=0",
+    ]
+    settings += ["--set", "train.checkpoint_every_steps=1"]
+    # Fit the schedule after the first timed step, so that a few steps show a fitted end.
+    monkeypatch.setattr(trainer_module, "BUDGET_WARMUP_STEPS", 0)
+    monkeypatch.setattr(trainer_module, "BUDGET_CALIBRATION_STEPS", 1)
+    monkeypatch.setattr(trainer_module, "BUDGET_CALIBRATION_SHARE", 0.0)
+    monkeypatch.setattr(trainer_module, "plan_thread_trial", lambda *args: None)  # its steps come first
+    original = trainer_module._Trainer._train_step
+
+    def killed_at_step_four(self, batch):
+        if self.step == 3:
+            raise _Killed
+        return original(self, batch)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(trainer_module._Trainer, "_train_step", killed_at_step_four)
+        with pytest.raises(_Killed):
+            main(train_args(tiny_tree, run, *settings))
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    fitted = state["metrics"]["schedule"]["total_steps"]
+    assert state["step"] == 3 and 3 < fitted < 1000 * 3  # fitted to the budget, not the 1000 epochs' steps
+    config_before = (run / "config.yaml").read_text()
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run), "--extend-to", str(fitted)]) == 2
+    assert (
+        f"--extend-to {fitted}: the run's schedule already reaches step {fitted} (fitted to its time budget; "
+        "it stopped at step 3); give a later step, or resume without --extend-to"
+    ) in capsys.readouterr().err
+    assert (run / "config.yaml").read_text() == config_before  # the refusal wrote nothing
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 3
 
 
 def test_extend_to_needs_resume(tiny_tree, tmp_path, capsys):

@@ -224,10 +224,16 @@ def prepare_run(
                 raise ConfigError(f"{paths.config}: resume with a different config: {'; '.join(differences)}")
         if extend_to is not None:
             reached = load_checkpoint(paths.last)["step"] if paths.last.is_file() else 0
-            last_step = max(saved.train.max_steps or 0, reached)
+            planned = saved.train.max_steps or 0
+            last_step = max(planned, reached)
             if extend_to <= last_step:
+                how = f"train.max_steps={planned}" if planned >= reached else "its last checkpoint"
+                stopped = (
+                    f"it stopped at step {reached}" if reached else "it stopped before its first checkpoint"
+                )
                 raise ConfigError(
-                    f"--extend-to {extend_to}: the run's schedule already reaches step {last_step}; give a later step"
+                    f"--extend-to {extend_to}: the run's schedule already reaches step {last_step} ({how}; "
+                    f"{stopped}); give a later step, or resume without --extend-to"
                 )
             saved = dataclasses.replace(saved, train=dataclasses.replace(saved.train, max_steps=extend_to))
         return saved
