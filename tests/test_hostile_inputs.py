@@ -811,7 +811,7 @@ def test_the_table_covers_every_command():
 
     commands = set(build_parser()._subparsers._group_actions[0].choices)
     covered = {param.id.split("-")[0] for param in CASES}
-    assert commands <= covered and len(CASES) >= 225
+    assert commands <= covered and len(CASES) >= 236
 
 
 def test_the_real_gen3_recording_at_the_default_rate_says_why_it_gives_no_frame(

@@ -3,6 +3,7 @@
 Each case is one clear line that names the user's file, field or value, and nothing is written.
 """
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -141,9 +142,11 @@ def test_an_output_that_cannot_be_created_is_named_as_given_before_any_work(
     args = argv(str(untrained_checkpoint), tiny_tree, out)
     assert main(args) == 2
     line = one_error_line(capsys.readouterr().err)
-    expected = (
-        f"evstereo {args[0]}: error: {args[-1]}: cannot be written: creating an entry in {UNWRITABLE} fails"
+    # Root may write anywhere os.access can see, so for root the folder is tried for real.
+    reason = (
+        f"creating an entry in {UNWRITABLE} fails" if os.geteuid() == 0 else f"{UNWRITABLE} is not writable"
     )
+    expected = f"evstereo {args[0]}: error: {args[-1]}: cannot be written: {reason}"
     assert line.startswith(expected), line
     assert ".creating-" not in line and f"/.evout-{name}" not in line
 

@@ -334,16 +334,18 @@ def check_output_path(path: str | os.PathLike, kind: str = "folder") -> Path:
             errno.ENOTDIR, f"cannot write {path}: it is a file, not a folder", str(existing)
         )
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise PermissionError(errno.EACCES, f"cannot write {path}: folder not writable", str(existing))
-    _try_creating_in(existing, path)
+        raise PermissionError(errno.EACCES, f"cannot be written: {existing} is not writable", str(path))
+    if os.geteuid() == 0:
+        _try_creating_in(existing, path)
     return path
 
 
 def _try_creating_in(folder: Path, path: Path) -> None:
-    """Create and remove an empty file in ``folder``, raising an OSError that names ``path`` (what
-    the user asked for) when that fails: ``os.access`` says yes to root everywhere, yet ``/proc``,
-    a read-only mount or a full inode table refuse new entries, and the failure would otherwise
-    come after the work, naming a temporary file the user never chose."""
+    """Create and remove an empty file in ``folder`` (where the output's first entry will be made),
+    raising an OSError that names ``path`` (what the user asked for) when that fails. Only for
+    root: ``os.access`` answers every other user truly, but says yes to root everywhere, while
+    ``/proc`` refuses new entries; the failure would otherwise come after the work, naming a
+    temporary file the user never chose."""
     try:
         fd, probe = tempfile.mkstemp(prefix=".evstereo-write-check-", dir=folder)
     except OSError as exc:
