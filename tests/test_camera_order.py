@@ -24,6 +24,7 @@ from evstereo.events import (
     write_dsec_events,
     write_rectify_map,
 )
+from evstereo.inference import camera_order
 from evstereo.inference.camera_order import (
     CameraOrderWarning,
     camera_order_evidence,
@@ -176,3 +177,12 @@ def test_maps_of_another_calibration_are_warned_about(real_rig):
     assert "the rectify maps lie a median 0.00 px (left) and 9.24 px (right) from those of" in str(
         caught[0].message
     )
+
+
+def test_a_large_frame_is_looked_at_in_its_centre(tiny_tree, monkeypatch):
+    """The matcher's memory grows with the pixels: beyond MAX_LOOK_SIZE a frame is read on its
+    halved centre (here a bound of 10x20 on the 24x32 halved tiny frame)."""
+    monkeypatch.setattr(camera_order, "MAX_LOOK_SIZE", (10, 20))
+    source = pair(sequences(tiny_tree)[0])
+    evidence = camera_order_evidence(source, middle_frame(source), REPRESENTATION)
+    assert evidence.pixels == 10 * 20

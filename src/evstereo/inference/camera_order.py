@@ -12,7 +12,8 @@ sees it, on the same row. The proxy matcher (:func:`~evstereo.proxy.proxy_labels
 
 A reading that finds :data:`SWAP_RATIO` times the matches of the order given says that order is
 wrong. Matches below one pixel fit both camera orders and are not counted. The images are halved
-in both directions first (about 0.2 s at 480x640 on two cores).
+in both directions first (about 0.2 s at 480x640 on two cores), and a frame larger than 960x2560
+is looked at in its centre.
 
 The answer is a doubt, not a proof (a scene at infinity has no disparity either way), so it is
 warned about in one line (:class:`CameraOrderWarning`), never refused.
@@ -35,6 +36,8 @@ from evstereo.proxy import proxy_labels
 MIN_DISPARITY = 1.0
 #: The largest disparity searched on the halved images (64 pixels of the frame).
 MAX_SEARCH = 32
+#: The most rows and columns of the halved images looked at (the centre of a larger frame).
+MAX_LOOK_SIZE = (480, 1280)
 #: Another reading must give this many times the matches of the order given ...
 SWAP_RATIO = 3.0
 #: ... and at least this many (and this fraction of the halved image's pixels).
@@ -75,10 +78,14 @@ class CameraOrderEvidence:
 
 
 def _halved_counts(events: Events, height: int, width: int) -> np.ndarray:
-    """Events per pixel of a (H, W) image -> (H // 2, W // 2), each the sum of a 2 x 2 block."""
+    """Events per pixel of a (H, W) image -> (H // 2, W // 2), each the sum of a 2 x 2 block, cut
+    to its central :data:`MAX_LOOK_SIZE` (the matcher's costs grow with the pixels)."""
     counts = event_count_images(events, height, width).sum(axis=0)
     height, width = height // 2 * 2, width // 2 * 2
-    return counts[:height, :width].reshape(height // 2, 2, width // 2, 2).sum(axis=(1, 3))
+    halved = counts[:height, :width].reshape(height // 2, 2, width // 2, 2).sum(axis=(1, 3))
+    rows, columns = (min(n, limit) for n, limit in zip(halved.shape, MAX_LOOK_SIZE))
+    top, left = (halved.shape[0] - rows) // 2, (halved.shape[1] - columns) // 2
+    return halved[top : top + rows, left : left + columns]
 
 
 def _matches(left: np.ndarray, right: np.ndarray, search: int) -> int:
