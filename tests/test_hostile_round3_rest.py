@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT, shared_data_dir
+from conftest import REPO_ROOT
 from evstereo.calibration import CalibrationError, StereoCalibration
 from evstereo.cli import main
 from evstereo.config import ConfigError
@@ -36,8 +36,9 @@ def one_error_line(err: str) -> str:
 
 
 @pytest.fixture
-def dsec_calibration_text() -> str:
-    return (shared_data_dir() / "dsec_calibration" / "cam_to_cam.yaml").read_text()
+def dsec_calibration_text(shared_data) -> str:
+    """The real DSEC calibration (``shared_data`` skips, saying why, where the fixtures are absent)."""
+    return (shared_data / "dsec_calibration" / "cam_to_cam.yaml").read_text()
 
 
 def test_a_calibration_key_given_twice_is_named_with_both_lines(tmp_path, dsec_calibration_text):
