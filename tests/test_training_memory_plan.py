@@ -127,48 +127,64 @@ def test_the_dsec_config_fits_four_24_gb_cards_in_bf16_and_agrees_with_a_measure
 
 
 # A process of its own measures its peak resident memory (the operating system's figure, not the
-# planner's hooks) after a training forward + loss at each size, smallest first: a peak's growth
-# from one size to the next is what the larger step needs beyond the smaller's.
+# planner's hooks) over one training forward + loss: after a warm-up step at 48x48 (the kernels
+# loaded or compiled, the allocator warmed), the kernel's peak (VmHWM) is reset to the current
+# resident size (writing 5 to /proc/self/clear_refs), so no earlier peak can hide the step's (the
+# first compile of the numba kernels on a cold cache is larger than a small step); the step's growth
+# is its peak above the resident size before it. One process per size: memory a larger step freed
+# and the allocator kept would be reused by the next one without showing.
 PEAK_RSS_SCRIPT = """
-import json, resource, sys
+import json, sys
 import torch
 from evstereo.experiment.config import load_experiment, resolve
 from evstereo.losses import compute_loss
 from evstereo.models import create_model, random_batch
+def status(field):
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith(field + ":"))
+def step(height, width):
+    batch = random_batch(2, height, width, config.model.num_channels, seed=3)
+    return compute_loss(model(batch), batch, config.loss, config.model.max_disparity)
 config = resolve(load_experiment(sys.argv[1], ["train.batch_size=2"]))
 torch.manual_seed(0)
 model = create_model(config.model).train()
-peaks = []
-for size in json.loads(sys.argv[2]):
-    batch = random_batch(2, *size, config.model.num_channels, seed=3)
-    loss, _ = compute_loss(model(batch), batch, config.loss, config.model.max_disparity)
-    del loss, batch
-    peaks.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
-print(json.dumps(peaks))
+step(48, 48)
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")
+before = status("VmRSS")
+loss = step(*json.loads(sys.argv[2]))
+print(status("VmHWM") - before)
 """
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss is in KiB on Linux only")
-def test_the_planned_growth_from_one_size_to_another_matches_the_peak_resident_memory():
-    """An independent figure: the growth of the process's peak RSS from a 96x144 step to a 192x288
-    one (batch 2, float32) against the planner's growth of the saved activations (within 25 %:
-    the peak also holds the forward's short-lived buffers, and the allocator's rounding)."""
-    sizes = [(48, 48), (96, 144), (192, 288)]  # the first loads the kernels and warms the allocator
-    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")}
+def peak_rss_growth(height: int, width: int) -> int:
+    """Bytes the peak resident memory of a fresh, warmed-up process grows over one training step
+    (batch 2, float32) of ``height`` x ``width`` (:data:`PEAK_RSS_SCRIPT`)."""
     done = subprocess.run(
-        [sys.executable, "-c", PEAK_RSS_SCRIPT, str(TINY), json.dumps(sizes)],
+        [sys.executable, "-c", PEAK_RSS_SCRIPT, str(TINY), json.dumps([height, width])],
         capture_output=True,
         text=True,
-        env=env,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT / "src")},
         timeout=600,
         check=True,
     )
-    peaks = json.loads(done.stdout.strip().splitlines()[-1])
-    measured = peaks[2] - peaks[1]
-    config = small_config()
-    probe = probe_step(config)
-    planned = [estimate(probe, h, w, 2, 1, "fp32", False).activations * GIB for h, w in sizes[1:]]
+    return int(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not os.access("/proc/self/clear_refs", os.W_OK),
+    reason="resetting the peak RSS needs Linux's /proc/self/clear_refs",
+)
+def test_the_planned_growth_from_one_size_to_another_matches_the_peak_resident_memory():
+    """An independent figure: the growth of a process's peak RSS over a 192x288 step beyond that
+    over a 96x144 one (batch 2, float32) against the planner's growth of the saved activations
+    (within 25 %: the peak also holds the forward's short-lived buffers, and the allocator's
+    rounding)."""
+    sizes = [(96, 144), (192, 288)]
+    measured = peak_rss_growth(*sizes[1]) - peak_rss_growth(*sizes[0])
+    probe = probe_step(small_config())
+    planned = [estimate(probe, h, w, 2, 1, "fp32", False).activations * GIB for h, w in sizes]
     growth = planned[1] - planned[0]
     # Below 0.2 GiB the peak is lost in the process's noise: only when the plan agrees that the
     # growth is that small can the comparison not be made (a plan of more than the measured growth
