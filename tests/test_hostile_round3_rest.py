@@ -302,3 +302,25 @@ def test_an_npz_whose_arrays_exceed_the_available_memory_is_refused_before_infla
     assert inflated == []
     monkeypatch.setattr(npz, "available_memory_bytes", lambda: declared)
     assert len(npz.read_npz(path).t) == n  # at the bound: read
+
+
+@pytest.mark.parametrize(
+    "lookup",
+    [
+        "evstereo.synthetic.presets:get_preset",
+        "evstereo.synthetic.sections:sensor_preset",
+        "evstereo.synthetic.families:scene_family",
+        "evstereo.data.datasets:get_benchmark",
+        "evstereo.models.pretrained:shipped_path",
+        "evstereo.inference.predictor:check_precision",
+    ],
+)
+def test_a_huge_name_is_quoted_in_a_bounded_line(lookup):
+    """Presets, families, data sets, shipped models and precisions are looked up by name: an
+    unknown one is named within 120 characters, however long it is."""
+    import importlib
+
+    module, function = lookup.split(":")
+    with pytest.raises(Exception) as raised:
+        getattr(importlib.import_module(module), function)("n" * 100_000)
+    assert "nnnnnnnn" in str(raised.value) and len(str(raised.value)) < 600, len(str(raised.value))

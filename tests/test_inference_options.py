@@ -73,7 +73,7 @@ def test_bf16_gives_float32_disparity_close_to_fp32():
 
 
 def test_an_unknown_precision_is_refused():
-    with pytest.raises(ValueError, match="precision must be one of fp32, bf16, got 'fp16'"):
+    with pytest.raises(ValueError, match=r"precision \(--precision\) must be one of fp32, bf16, got 'fp16'"):
         InferenceModel(create_model("small").eval(), torch.device("cpu"), "fp16")
 
 

@@ -146,7 +146,7 @@ def test_bad_set_items_are_refused_naming_them(
             {"sensor_size": (48,)},
             r"sensor_size \(--sensor-size\) must be two positive numbers \(height width\), got 48",
         ),
-        ({"precision": "fp16"}, r"precision must be one of fp32, bf16, got 'fp16'"),
+        ({"precision": "fp16"}, r"precision \(--precision\) must be one of fp32, bf16, got 'fp16'"),
         ({"onnx_model": "m.onnx", "precision": "bf16"}, r"an ONNX model runs on the CPU in float32"),
     ],
 )

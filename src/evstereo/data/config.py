@@ -34,7 +34,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Literal
 
-from evstereo.config import ConfigError, from_dict, load_yaml
+from evstereo.config import ConfigError, from_dict, load_yaml, quoted
 from evstereo.data.splits import DEFAULT_NIGHT_SEQUENCES
 from evstereo.limits import MAX_PAD_MULTIPLE, MAX_WORKERS, check_count
 
@@ -237,7 +237,7 @@ class DataConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dataset, str) and self.dataset.isidentifier()):
-            raise ConfigError(f"data.dataset must be a data set's name or 'auto', got {self.dataset!r}")
+            raise ConfigError(f"data.dataset must be a data set's name or 'auto', got {quoted(self.dataset)}")
         if self.crop is not None and (len(self.crop) != 2 or min(self.crop) < 1):
             raise ConfigError(f"data.crop must be two positive integers or null, got {self.crop}")
         if not 0.0 <= self.vflip_probability <= 1.0:

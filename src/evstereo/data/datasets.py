@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from evstereo.config import quoted
 from evstereo.data import dsec, m3ed, mvsec
 from evstereo.data.benchmark import StereoBenchmark
 from evstereo.data.config import DataConfig
@@ -33,7 +34,9 @@ def get_benchmark(name: str) -> StereoBenchmark:
         DatasetError: naming the unknown name and the known ones.
     """
     if name not in REGISTRY:
-        raise DatasetError(f"data.dataset: unknown data set {name!r}; known: {', '.join(DATASET_CHOICES)}")
+        raise DatasetError(
+            f"data.dataset: unknown data set {quoted(name)}; known: {', '.join(DATASET_CHOICES)}"
+        )
     return REGISTRY[name]
 
 

@@ -27,7 +27,7 @@ import torch
 
 from evstereo.calibration import StereoCalibration
 from evstereo.compiler_cache import use_private_compiler_caches
-from evstereo.config import ConfigError, from_dict, to_dict
+from evstereo.config import ConfigError, from_dict, quoted, to_dict
 from evstereo.data import RepresentationConfig
 from evstereo.data.depth_gt import depth_from_disparity
 from evstereo.data.hint_files import HintFolder, HintFrame, LidarHints
@@ -108,7 +108,9 @@ class InferenceModel(torch.nn.Module):
 def check_precision(precision: str) -> None:
     """Raise ConfigError unless ``precision`` is one of :data:`PRECISIONS`."""
     if precision not in PRECISIONS:
-        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+        raise ConfigError(
+            f"precision (--precision) must be one of {', '.join(PRECISIONS)}, got {quoted(precision)}"
+        )
 
 
 @torch.no_grad()

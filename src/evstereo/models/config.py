@@ -16,7 +16,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
-from evstereo.config import ConfigError
+from evstereo.config import ConfigError, quoted
 from evstereo.limits import MAX_IMAGE_SIDE, MAX_MODEL_REPEATS, MAX_MODEL_WIDTH, check_count
 from evstereo.models.disparity import DEFAULT_LOCAL_RADIUS, ESTIMATORS
 
@@ -88,7 +88,9 @@ class ModelConfig:
 
     def __post_init__(self):
         if self.preset not in PRESETS:
-            raise ConfigError(f"preset: unknown preset {self.preset!r}; known presets: {', '.join(PRESETS)}")
+            raise ConfigError(
+                f"preset: unknown preset {quoted(self.preset)}; known presets: {', '.join(PRESETS)}"
+            )
         if self.disparity_head not in ("soft", "local"):
             raise ConfigError(f"disparity_head: must be 'soft' or 'local', got {self.disparity_head!r}")
         if self.upsampling not in ("bilinear", "convex"):

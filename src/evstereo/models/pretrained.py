@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from evstereo.config import from_dict
+from evstereo.config import from_dict, quoted
 from evstereo.errors import EvstereoError
 from evstereo.models.config import ModelConfig
 from evstereo.models.evmgdispnet import EVMGDispNet
@@ -72,7 +72,9 @@ def shipped_path(name: str) -> Path:
         DamagedWeightsError: the file's SHA-256 is not the one shipped.
     """
     if name not in SHIPPED:
-        raise UnknownModelError(f"{name!r} is not a shipped model; shipped models: {', '.join(SHIPPED)}")
+        raise UnknownModelError(
+            f"{quoted(name)} is not a shipped model; shipped models: {', '.join(SHIPPED)}"
+        )
     path = Path(os.fspath(resources.files("evstereo") / "models" / "weights" / SHIPPED[name]))
     return verify_shipped(name, path)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import field, make_dataclass
 
+from evstereo.config import quoted
 from evstereo.disparity_io import MAX_DISPARITY_PNG
 from evstereo.synthetic.checks import (
     MIN_STORABLE_DISPARITY_PX,
@@ -82,7 +83,7 @@ class _FamilyWeightsMethods:
         for name in names:
             if name not in FAMILIES:
                 raise SynthConfigError(
-                    f"unknown scene family {name!r}; known families: {', '.join(FAMILIES)}"
+                    f"unknown scene family {quoted(name)}; known families: {', '.join(FAMILIES)}"
                 )
         return cls(**{name: float(name in names) for name in FAMILIES})
 

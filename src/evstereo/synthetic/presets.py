@@ -11,6 +11,7 @@ in seconds.
 
 from __future__ import annotations
 
+from evstereo.config import quoted
 from evstereo.data.layout import SENSOR_SIZE
 from evstereo.synthetic.config import (
     AppearanceConfig,
@@ -98,5 +99,7 @@ def get_preset(name: str) -> SynthConfig:
     """The preset ``name`` (one of :data:`PRESET_NAMES`); frozen, so change it with :func:`dataclasses.replace`
     or :func:`~evstereo.config.apply_overrides`."""
     if name not in _PRESETS:
-        raise SynthConfigError(f"unknown synthetic preset {name!r}; known presets: {', '.join(PRESET_NAMES)}")
+        raise SynthConfigError(
+            f"unknown synthetic preset {quoted(name)}; known presets: {', '.join(PRESET_NAMES)}"
+        )
     return _PRESETS[name]

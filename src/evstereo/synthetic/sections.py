@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from evstereo.config import quoted
 from evstereo.limits import MAX_FRAMES_PER_SEQUENCE, MAX_IMAGE_SIDE, MAX_SYNTHETIC_SEQUENCES
 from evstereo.synthetic.checks import (
     SynthConfigError,
@@ -271,7 +272,9 @@ SENSOR_PRESETS = {
 def sensor_preset(name: str) -> EventConfig:
     """The sensor preset ``name``: ``realistic`` (the default) or ``clean`` (ideal pixels)."""
     if name not in SENSOR_PRESETS:
-        raise SynthConfigError(f"unknown sensor preset {name!r}; known presets: {', '.join(SENSOR_PRESETS)}")
+        raise SynthConfigError(
+            f"unknown sensor preset {quoted(name)}; known presets: {', '.join(SENSOR_PRESETS)}"
+        )
     return SENSOR_PRESETS[name]
 
 

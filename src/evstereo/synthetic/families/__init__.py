@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from evstereo.config import quoted
 from evstereo.synthetic.checks import SynthConfigError
 from evstereo.synthetic.families import driving, flying, indoor, planes
 from evstereo.synthetic.families.family import SceneFamily, WholeConfig
@@ -40,7 +41,7 @@ SCENE_ATTEMPTS = 10
 def scene_family(name: str) -> SceneFamily:
     """The registered family ``name``; raises :class:`SynthConfigError` for an unknown one."""
     if name not in REGISTRY:
-        raise SynthConfigError(f"unknown scene family {name!r}; known families: {', '.join(FAMILIES)}")
+        raise SynthConfigError(f"unknown scene family {quoted(name)}; known families: {', '.join(FAMILIES)}")
     return REGISTRY[name]
 
 
