@@ -204,39 +204,17 @@ def test_a_stereo_source_of_a_huge_sensor_names_sensor_size(tiny_tree):
 # -- messages quote at most 120 characters of what the user typed ---------------------------------
 
 
-def test_a_huge_set_key_is_quoted_in_a_bounded_line(tiny_tree, tmp_path, capsys):
-    key = "optim." + "k" * 100_000
-    argv = [
-        "train",
-        TINY,
-        "--set",
-        f"data.root={tiny_tree}",
-        "--out",
-        str(tmp_path / "run"),
-        "--set",
-        f"{key}=1",
-    ]
-    assert main(argv) == 2
+@pytest.mark.parametrize(
+    ("key", "quoted_start"),
+    [("optim." + "k" * 100_000, "'optim.kkkk"), ("optim." + "k." * 50_000 + "lr", "'optim.k")],
+    ids=["long", "nested"],
+)
+def test_a_huge_set_key_is_quoted_in_a_bounded_line(key, quoted_start, tiny_tree, tmp_path, capsys):
+    argv = ["train", TINY, "--set", f"data.root={tiny_tree}", "--out", str(tmp_path / "run")]
+    assert main([*argv, "--set", f"{key}=1"]) == 2
     line = one_error_line(capsys.readouterr().err)
-    assert "unknown config key 'optim.kkkk" in line and len(line) < 1000, len(line)
+    assert f"unknown config key {quoted_start}" in line and len(line) < 1000, len(line)
     assert not (tmp_path / "run").exists()
-
-
-def test_a_huge_nested_set_key_is_quoted_in_a_bounded_line(tiny_tree, tmp_path, capsys):
-    key = "optim." + "k." * 50_000 + "lr"
-    argv = [
-        "train",
-        TINY,
-        "--set",
-        f"data.root={tiny_tree}",
-        "--out",
-        str(tmp_path / "run"),
-        "--set",
-        f"{key}=1",
-    ]
-    assert main(argv) == 2
-    line = one_error_line(capsys.readouterr().err)
-    assert "unknown config key 'optim.k" in line and len(line) < 1000, len(line)
 
 
 def test_a_huge_config_file_key_is_quoted_in_a_bounded_line(tmp_path):

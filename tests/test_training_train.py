@@ -155,23 +155,29 @@ class _Killed(Exception):
     """Stands for the SIGKILL of issue 33's run: raised before a step, after a checkpoint."""
 
 
+def train_until_killed(monkeypatch, tiny_tree, run, settings: list[str], after_steps: int) -> None:
+    """A training run of ``settings`` into ``run``, killed (as by a signal) once ``after_steps``
+    steps are done and saved: its step ``after_steps + 1`` never runs."""
+    original = trainer_module._Trainer._train_step
+
+    def killed(self, batch):
+        if self.step == after_steps:
+            raise _Killed
+        return original(self, batch)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(trainer_module._Trainer, "_train_step", killed)
+        with pytest.raises(_Killed):
+            main(train_args(tiny_tree, run, *settings))
+
+
 def test_an_unfinished_run_is_never_extended_to_a_step_before_its_planned_end(
     tiny_tree, tmp_path, capsys, monkeypatch
 ):
     run = tmp_path / "run"
     settings = ["--set", "train.epochs=2", "--set", "train.val_every_epochs=0"]
     settings += ["--set", "train.checkpoint_every_steps=1", "--set", "optim.warmup_epochs=0"]
-    original = trainer_module._Trainer._train_step
-
-    def killed_at_step_three(self, batch):
-        if self.step == 2:
-            raise _Killed
-        return original(self, batch)
-
-    with monkeypatch.context() as patch:
-        patch.setattr(trainer_module._Trainer, "_train_step", killed_at_step_three)
-        with pytest.raises(_Killed):
-            main(train_args(tiny_tree, run, *settings))
+    train_until_killed(monkeypatch, tiny_tree, run, settings, after_steps=2)
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 2
     config_before = (run / "config.yaml").read_text()
     capsys.readouterr()
@@ -207,17 +213,7 @@ def test_an_extension_of_a_budget_run_is_measured_against_the_end_its_budget_fit
     monkeypatch.setattr(trainer_module, "BUDGET_CALIBRATION_STEPS", 1)
     monkeypatch.setattr(trainer_module, "BUDGET_CALIBRATION_SHARE", 0.0)
     monkeypatch.setattr(trainer_module, "plan_thread_trial", lambda *args: None)  # its steps come first
-    original = trainer_module._Trainer._train_step
-
-    def killed_at_step_four(self, batch):
-        if self.step == 3:
-            raise _Killed
-        return original(self, batch)
-
-    with monkeypatch.context() as patch:
-        patch.setattr(trainer_module._Trainer, "_train_step", killed_at_step_four)
-        with pytest.raises(_Killed):
-            main(train_args(tiny_tree, run, *settings))
+    train_until_killed(monkeypatch, tiny_tree, run, settings, after_steps=3)
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     fitted = state["metrics"]["schedule"]["total_steps"]
     assert state["step"] == 3 and 3 < fitted < 1000 * 3  # fitted to the budget, not the 1000 epochs' steps
